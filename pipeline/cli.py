@@ -1,0 +1,182 @@
+"""Command line: ``synthstab stabilize``, ``synthstab score``, ``synthstab sample``, ``synthstab benchmark``.
+
+User errors print one line (``synthstab: error: ...``) and exit with status 2; no
+traceback (``--debug`` shows one). Outputs are written atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from .errors import SynthstabError
+
+VIDEO_SUFFIXES = (".mp4", ".mkv", ".mov", ".avi")
+
+
+def _progress_factory(enabled: bool):
+    """``progress(stage, total) -> update(i)`` backed by tqdm on stderr."""
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    bars = []
+
+    def factory(stage: str, total: int):
+        for bar in bars:
+            bar.close()
+        bar = tqdm(total=total or None, desc=f"{stage:>6}", unit="frame", file=sys.stderr, leave=True,
+                   dynamic_ncols=True)
+        bars.append(bar)
+        return lambda i: bar.update(1)
+
+    return factory
+
+
+def _check_output(path: Path) -> None:
+    if path.suffix.lower() not in VIDEO_SUFFIXES:
+        raise SynthstabError(f"output '{path}' needs a video extension ({', '.join(VIDEO_SUFFIXES)})")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise SynthstabError(f"cannot write '{path}': folder '{parent}' does not exist")
+    if not os.access(parent, os.W_OK):
+        raise SynthstabError(f"cannot write '{path}': folder '{parent}' is not writable")
+    if path.is_dir():
+        raise SynthstabError(f"cannot write '{path}': it is a folder")
+
+
+def _check_writable_file(path: Path) -> None:
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir() or not os.access(parent, os.W_OK):
+        raise SynthstabError(f"cannot write '{path}': folder '{parent}' is missing or not writable")
+
+
+def cmd_stabilize(args: argparse.Namespace) -> int:
+    from . import stabilize, video_io
+
+    src, dst = Path(args.input), Path(args.output)
+    video_io.probe_video(src)  # one-line error for a missing or non-video input, before any work
+    _check_output(dst)
+    if args.transforms:
+        _check_writable_file(Path(args.transforms))
+    crop = stabilize.parse_crop(args.crop)
+    result = stabilize.stabilize_video(src, dst, motion_method=args.motion, smoothing=args.smoothing, crop=crop,
+                                       min_crop=args.min_crop, crf=args.crf,
+                                       progress=_progress_factory(not args.quiet))
+    if args.transforms:
+        stabilize.write_transforms_csv(args.transforms, result)
+    summary = result.summary()
+    if not args.quiet:
+        print(f"wrote {dst}: {summary['frames']} frames, crop {summary['crop']:.3f}, "
+              f"{summary['failed_pairs']} failed pair(s) bridged", file=sys.stderr)
+    return 0
+
+
+def cmd_score(args: argparse.Namespace) -> int:
+    from . import metrics, video_io
+
+    for p in (args.original, args.stabilized):
+        video_io.probe_video(p)
+    scores = metrics.score_videos(video_io.iter_frames(args.original), video_io.iter_frames(args.stabilized),
+                                  max_side=args.max_side)
+    data = scores.as_dict()
+    if args.json:
+        print(json.dumps(data, indent=2, default=float))
+    else:
+        width = max(len(k) for k in data)
+        for key, value in data.items():
+            print(f"{key:<{width}}  {value:.4f}" if isinstance(value, float) else f"{key:<{width}}  {value}")
+    return 0
+
+
+def cmd_sample(args: argparse.Namespace) -> int:
+    from .sample import write_shaky_clip
+
+    out = Path(args.output)
+    _check_output(out)
+    write_shaky_clip(out, width=args.width, height=args.height, n_frames=args.frames, seed=args.seed)
+    print(f"wrote {out}", file=sys.stderr)
+    return 0
+
+
+def cmd_benchmark(args: argparse.Namespace) -> int:
+    from .benchmark import run_benchmark
+
+    run_benchmark(videos=args.videos, methods=args.methods, out_dir=args.out, max_frames=args.max_frames,
+                  include_vidstab=not args.no_vidstab, markdown=args.markdown)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .estimators import DEFAULT_METHOD, ESTIMATORS
+    from .smoothing import SMOOTHERS
+    from .stabilize import DEFAULT_MIN_CROP, DEFAULT_SMOOTHING
+
+    parser = argparse.ArgumentParser(prog="synthstab", description="Video stabilization that holds up in bad weather.")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("stabilize", help="stabilize a video")
+    p.add_argument("input", help="shaky input video")
+    p.add_argument("-o", "--output", required=True, help="output video (.mp4, .mkv, .mov, .avi)")
+    p.add_argument("--motion", default=DEFAULT_METHOD, choices=sorted(ESTIMATORS), help="pair-motion estimator")
+    p.add_argument("--smoothing", default=DEFAULT_SMOOTHING, choices=sorted(SMOOTHERS), help="trajectory smoother")
+    p.add_argument("--crop", default="auto", help="'auto' (largest border-free window) or a ratio in (0, 1]")
+    p.add_argument("--min-crop", type=float, default=DEFAULT_MIN_CROP, help="smallest ratio 'auto' may pick")
+    p.add_argument("--transforms", metavar="FILE", help="write per-frame motion and trajectories as CSV")
+    p.add_argument("--crf", type=int, default=18, help="x264 quality (lower is better)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_stabilize)
+
+    p = sub.add_parser("score", help="score a stabilized video against its original")
+    p.add_argument("original")
+    p.add_argument("stabilized")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--max-side", type=int, default=640, help="frames are scored at this longer side")
+    p.set_defaults(func=cmd_score)
+
+    p = sub.add_parser("sample", help="render the embedded synthetic shaky sample clip")
+    p.add_argument("output")
+    p.add_argument("--width", type=int, default=480)
+    p.add_argument("--height", type=int, default=270)
+    p.add_argument("--frames", type=int, default=144)
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_sample)
+
+    p = sub.add_parser("benchmark", help="ours vs FFmpeg vid.stab on a folder of clips: fps and metrics")
+    p.add_argument("--videos", default=None, help="folder of clips (default: ../shared/videos/real)")
+    p.add_argument("--methods", nargs="+", default=None, help="our motion estimators to run")
+    p.add_argument("--out", default=None, help="folder for outputs (default: a temp folder)")
+    p.add_argument("--max-frames", type=int, default=None, help="use at most this many frames per clip")
+    p.add_argument("--no-vidstab", action="store_true")
+    p.add_argument("--markdown", action="store_true", help="print a Markdown table")
+    p.set_defaults(func=cmd_benchmark)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except SynthstabError as err:
+        if args.debug:
+            raise
+        print(f"synthstab: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("synthstab: interrupted", file=sys.stderr)
+        return 130
+    except Exception as err:  # a bug, not the user's fault: still one line unless --debug
+        if args.debug:
+            raise
+        print(f"synthstab: internal error: {type(err).__name__}: {err} (rerun with --debug for a traceback)",
+              file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

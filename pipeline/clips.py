@@ -1,0 +1,69 @@
+"""Video collections on disk: a folder of clips and its optional ``manifest.csv``.
+
+The real evaluation clips live outside the repository (licences); they are read in place
+from ``SYNTHSTAB_REAL_VIDEOS`` or ``<repo>/../shared/videos/real``. When neither exists,
+the embedded synthetic sample in ``assets/sample`` is used.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+SHARED_REAL_VIDEOS = REPO_ROOT.parent / "shared" / "videos" / "real"
+SAMPLE_VIDEOS = REPO_ROOT / "assets" / "sample"
+VIDEO_SUFFIXES = (".mp4", ".mkv", ".mov", ".avi")
+CONDITIONS = ("normal", "fog", "rain", "snow", "night")
+
+
+@dataclass(frozen=True)
+class Clip:
+    """One video of a collection: a partition-safe ``key``, its path and condition label."""
+
+    key: str
+    path: Path
+    condition: str
+    notes: str = ""
+
+
+def default_video_folder() -> Path:
+    """The configured real-video folder, else the shared one, else the embedded sample."""
+    env = os.environ.get("SYNTHSTAB_REAL_VIDEOS")
+    if env:
+        return Path(env).expanduser().resolve()
+    if SHARED_REAL_VIDEOS.is_dir():
+        return SHARED_REAL_VIDEOS
+    return SAMPLE_VIDEOS
+
+
+def clip_key(filename: str) -> str:
+    """A stable partition key from a file name: its stem, reduced to ``[A-Za-z0-9_-]``."""
+    return re.sub(r"[^A-Za-z0-9_-]+", "_", Path(filename).stem)
+
+
+def list_clips(folder: str | os.PathLike | None = None) -> list[Clip]:
+    """Clips of ``folder`` sorted by name, labelled from ``manifest.csv`` when present.
+
+    Files missing from the manifest get the condition ``"normal"``; manifest rows whose
+    file is missing are ignored. A missing folder gives an empty list.
+    """
+    root = Path(folder) if folder is not None else default_video_folder()
+    if not root.is_dir():
+        return []
+    labels: dict[str, tuple[str, str]] = {}
+    manifest = root / "manifest.csv"
+    if manifest.is_file():
+        with manifest.open(newline="") as fh:
+            for row in csv.DictReader(fh):
+                if row.get("file"):
+                    labels[row["file"]] = ((row.get("condition") or "normal").strip(), (row.get("notes") or "").strip())
+    clips = []
+    for path in sorted(root.iterdir()):
+        if path.suffix.lower() in VIDEO_SUFFIXES and path.is_file():
+            condition, notes = labels.get(path.name, ("normal", ""))
+            clips.append(Clip(key=clip_key(path.name), path=path, condition=condition, notes=notes))
+    return clips

@@ -1,0 +1,21 @@
+"""The Dagster code location: ``dagster asset materialize -m pipeline.definitions ...``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import dagster as dg
+
+from .defs.real.assets import build_real_assets
+from .defs.resources import StorageRoot
+
+
+def build_definitions(*, video_folder: str | Path | None = None, storage_root: str | Path | None = None) -> dg.Definitions:
+    """All assets and resources; arguments override the environment (used by tests)."""
+    return dg.Definitions(
+        assets=[*build_real_assets(video_folder)],
+        resources={"storage": StorageRoot(root=str(storage_root) if storage_root else "")},
+    )
+
+
+defs = build_definitions()

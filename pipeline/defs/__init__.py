@@ -1,0 +1,1 @@
+"""Dagster definitions: thin assets over the pure modules, one folder per domain."""

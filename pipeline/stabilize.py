@@ -1,0 +1,189 @@
+"""The stabilizer: motion -> trajectory -> smoothing -> corrections -> warp + crop.
+
+Two streaming passes over the video (frames are never all in memory):
+
+1. decode and estimate the pair motions (:mod:`pipeline.estimators`);
+2. plan (:func:`plan_stabilization`: path, smoothing, crop, limited corrections), then
+   decode again, warp, crop and encode (audio copied through).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from . import motion, video_io, warp
+from .errors import SynthstabError
+from .estimators import DEFAULT_METHOD, MotionTrack, estimate_motion, make_estimator
+from .smoothing import SMOOTHERS, smooth_path
+from .storage import atomic_write_text
+
+DEFAULT_SMOOTHING = "envelope_savgol"
+DEFAULT_MIN_CROP = 0.8
+
+
+@dataclass
+class StabilizationPlan:
+    """Everything decided between the two passes.
+
+    Attributes
+    ----------
+    raw_path, smooth_path : (N, 4) additive camera paths (``tx, ty, theta, log s``).
+    delta : (N, 4) applied additive corrections (``smooth - raw``, limited by the crop).
+    alpha : (N,) limiting factors (1 = the smoothed path was followed exactly).
+    crop : float, crop ratio used.
+    matrices : (N, 2, 3) input -> output pixel maps (correction and crop composed).
+    """
+
+    raw_path: np.ndarray
+    smooth_path: np.ndarray
+    delta: np.ndarray
+    alpha: np.ndarray
+    crop: float
+    matrices: np.ndarray
+
+
+def parse_crop(value: str | float) -> str | float:
+    """``"auto"`` or a ratio in (0, 1]."""
+    if isinstance(value, str) and value.strip().lower() == "auto":
+        return "auto"
+    try:
+        ratio = float(value)
+    except (TypeError, ValueError):
+        raise SynthstabError(f"--crop must be 'auto' or a ratio in (0, 1], got {value!r}") from None
+    if not 0.0 < ratio <= 1.0:
+        raise SynthstabError(f"--crop must be in (0, 1], got {ratio}")
+    return ratio
+
+
+def plan_stabilization(track: MotionTrack, *, smoothing: str = DEFAULT_SMOOTHING, crop: str | float = "auto",
+                       min_crop: float = DEFAULT_MIN_CROP, smoothing_options: dict | None = None) -> StabilizationPlan:
+    """Smooth the camera path of ``track`` and choose per-frame warps.
+
+    ``crop="auto"`` picks the largest window that the unlimited corrections allow on
+    every frame, but not below ``min_crop``; corrections are then limited so the chosen
+    window never shows a border (:func:`pipeline.warp.limit_corrections`).
+    """
+    if smoothing not in SMOOTHERS:
+        raise SynthstabError(f"unknown smoothing {smoothing!r}; choose one of {', '.join(SMOOTHERS)}")
+    w, h = track.width, track.height
+    raw = motion.camera_path(track.params)
+    smooth = smooth_path(raw, method=smoothing, **(smoothing_options or {}))
+    delta = smooth - raw
+    if crop == "auto":
+        needed = warp.max_crop_ratio(motion.params_to_matrix(motion.from_additive(delta), w, h), w, h)
+        ratio = float(np.clip(needed.min(initial=1.0), min_crop, 1.0))
+    else:
+        ratio = float(crop)
+    limited, alpha = warp.limit_corrections(delta, ratio, w, h)
+    corrections = motion.params_to_matrix(motion.from_additive(limited), w, h)
+    return StabilizationPlan(raw_path=raw, smooth_path=smooth, delta=limited, alpha=alpha, crop=ratio,
+                             matrices=warp.output_matrices(corrections, ratio, w, h))
+
+
+@dataclass
+class StabilizationResult:
+    """What a run did: the motion track, the plan, and timings in seconds."""
+
+    track: MotionTrack
+    plan: StabilizationPlan
+    info: video_io.VideoInfo
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def n_frames(self) -> int:
+        return self.track.n_frames
+
+    def summary(self) -> dict:
+        return {"frames": self.n_frames, "failed_pairs": self.track.n_failed, "crop": round(self.plan.crop, 4),
+                "limited_frames": int((self.plan.alpha < 0.999).sum()),
+                **{f"{k}_s": round(v, 3) for k, v in self.timings.items()}}
+
+
+def write_transforms_csv(path: str | os.PathLike, result: StabilizationResult) -> None:
+    """Per-frame CSV: pair motion (frame i -> i+1), raw and smoothed paths, correction.
+
+    Written atomically (temp file + rename).
+    """
+    track, plan = result.track, result.plan
+    names = motion.PARAM_NAMES
+    add_names = ("tx", "ty", "theta", "log_s")
+    header = (["frame"] + [f"pair_{n}" for n in names] + ["pair_ok", "pair_inliers"]
+              + [f"raw_{n}" for n in add_names] + [f"smooth_{n}" for n in add_names]
+              + [f"correction_{n}" for n in add_names] + ["limit_alpha", "crop"])
+    buf = io.StringIO()
+    out = csv.writer(buf, lineterminator="\n")
+    out.writerow(header)
+    for i in range(track.n_frames):
+        if i < len(track.params):
+            pair = [f"{v:.8g}" for v in track.params[i]] + [int(track.ok[i]), int(track.n_inliers[i])]
+        else:
+            pair = [""] * 6
+        out.writerow([i] + pair + [f"{v:.8g}" for v in plan.raw_path[i]] + [f"{v:.8g}" for v in plan.smooth_path[i]]
+                     + [f"{v:.8g}" for v in plan.delta[i]] + [f"{plan.alpha[i]:.6g}", f"{plan.crop:.6g}"])
+    atomic_write_text(path, buf.getvalue())
+
+
+def stabilize_video(input_path: str | os.PathLike, output_path: str | os.PathLike, *,
+                    motion_method: str = DEFAULT_METHOD, smoothing: str = DEFAULT_SMOOTHING,
+                    crop: str | float = "auto", min_crop: float = DEFAULT_MIN_CROP,
+                    smoothing_options: dict | None = None, estimator=None, crf: int = 18,
+                    progress: Callable[[str, int], Callable[[int], None]] | None = None) -> StabilizationResult:
+    """Stabilize a video file into ``output_path`` (H.264, audio copied, same fps and size).
+
+    Parameters
+    ----------
+    input_path, output_path : paths; the input is never modified and the output is
+        written atomically (nothing is left behind on failure).
+    motion_method : name of a registered estimator (ignored when ``estimator`` is given).
+    smoothing : name in :data:`pipeline.smoothing.SMOOTHERS`.
+    crop : ``"auto"`` or a ratio in (0, 1].
+    progress : factory ``progress(stage, total) -> update(i)``, for progress bars.
+
+    Returns
+    -------
+    StabilizationResult
+    """
+    input_path, output_path = Path(input_path), Path(output_path)
+    info = video_io.probe_video(input_path)
+    if output_path.exists() and os.path.samefile(input_path, output_path):
+        raise SynthstabError(f"output '{output_path}' is the input file; choose another path")
+    crop = parse_crop(crop)
+    if estimator is None:
+        try:
+            estimator = make_estimator(motion_method)
+        except ValueError as err:
+            raise SynthstabError(str(err)) from None
+    total = info.frame_count if info.frame_count > 0 else 0
+    timings: dict[str, float] = {}
+
+    t0 = time.perf_counter()
+    on_frame = progress("motion", total) if progress else None
+    track = estimate_motion(video_io.iter_frames(input_path), estimator, on_frame=on_frame)
+    timings["motion"] = time.perf_counter() - t0
+    if track.n_frames < 2:
+        raise SynthstabError(f"'{input_path}' has {track.n_frames} decodable frame(s); need at least 2")
+
+    t0 = time.perf_counter()
+    plan = plan_stabilization(track, smoothing=smoothing, crop=crop, min_crop=min_crop,
+                              smoothing_options=smoothing_options)
+    timings["plan"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    on_frame = progress("warp", track.n_frames) if progress else None
+    h, w = track.height, track.width
+    with video_io.VideoWriter(output_path, fps=info.fps_fraction, width=w, height=h, crf=crf,
+                              audio_from=str(input_path) if info.has_audio else None) as writer:
+        for i, frame in enumerate(video_io.iter_frames(input_path, max_frames=track.n_frames)):
+            writer.write(warp.warp_frame(frame, plan.matrices[i]))
+            if on_frame:
+                on_frame(i)
+    timings["warp"] = time.perf_counter() - t0
+    return StabilizationResult(track=track, plan=plan, info=info, timings=timings)

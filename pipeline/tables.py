@@ -1,0 +1,46 @@
+"""Table code shared by assets, notebooks and the benchmark (pure; unit-tested)."""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+
+METRIC_KEYS = ("stability", "residual_shake_px", "distortion", "cropping")
+
+
+def _cell(value) -> str:
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return "–" if not math.isfinite(value) else f"{value:.3f}"
+    return str(value)
+
+
+def markdown_table(rows: list[dict], columns: list[str]) -> str:
+    """A GitHub-flavoured Markdown table of ``rows`` restricted to ``columns``."""
+    head = "| " + " | ".join(columns) + " |"
+    rule = "|" + "|".join("---" for _ in columns) + "|"
+    body = ["| " + " | ".join(_cell(r.get(c, "")) for c in columns) + " |" for r in rows]
+    return "\n".join([head, rule, *body])
+
+
+def condition_summary(rows: list[dict]) -> list[dict]:
+    """Per (method, condition) and per method over all clips: means of valid scores + success rate.
+
+    Success rate = valid videos / processed videos (the paper's definition); metric means
+    are over valid videos only, so a failure cannot flatter them.
+    """
+    groups: dict[tuple[str, str], list[dict]] = defaultdict(list)
+    for r in rows:
+        groups[(r["method"], r["condition"])].append(r)
+        groups[(r["method"], "all")].append(r)
+    out = []
+    for (method, condition), members in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1] == "all", kv[0][1])):
+        valid = [m for m in members if m.get("valid")]
+        entry = {"method": method, "condition": condition, "videos": len(members),
+                 "success_rate": len(valid) / len(members)}
+        for key in METRIC_KEYS:
+            vals = [float(m[key]) for m in valid if m.get(key) is not None and math.isfinite(float(m[key]))]
+            entry[key] = sum(vals) / len(vals) if vals else float("nan")
+        out.append(entry)
+    return out

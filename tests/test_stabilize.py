@@ -1,0 +1,76 @@
+import csv
+
+import numpy as np
+import pytest
+
+from pipeline import motion, video_io
+from pipeline.errors import SynthstabError
+from pipeline.estimators import CLASSICAL_METHODS, bridge_failures, estimate_motion, make_estimator
+from pipeline.stabilize import parse_crop, plan_stabilization, stabilize_video, write_transforms_csv
+
+
+@pytest.mark.parametrize("method", CLASSICAL_METHODS)
+def test_classical_estimators_recover_true_motion(shaky_clip, method):
+    track = estimate_motion(shaky_clip.frames, make_estimator(method))
+    assert track.n_frames == len(shaky_clip.frames)
+    assert track.ok.mean() > 0.9
+    err = np.abs(track.params - shaky_clip.pair_params)[track.ok]
+    ref = motion.reference_length(320, 180)
+    assert np.median(err[:, 0]) * ref < 0.5 and np.median(err[:, 1]) * ref < 0.5   # pixels
+    assert np.median(err[:, 2]) < np.deg2rad(0.2)
+    assert np.median(err[:, 3]) < 0.004
+
+
+def test_failed_pairs_are_bridged_by_interpolation():
+    params = np.array([[0.01, 0, 0, 1.0], [0, 0, 0, 1.0], [0.03, 0, 0, 1.0]])
+    bridged = bridge_failures(params, np.array([True, False, True]))
+    np.testing.assert_allclose(bridged[1], [0.02, 0, 0, 1.0])
+    np.testing.assert_allclose(bridge_failures(params, np.zeros(3, bool)), np.tile(motion.IDENTITY, (3, 1)))
+
+
+def test_failure_on_blank_frames_is_reported_not_fatal(shaky_clip):
+    frames = list(shaky_clip.frames[:10])
+    frames[4] = np.full_like(frames[4], 128)  # featureless: pairs (3,4) and (4,5) fail
+    track = estimate_motion(frames, make_estimator("sift-ransac"))
+    assert not track.ok[3] and not track.ok[4] and track.ok[0]
+    assert np.all(np.isfinite(track.params))
+
+
+def test_stabilized_path_is_smoother_than_the_shaky_one(shaky_clip):
+    track = estimate_motion(shaky_clip.frames, make_estimator("klt"))
+    plan = plan_stabilization(track, crop=0.8)
+    output_path = plan.raw_path + plan.delta  # where each output frame's camera sits
+    jitter = lambda p: np.abs(np.diff(p[:, :2], 2, axis=0)).mean()
+    assert jitter(output_path) < 0.35 * jitter(plan.raw_path)
+    assert plan.crop == 0.8 and plan.matrices.shape == (48, 2, 3)
+
+
+def test_short_clips_work(shaky_clip, tmp_path):
+    for n in (2, 3, 7):
+        track = estimate_motion(shaky_clip.frames[:n], make_estimator("sift-ransac"))
+        for smoothing in ("envelope_savgol", "l1", "gaussian"):
+            plan = plan_stabilization(track, smoothing=smoothing)
+            assert plan.matrices.shape == (n, 2, 3) and np.all(np.isfinite(plan.matrices))
+
+
+def test_parse_crop():
+    assert parse_crop("auto") == "auto" and parse_crop("0.9") == 0.9
+    for bad in ("0", "1.5", "big"):
+        with pytest.raises(SynthstabError):
+            parse_crop(bad)
+
+
+def test_stabilize_video_end_to_end(shaky_video, tmp_path):
+    path, clip = shaky_video
+    out = tmp_path / "out.mp4"
+    result = stabilize_video(path, out, motion_method="klt", crop="auto")
+    info = video_io.probe_video(out)
+    assert (info.width, info.height) == (320, 180)
+    assert abs(info.fps - clip.fps) < 1e-6
+    assert video_io.count_frames(out) == 48
+    assert 0.8 <= result.plan.crop <= 1.0
+    csv_path = tmp_path / "t.csv"
+    write_transforms_csv(csv_path, result)
+    rows = list(csv.DictReader(csv_path.open()))
+    assert len(rows) == 48 and rows[-1]["pair_tx"] == ""
+    assert {"raw_tx", "smooth_tx", "correction_log_s", "crop"} <= set(rows[0])
