@@ -97,7 +97,8 @@ def cmd_sample(args: argparse.Namespace) -> int:
 
     out = Path(args.output)
     _check_output(out)
-    write_shaky_clip(out, width=args.width, height=args.height, n_frames=args.frames, seed=args.seed)
+    write_shaky_clip(out, width=args.width, height=args.height, n_frames=args.frames, seed=args.seed,
+                     shake_px=args.shake_px, haze=args.haze)
     print(f"wrote {out}", file=sys.stderr)
     return 0
 
@@ -144,6 +145,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--height", type=int, default=270)
     p.add_argument("--frames", type=int, default=144)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--shake-px", type=float, default=6.0, help="shake amplitude in pixels")
+    p.add_argument("--haze", type=float, default=0.0, help="uniform fog in [0, 1)")
     p.set_defaults(func=cmd_sample)
 
     p = sub.add_parser("benchmark", help="ours vs FFmpeg vid.stab on a folder of clips: fps and metrics")

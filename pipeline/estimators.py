@@ -18,12 +18,13 @@ has no MAGSAC, so MAGSAC selects inliers with a 6-DoF ``estimateAffine2D``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable, Iterable, Iterator
+from typing import Any, Callable, Iterable
 
 import cv2
 import numpy as np
 
 from . import motion
+from .prefetch import prefetch
 
 ROBUST_METHODS = {"ransac": cv2.RANSAC, "lmeds": cv2.LMEDS, "magsac": cv2.USAC_MAGSAC}
 FEATURES = ("orb", "sift")
@@ -130,6 +131,12 @@ class FeatureEstimator:
         return PairMotion(params=params, ok=True, n_matches=len(good), n_inliers=int(inliers.sum()))
 
 
+@dataclass
+class _Tracks:
+    gray: np.ndarray
+    corners: np.ndarray | None  # (K, 1, 2) float32 Shi-Tomasi corners, found once per frame
+
+
 class FlowTrackEstimator:
     """Shi-Tomasi corners tracked with pyramidal Lucas-Kanade + RANSAC similarity (KLT).
 
@@ -143,25 +150,29 @@ class FlowTrackEstimator:
                  min_inliers: int = 8):
         self.max_side, self.n_corners = max_side, n_corners
         self.threshold_px, self.min_inliers = threshold_px, min_inliers
+        self.window, self.levels = (21, 21), 3
 
-    def prepare(self, frame_bgr: np.ndarray) -> np.ndarray:
-        return to_gray_small(frame_bgr, self.max_side)
+    def prepare(self, frame_bgr: np.ndarray) -> _Tracks:
+        gray = to_gray_small(frame_bgr, self.max_side)
+        corners = cv2.goodFeaturesToTrack(gray, maxCorners=self.n_corners, qualityLevel=0.01,
+                                          minDistance=max(4, gray.shape[1] // 80), blockSize=5)
+        return _Tracks(gray, corners)
 
-    def estimate(self, prev: np.ndarray, curr: np.ndarray) -> PairMotion:
-        corners = cv2.goodFeaturesToTrack(prev, maxCorners=self.n_corners, qualityLevel=0.01,
-                                          minDistance=max(4, prev.shape[1] // 80), blockSize=5)
-        if corners is None or len(corners) < self.min_inliers:
+    def estimate(self, prev: _Tracks, curr: _Tracks) -> PairMotion:
+        if prev.corners is None or len(prev.corners) < self.min_inliers:
             return _failure("no corners")
-        moved, status, _ = cv2.calcOpticalFlowPyrLK(prev, curr, corners, None, winSize=(21, 21), maxLevel=3)
+        moved, status, _ = cv2.calcOpticalFlowPyrLK(prev.gray, curr.gray, prev.corners, None,
+                                                    winSize=self.window, maxLevel=self.levels)
         keep = status.ravel() == 1
-        src, dst = corners.reshape(-1, 2)[keep], moved.reshape(-1, 2)[keep]
+        src, dst = prev.corners.reshape(-1, 2)[keep], moved.reshape(-1, 2)[keep]
         if len(src) < self.min_inliers:
             return _failure(f"{len(src)} tracks", len(src))
         model, mask = cv2.estimateAffinePartial2D(src, dst, method=cv2.RANSAC, ransacReprojThreshold=self.threshold_px)
         if model is None or mask is None or mask.sum() < self.min_inliers:
             return _failure("robust fit failed", len(src))
         inliers = mask.ravel().astype(bool)
-        params, _ = motion.fit_similarity(src[inliers], dst[inliers], prev.shape[1], prev.shape[0])
+        h, w = prev.gray.shape
+        params, _ = motion.fit_similarity(src[inliers], dst[inliers], w, h)
         return PairMotion(params=params, ok=True, n_matches=len(src), n_inliers=int(inliers.sum()))
 
 
@@ -247,12 +258,15 @@ def estimate_motion(frames: Iterable[np.ndarray], estimator, *,
     -------
     MotionTrack with N-1 pairs (N = number of frames; an empty track for N < 2).
     """
+    def prepared():
+        for frame in frames:
+            yield frame.shape[:2], estimator.prepare(frame)
+
     results: list[PairMotion] = []
     prev_state = None
     width = height = 0
-    for i, frame in enumerate(frames):
-        height, width = frame.shape[:2]
-        state = estimator.prepare(frame)
+    # prepare() (decode, grayscale, features) runs one frame ahead in a thread; estimate() here.
+    for i, ((height, width), state) in enumerate(prefetch(prepared(), depth=4)):
         if prev_state is not None:
             results.append(estimator.estimate(prev_state, state))
         prev_state = state
@@ -263,12 +277,3 @@ def estimate_motion(frames: Iterable[np.ndarray], estimator, *,
     return MotionTrack(params=bridge_failures(raw, ok), ok=ok,
                        n_inliers=np.array([r.n_inliers for r in results], dtype=int),
                        width=width, height=height)
-
-
-def iter_pairs(frames: Iterable[np.ndarray]) -> Iterator[tuple[np.ndarray, np.ndarray]]:
-    """Consecutive pairs ``(frame_i, frame_{i+1})`` of a stream."""
-    prev = None
-    for frame in frames:
-        if prev is not None:
-            yield prev, frame
-        prev = frame

@@ -234,6 +234,7 @@ def low_frequency_ratio(sequence: np.ndarray, *, n_low: int = N_LOW_BINS) -> flo
     """Energy of the ``n_low`` lowest non-DC bins over all bins 1 .. n//2 of ``|FFT|^2``.
 
     1.0 for a constant sequence (peak-to-peak <= ``ZERO_ENERGY_ATOL``); NaN if n < 2.
+    Sequences with n // 2 <= ``n_low`` (under 12 samples for 5 bins) trivially score 1.0.
     """
     x = np.asarray(sequence, dtype=np.float64).ravel()
     if len(x) < 2 or not np.all(np.isfinite(x)):
@@ -309,7 +310,7 @@ class VideoScores:
 
 
 def _n_failed(homographies) -> int:
-    h = np.asarray(homographies, dtype=np.float64).reshape(-1, 3, 3)
+    h = _as_homographies(homographies)
     return int(np.sum(~np.all(np.isfinite(h), axis=(1, 2))))
 
 
@@ -370,8 +371,10 @@ def fit_video_homographies(
             h = fit_homography(prev, feat_out)
             oo.append(nan if h is None else h)
         prev = feat_out
-        if progress is not None:
-            progress.update(1) if hasattr(progress, "update") else progress(len(io))
+        if hasattr(progress, "update"):
+            progress.update(1)
+        elif progress is not None:
+            progress(len(io))
 
     with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
         outputs = iter(stabilized_frames)

@@ -56,12 +56,13 @@ class ShakyClip:
 
 def make_shaky_frames(*, width: int = 480, height: int = 270, n_frames: int = 96, fps: float = 24.0,
                       shake_px: float = 6.0, shake_deg: float = 1.0, pan_px: float = 1.5,
-                      seed: int = 0) -> ShakyClip:
+                      haze: float = 0.0, seed: int = 0) -> ShakyClip:
     """Render a shaky clip: smooth pan + band-limited random shake in tx, ty, theta, s.
 
     The camera of frame i is an additive path ``C_i`` (motion convention); frame i shows
     the canvas through the similarity ``C_i``, so the pair motion is the difference of
-    consecutive path rows composed exactly (computed from the matrices).
+    consecutive path rows composed exactly (computed from the matrices). ``haze`` in
+    [0, 1) blends every frame towards a grey airlight (a uniform fog: low contrast).
     """
     rng = np.random.default_rng(seed)
     cw, ch = width * 2, height * 2
@@ -86,8 +87,11 @@ def make_shaky_frames(*, width: int = 480, height: int = 270, n_frames: int = 96
     frames = []
     for i in range(n_frames):
         canvas_to_frame = full[i] @ np.linalg.inv(origin)
-        frames.append(cv2.warpAffine(canvas, canvas_to_frame[:2], (width, height), flags=cv2.INTER_LINEAR,
-                                     borderMode=cv2.BORDER_REFLECT))
+        frame = cv2.warpAffine(canvas, canvas_to_frame[:2], (width, height), flags=cv2.INTER_LINEAR,
+                               borderMode=cv2.BORDER_REFLECT)
+        if haze > 0:
+            frame = cv2.addWeighted(frame, 1.0 - haze, np.full_like(frame, 200), haze, 0.0)
+        frames.append(frame)
     pair_mats = full[1:] @ np.linalg.inv(full[:-1])
     pair_params = motion.matrix_to_params(pair_mats[:, :2], width, height)
     return ShakyClip(frames=frames, pair_params=pair_params, camera=camera, fps=fps)

@@ -21,6 +21,7 @@ import numpy as np
 
 from . import motion, video_io, warp
 from .errors import SynthstabError
+from .prefetch import prefetch
 from .estimators import DEFAULT_METHOD, MotionTrack, estimate_motion, make_estimator
 from .smoothing import SMOOTHERS, smooth_path
 from .storage import atomic_write_text
@@ -181,8 +182,11 @@ def stabilize_video(input_path: str | os.PathLike, output_path: str | os.PathLik
     h, w = track.height, track.width
     with video_io.VideoWriter(output_path, fps=info.fps_fraction, width=w, height=h, crf=crf,
                               audio_from=str(input_path) if info.has_audio else None) as writer:
-        for i, frame in enumerate(video_io.iter_frames(input_path, max_frames=track.n_frames)):
-            writer.write(warp.warp_frame(frame, plan.matrices[i]))
+        # Decode + warp run ahead in a thread while this one encodes (both release the GIL).
+        warped = (warp.warp_frame(frame, plan.matrices[i])
+                  for i, frame in enumerate(video_io.iter_frames(input_path, max_frames=track.n_frames)))
+        for i, frame in enumerate(prefetch(warped, depth=8)):
+            writer.write(frame)
             if on_frame:
                 on_frame(i)
     timings["warp"] = time.perf_counter() - t0
