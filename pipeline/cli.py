@@ -136,7 +136,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("original")
     p.add_argument("stabilized")
     p.add_argument("--json", action="store_true", help="print JSON")
-    p.add_argument("--max-side", type=int, default=640, help="frames are scored at this longer side")
+    p.add_argument("--max-side", type=int, default=480, help="frames are scored at this longer side")
     p.set_defaults(func=cmd_score)
 
     p = sub.add_parser("sample", help="render the embedded synthetic shaky sample clip")

@@ -27,17 +27,25 @@ Conventions
 - Residual shake: the centred moving average shrinks symmetrically near the ends (the
   half-width at index i is ``min(window // 2, i, n - 1 - i)``), so a constant-velocity
   path has zero residual everywhere; the two end samples always have zero residual.
+  Translations are those of the path matrices, i.e. of the top-left pixel origin, as the
+  definition says, so rotation shake about the centre also shows up as translation.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
-from typing import Callable, Iterable
+from typing import Any, Iterable
 
 import cv2
 import numpy as np
+
+# Frames are scored at this longer side: metrics are scale-free (shake is reported in input
+# pixels), and 480 keeps a 400-frame clip to seconds of SIFT rather than a minute.
+DEFAULT_MAX_SIDE = 480
+DEFAULT_N_FEATURES = 2000
 
 ZERO_ENERGY_ATOL = 1e-9
 N_LOW_BINS = 5
@@ -72,7 +80,7 @@ class FrameFeatures:
         return dataclasses.replace(self, points=pts.astype(np.float32), width=width, height=height)
 
 
-def extract_features(frame_bgr: np.ndarray, *, max_side: int = 640, n_features: int = 2000) -> FrameFeatures:
+def extract_features(frame_bgr: np.ndarray, *, max_side: int = DEFAULT_MAX_SIDE, n_features: int = DEFAULT_N_FEATURES) -> FrameFeatures:
     """Grayscale, downscale so the longer side is <= ``max_side``, SIFT.
 
     Parameters
@@ -107,8 +115,11 @@ def _two_nearest(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     """Brute-force L2 kNN (k=2) of rows of ``a`` among rows of ``b`` (as BFMatcher NORM_L2).
 
     Returns the index of the nearest neighbour and the squared distances to the two nearest.
+    ``cv2.gemm`` rather than ``@``: OpenBLAS threads spin against the SIFT threads (3x the CPU).
     """
-    d2 = (a * a).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * (a @ b.T)
+    d2 = cv2.gemm(a, b, -2.0, None, 0.0, flags=cv2.GEMM_2_T)
+    d2 += (a * a).sum(1)[:, None]
+    d2 += (b * b).sum(1)[None, :]
     np.maximum(d2, 0.0, out=d2)
     rows = np.arange(len(a))
     nearest = np.argmin(d2, axis=1)
@@ -131,7 +142,7 @@ def fit_homography(
     ransac_px : float
         RANSAC reprojection threshold in pixels of the features' coordinates.
     min_matches : int
-        More than this many ratio-test matches are required.
+        More than this many ratio-test matches, and RANSAC inliers, are required.
 
     Returns
     -------
@@ -142,15 +153,25 @@ def fit_homography(
         return None
     nearest, first, second = _two_nearest(feat_a.descriptors, feat_b.descriptors)
     good = first < (ratio * ratio) * second
+    # One match per target keypoint (the closest): on low-contrast frames many keypoints
+    # can pass the ratio test onto one "hub" descriptor, and RANSAC then fits a collapse.
+    order = np.flatnonzero(good)[np.argsort(first[good], kind="stable")]
+    _, first_of_target = np.unique(nearest[order], return_index=True)
+    good = np.zeros_like(good)
+    good[order[first_of_target]] = True
     if int(good.sum()) <= min_matches:
         return None
     src = feat_a.points[good].reshape(-1, 1, 2)
     dst = feat_b.points[nearest[good]].reshape(-1, 1, 2)
-    hom, _ = cv2.findHomography(src, dst, cv2.RANSAC, ransac_px)
-    if hom is None or not np.all(np.isfinite(hom)) or abs(hom[2, 2]) < 1e-12:
+    hom, mask = cv2.findHomography(src, dst, cv2.RANSAC, ransac_px)
+    if hom is None or mask is None or not np.all(np.isfinite(hom)) or abs(hom[2, 2]) < 1e-12:
+        return None
+    # A fit carried by a handful of inliers out of many matches is a degenerate guess (seen
+    # on low-contrast fog frames): it fails like too few matches, it is not a score.
+    if int(mask.sum()) <= min_matches:
         return None
     hom = hom / hom[2, 2]
-    if abs(np.linalg.det(hom[:2, :2])) < 1e-12:
+    if np.linalg.det(hom[:2, :2]) <= 1e-12:  # singular or mirrored: not a camera motion
         return None
     return hom
 
@@ -342,8 +363,8 @@ def scores_from_homographies(io_homographies, oo_homographies, *, min_valid_frac
 
 
 def fit_video_homographies(
-    original_frames: Iterable[np.ndarray], stabilized_frames: Iterable[np.ndarray], *, max_side: int = 640,
-    n_features: int = 2000, progress: Callable | None = None, workers: int = 2,
+    original_frames: Iterable[np.ndarray], stabilized_frames: Iterable[np.ndarray], *, max_side: int = DEFAULT_MAX_SIDE,
+    n_features: int = DEFAULT_N_FEATURES, progress: Any = None, workers: int = 2,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Stream two videos and fit ``M_i`` (input_i -> output_i) and ``H_i`` (output_i -> output_{i+1}).
 
@@ -356,7 +377,7 @@ def fit_video_homographies(
     -------
     io : (N, 3, 3) float64, NaN for failed frames; oo : (N-1, 3, 3) float64, NaN for failed pairs.
     """
-    extract = lambda f: extract_features(f, max_side=max_side, n_features=n_features)  # noqa: E731
+    extract = functools.partial(extract_features, max_side=max_side, n_features=n_features)
     io, oo, prev = [], [], None
     pending: deque = deque()
     nan = np.full((3, 3), np.nan)
@@ -395,8 +416,8 @@ def fit_video_homographies(
 
 
 def score_videos(
-    original_frames: Iterable[np.ndarray], stabilized_frames: Iterable[np.ndarray], *, max_side: int = 640,
-    progress: Callable | None = None, n_features: int = 2000, min_valid_fraction: float = 0.8, workers: int = 2,
+    original_frames: Iterable[np.ndarray], stabilized_frames: Iterable[np.ndarray], *, max_side: int = DEFAULT_MAX_SIDE,
+    progress: Any = None, n_features: int = DEFAULT_N_FEATURES, min_valid_fraction: float = 0.8, workers: int = 2,
 ) -> VideoScores:
     """Score a stabilized video against its original (same frame count N), streaming.
 

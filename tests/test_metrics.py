@@ -261,3 +261,20 @@ def test_frame_count_mismatch_raises():
         metrics.score_videos(frames, frames[:2])
     with pytest.raises(ValueError, match="more"):
         metrics.score_videos(frames[:2], frames)
+
+
+def test_many_to_one_hub_matches_do_not_make_a_fit():
+    """Regression: on hazy frames many keypoints matched one 'hub' descriptor and RANSAC
+    returned a collapsing homography (distortion ~ 0). One match per target keypoint."""
+    from pipeline.metrics import FrameFeatures, fit_homography
+
+    rng = np.random.default_rng(0)
+    hub = rng.random(128).astype(np.float32) * 100
+    others = rng.random((6, 128)).astype(np.float32) * 100
+    pts_a = rng.uniform(0, 300, (36, 2)).astype(np.float32)
+    desc_a = np.vstack([hub + rng.normal(0, 0.01, (30, 128)), others]).astype(np.float32)
+    pts_b = np.vstack([[[150.0, 100.0]], rng.uniform(0, 300, (6, 2))]).astype(np.float32)
+    desc_b = np.vstack([hub, others]).astype(np.float32)
+    a = FrameFeatures(pts_a, desc_a, 320, 240, 1.0)
+    b = FrameFeatures(pts_b, desc_b, 320, 240, 1.0)
+    assert fit_homography(a, b) is None
