@@ -7,13 +7,17 @@ from pathlib import Path
 import dagster as dg
 
 from .defs.real.assets import build_real_assets
+from .defs.synthetic.assets import build_synthetic_assets
 from .defs.resources import StorageRoot
+from .silver import datasets
 
 
-def build_definitions(*, video_folder: str | Path | None = None, storage_root: str | Path | None = None) -> dg.Definitions:
+def build_definitions(*, video_folder: str | Path | None = None, storage_root: str | Path | None = None,
+                      profile: str | None = None) -> dg.Definitions:
     """All assets and resources; arguments override the environment (used by tests)."""
     return dg.Definitions(
-        assets=[*build_real_assets(video_folder)],
+        assets=[*build_real_assets(video_folder),
+                *build_synthetic_assets(datasets.PROFILES[profile] if profile else None)],
         resources={"storage": StorageRoot(root=str(storage_root) if storage_root else "")},
     )
 

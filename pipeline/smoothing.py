@@ -24,10 +24,7 @@ from typing import Callable
 
 import numpy as np
 from scipy import sparse
-from scipy.interpolate import interp1d
 from scipy.ndimage import gaussian_filter1d
-from scipy.optimize import linprog
-from scipy.signal import savgol_filter
 
 
 def _as_columns(path) -> tuple[np.ndarray, bool]:
@@ -66,6 +63,8 @@ def _extrema(signal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _interpolate(anchors: np.ndarray, signal: np.ndarray) -> np.ndarray:
     kind = "quadratic" if len(anchors) >= 3 else "linear"
+    from scipy.interpolate import interp1d  # lazy: scipy.interpolate is slow to import
+
     return interp1d(anchors, signal[anchors], kind=kind)(np.arange(len(signal), dtype=np.float64))
 
 
@@ -131,6 +130,8 @@ def envelope_savgol_details(path, *, window: int = 51, polyorder: int = 1) -> di
     if n < 3 or w <= polyorder:
         smooth = average.copy()
     else:
+        from scipy.signal import savgol_filter  # lazy: scipy.signal costs ~0.5 s to import
+
         smooth = savgol_filter(average, w, polyorder, axis=0)
     out = {"upper": upper, "lower": lower, "average": average, "smooth": smooth}
     return {k: _restore(v, was_1d) for k, v in out.items()}
@@ -229,6 +230,8 @@ def _l1_column(x: np.ndarray, bound: float, weights) -> np.ndarray | None:
     b_eq = -np.concatenate([d @ y for d in diffs])
     c = np.concatenate([np.zeros(n)] + [np.full(2 * (n - k), float(w)) for k, w in orders])
     bounds = [(-1.0, 1.0)] * n + [(0.0, None)] * (len(c) - n)
+    from scipy.optimize import linprog  # lazy: only the L1 smoother needs the LP solver
+
     res = linprog(c, A_eq=a_eq, b_eq=b_eq, bounds=bounds, method="highs")
     if res.status != 0 or res.x is None:
         return None

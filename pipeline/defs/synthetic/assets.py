@@ -1,0 +1,136 @@
+"""Synthetic data (Silver): recipes -> rendered videos -> hypothetical-object XML -> GT motion.
+
+Partitioned per synthetic video (``vsnc35-000``, ``vsac65-004``, ``adverse_test-001``, ...);
+the profile (``SYNTHSTAB_PROFILE``: tiny / default / paper) fixes the partitions at load.
+"""
+
+import base64
+
+import cv2
+import dagster as dg
+import numpy as np
+
+from ...silver import datasets, generate, previews
+from ...silver.recipe import SceneRecipe
+from ...storage import atomic_write_text
+from ..resources import StorageRoot
+
+MAX_MEDIAN_RESIDUAL_PX = 0.75   # a similarity explains static-scene motion to sub-pixel level
+MIN_POINTS_PER_PAIR = 8
+
+
+class GroundTruthCheckConfig(dg.Config):
+    max_median_residual_px: float = MAX_MEDIAN_RESIDUAL_PX
+    min_points_per_pair: int = MIN_POINTS_PER_PAIR
+
+
+def _png_md(image_bgr: np.ndarray, title: str, *, quality: int = 80) -> dg.MetadataValue:
+    ok, buf = cv2.imencode(".jpg", image_bgr, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    return dg.MetadataValue.md(f"![{title}](data:image/jpeg;base64,{base64.b64encode(buf.tobytes()).decode()})")
+
+
+def build_synthetic_assets(profile: datasets.Profile | None = None):
+    profile = profile or datasets.active_profile()
+    partitions = dg.StaticPartitionsDefinition(datasets.all_keys(profile))
+
+    def video_dir(storage: StorageRoot, key: str):
+        return storage.path("synthetic", profile.name, key, "x").parent
+
+    def load_recipe(storage: StorageRoot, key: str) -> SceneRecipe:
+        path = video_dir(storage, key) / "recipe.json"
+        if not path.is_file():
+            raise dg.Failure(f"no recipe for {key}: materialize scene_recipes first")
+        return SceneRecipe.from_json(path.read_text())
+
+    @dg.asset(group_name="synthetic", partitions_def=partitions,
+              description="The seeded scene recipe of one synthetic video (all its random choices).")
+    def scene_recipes(context: dg.AssetExecutionContext, storage: StorageRoot) -> dg.MaterializeResult:
+        recipe = datasets.recipe_for(context.partition_key, profile)
+        atomic_write_text(video_dir(storage, recipe.name) / "recipe.json", recipe.to_json())
+        return dg.MaterializeResult(metadata={
+            "condition": recipe.condition, "weather": recipe.weather, "night": recipe.night,
+            "frames": recipe.n_frames, "size": f"{recipe.width}x{recipe.height}", "seed": recipe.seed,
+            "shake_rotation_deg": round(recipe.camera.shake_rotation_deg, 3),
+            "shake_frequency_hz": round(recipe.camera.shake_frequency_hz, 3)})
+
+    @dg.asset(group_name="synthetic", partitions_def=partitions, deps=[scene_recipes],
+              description="Frames (H.264) + depth + exact camera poses of one synthetic video.")
+    def rendered_videos(context: dg.AssetExecutionContext, storage: StorageRoot) -> dg.MaterializeResult:
+        key = context.partition_key
+        recipe = load_recipe(storage, key)
+        out = video_dir(storage, key)
+        summary = generate.render_video(recipe, out)
+        context.log.info(f"{key}: {summary['frames']} frames at {summary['render_fps']} fps")
+        strip = previews.frame_strip(generate.first_frames(out / "frames.mp4", recipe.n_frames), n=4)
+        return dg.MaterializeResult(metadata={**summary, "condition": recipe.condition,
+                                              "preview": _png_md(strip, key)})
+
+    @dg.asset(group_name="synthetic", partitions_def=partitions, deps=[rendered_videos],
+              description="Algorithm 1: hypothetical objects on static geometry, one XML file per frame.")
+    def gt_xml(context: dg.AssetExecutionContext, storage: StorageRoot) -> dg.MaterializeResult:
+        key = context.partition_key
+        out = video_dir(storage, key)
+        summary = generate.write_gt_xml(load_recipe(storage, key), out, out / "xml")
+        return dg.MaterializeResult(metadata=summary)
+
+    @dg.asset(group_name="synthetic", partitions_def=partitions, deps=[gt_xml],
+              check_specs=[dg.AssetCheckSpec(name, asset="gt_motion", description=text) for name, text in (
+                  ("fit_residual", "median per-pair similarity fit residual under the threshold"),
+                  ("tracked_objects", "enough hypothetical objects shared by every pair"),
+                  ("xml_count", "one XML file per rendered frame"),
+                  ("finite", "no NaN in the ground-truth motion"))],
+              description="Per-pair 4-DoF ground-truth motion fitted from shared UIDs.")
+    def gt_motion(context: dg.AssetExecutionContext, config: GroundTruthCheckConfig,
+                  storage: StorageRoot) -> dg.MaterializeResult:
+        key = context.partition_key
+        recipe = load_recipe(storage, key)
+        out = video_dir(storage, key)
+        gt = generate.compute_gt_motion(recipe, out, out / "xml")
+        generate.save_npz(out / "gt_motion.npz", **{k: np.asarray(v) for k, v in gt.items()})
+        params, rms, n_points = gt["params"], gt["rms_px"], gt["n_points"]
+        finite = np.all(np.isfinite(params), axis=1)
+        median_rms = float(np.median(rms[finite])) if finite.any() else float("inf")
+        exact_err = np.abs(params - gt["exact_params"])[finite]
+        checks = [
+            dg.AssetCheckResult(check_name="fit_residual", passed=bool(median_rms <= config.max_median_residual_px),
+                                metadata={"median_rms_px": median_rms}),
+            dg.AssetCheckResult(check_name="tracked_objects",
+                                passed=bool(np.all(n_points >= config.min_points_per_pair)),
+                                metadata={"min_points": int(n_points.min(initial=0)),
+                                          "pairs_below": int((n_points < config.min_points_per_pair).sum())}),
+            dg.AssetCheckResult(check_name="xml_count", passed=bool(gt["n_xml"] == recipe.n_frames),
+                                metadata={"xml_files": int(gt["n_xml"]), "frames": recipe.n_frames}),
+            dg.AssetCheckResult(check_name="finite", passed=bool(finite.all()),
+                                metadata={"nan_pairs": int((~finite).sum())}),
+        ]
+        return dg.MaterializeResult(check_results=checks, metadata={
+            "pairs": len(params), "median_rms_px": median_rms,
+            "mean_points": float(np.mean(n_points)) if len(n_points) else 0.0,
+            "vs_exact_flow_theta_deg": float(np.degrees(np.median(exact_err[:, 2]))) if len(exact_err) else None,
+            "vs_exact_flow_tx_px": float(np.median(exact_err[:, 0]) * min(recipe.width, recipe.height))
+            if len(exact_err) else None})
+
+    @dg.asset(group_name="synthetic", deps=[rendered_videos],
+              description="A contact sheet per dataset: frames of every rendered video, by condition.")
+    def synthetic_contact_sheets(context: dg.AssetExecutionContext, storage: StorageRoot) -> dg.MaterializeResult:
+        metadata = {}
+        for dataset in datasets.DATASET_CONDITIONS:
+            rows = []
+            for key in datasets.dataset_keys(dataset, profile):
+                path = video_dir(storage, key) / "frames.mp4"
+                if path.is_file():
+                    recipe = load_recipe(storage, key)
+                    rows.append((f"{key} {recipe.condition}", generate.first_frames(path, recipe.n_frames)))
+            if not rows:
+                continue
+            sheet = previews.contact_sheet(rows, n_columns=4)
+            path = storage.path("synthetic", profile.name, f"contact_{dataset}.png")
+            cv2.imwrite(str(path), sheet)
+            metadata[dataset] = _png_md(cv2.resize(sheet, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA),
+                                        dataset, quality=70)
+            metadata[f"{dataset}_path"] = dg.MetadataValue.path(str(path))
+        if not metadata:
+            raise dg.Failure("no rendered_videos partitions have been materialized")
+        return dg.MaterializeResult(metadata=metadata)
+
+    return [scene_recipes, rendered_videos, gt_xml, gt_motion, synthetic_contact_sheets]

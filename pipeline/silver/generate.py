@@ -1,0 +1,128 @@
+"""One synthetic video end to end, as the assets run it: recipe -> frames + depth + camera
+-> hypothetical-object XML -> per-pair ground-truth motion.
+
+Files of one video (under its own folder):
+
+- ``recipe.json``: the :class:`~pipeline.silver.recipe.SceneRecipe`.
+- ``frames.mp4``: the rendered, weather-processed frames (H.264, 24 fps).
+- ``depth.npz``: ``depth`` (N, H, W) float16 metres along the optical axis (0 = sky).
+- ``camera.npz``: ``poses`` (N, 4, 4) camera-to-world (OpenGL), ``smooth_poses`` (shake-free),
+  ``K`` (3, 3), ``times`` (N,).
+- ``xml/frame_000000.xml`` ...: Algorithm 1's per-frame hypothetical objects.
+- ``gt_motion.npz``: ``params`` (N-1, 4) in :mod:`pipeline.motion`'s convention,
+  ``rms_px``, ``n_points``; ``exact_params`` from the exact static flow for comparison.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..storage import atomic_write_text
+from ..video_io import VideoWriter, iter_frames
+from .recipe import SceneRecipe
+
+
+def save_npz(path: str | os.PathLike, **arrays) -> Path:
+    """``np.savez_compressed`` written atomically."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz")
+    os.close(fd)
+    try:
+        np.savez_compressed(tmp, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def render_video(recipe: SceneRecipe, out_dir: str | os.PathLike, *,
+                 on_frame: Callable[[int], None] | None = None) -> dict:
+    """Build the world, walk the camera, render, apply weather; write frames, depth, camera."""
+    from .camera import camera_trajectory
+    from .render import Renderer
+    from .scene import build_world
+    from .weather import make_weather
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    world = build_world(recipe)
+    track = camera_trajectory(recipe, world.route)
+    weather = make_weather(recipe, track.K)
+    t_build = time.perf_counter() - t0
+    n, w, h = len(track.poses), recipe.width, recipe.height
+    depth = np.zeros((n, h, w), np.float16)
+    t0 = time.perf_counter()
+    with Renderer(world, width=w, height=h, K=track.K, night=recipe.night) as renderer, \
+            VideoWriter(out / "frames.mp4", fps=recipe.fps, width=w, height=h, crf=14) as writer:
+        for i, (pose, t) in enumerate(zip(track.poses, track.times)):
+            bgr, d = renderer.render(pose, float(t))
+            writer.write(weather.apply(bgr, d, pose, float(t)))
+            depth[i] = d
+            if on_frame:
+                on_frame(i)
+    t_render = time.perf_counter() - t0
+    save_npz(out / "depth.npz", depth=depth)
+    save_npz(out / "camera.npz", poses=track.poses, smooth_poses=track.smooth_poses, K=track.K, times=track.times)
+    atomic_write_text(out / "recipe.json", recipe.to_json())
+    return {"frames": n, "width": w, "height": h, "build_s": round(t_build, 2), "render_s": round(t_render, 2),
+            "render_fps": round(n / max(t_render, 1e-9), 2), **{f"world_{k}": v for k, v in world.info.items()
+                                                                if isinstance(v, (int, float, str))}}
+
+
+def load_camera(render_dir: str | os.PathLike) -> dict[str, np.ndarray]:
+    with np.load(Path(render_dir) / "camera.npz") as data:
+        return {k: data[k] for k in data.files}
+
+
+def load_depth(render_dir: str | os.PathLike) -> np.ndarray:
+    with np.load(Path(render_dir) / "depth.npz") as data:
+        return data["depth"].astype(np.float32)
+
+
+def write_gt_xml(recipe: SceneRecipe, render_dir: str | os.PathLike, xml_dir: str | os.PathLike) -> dict:
+    """Algorithm 1 over a rendered video: hypothetical objects on static geometry -> XML per frame."""
+    from . import ground_truth
+    from .scene import build_world
+
+    world = build_world(recipe)  # deterministic: the same static geometry that was rendered
+    cam = load_camera(render_dir)
+    depth = load_depth(render_dir)
+    records = ground_truth.track_hypothetical_objects(
+        world.static_mesh(), cam["poses"], cam["K"], recipe.width, recipe.height, depth, fps=recipe.fps,
+        seed=recipe.seed)
+    xml_dir = Path(xml_dir)
+    xml_dir.mkdir(parents=True, exist_ok=True)
+    for old in xml_dir.glob("frame_*.xml"):  # a rerun replaces, never mixes
+        old.unlink()
+    for i, record in enumerate(records):
+        ground_truth.write_frame_xml(record, xml_dir / f"frame_{i:06d}.xml")
+    counts = [len(r.objects) for r in records]
+    return {"xml_files": len(records), "objects_per_frame_mean": float(np.mean(counts)),
+            "objects_per_frame_min": int(np.min(counts))}
+
+
+def compute_gt_motion(recipe: SceneRecipe, render_dir: str | os.PathLike, xml_dir: str | os.PathLike) -> dict:
+    """Per-pair 4-DoF fit from shared UIDs (and the exact-flow reference); returns arrays."""
+    from . import ground_truth
+
+    files = sorted(Path(xml_dir).glob("frame_*.xml"))
+    records = [ground_truth.read_frame_xml(f) for f in files]
+    params, rms, n_points = ground_truth.fit_pair_motions(records, recipe.width, recipe.height)
+    cam = load_camera(render_dir)
+    exact = ground_truth.exact_pair_motions(cam["poses"], cam["K"], recipe.width, recipe.height,
+                                            load_depth(render_dir))
+    return {"params": params, "rms_px": rms, "n_points": n_points, "exact_params": exact, "n_xml": len(files)}
+
+
+def first_frames(path: str | os.PathLike, n: int) -> list[np.ndarray]:
+    """The first ``n`` frames of a rendered video (BGR), for previews."""
+    return [f for f, _ in zip(iter_frames(path), range(n))]
