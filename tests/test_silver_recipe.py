@@ -1,0 +1,46 @@
+import pytest
+
+from pipeline.silver import datasets
+from pipeline.silver.recipe import CONDITIONS, SceneRecipe, sample_recipe
+
+
+def test_recipe_is_seeded_and_round_trips():
+    a, b = sample_recipe(7, condition="fog"), sample_recipe(7, condition="fog")
+    assert a == b and a != sample_recipe(8, condition="fog")
+    assert SceneRecipe.from_json(a.to_json()) == a
+
+
+@pytest.mark.parametrize("condition", CONDITIONS)
+def test_condition_is_realised(condition):
+    r = sample_recipe(11, condition=condition)
+    assert r.condition == condition
+    assert 0.0 <= r.anomaly_rate <= 1.0 and r.fps == 24.0
+
+
+def test_shake_amplitude_and_frequency_vary_per_video():
+    recipes = [sample_recipe(s) for s in range(40)]
+    amps = {round(r.camera.shake_rotation_deg, 6) for r in recipes}
+    freqs = {round(r.camera.shake_frequency_hz, 6) for r in recipes}
+    assert len(amps) == 40 and len(freqs) == 40
+
+
+def test_datasets_have_disjoint_seeds_and_their_conditions():
+    prof = datasets.PROFILES["paper"]
+    assert len(datasets.dataset_keys("vsnc35", prof)) == 35 and len(datasets.dataset_keys("vsac65", prof)) == 65
+    seeds = {d: {datasets.recipe_for(k, prof).seed for k in datasets.dataset_keys(d, prof)}
+             for d in datasets.DATASET_CONDITIONS}
+    assert not seeds["adverse_test"] & (seeds["vsnc35"] | seeds["vsac65"])
+    train = [datasets.recipe_for(k, prof) for k in datasets.dataset_keys("vsnc35", prof)]
+    assert {r.condition for r in train} == {"normal"} and not any(r.night for r in train)
+    frames = [r.n_frames for r in train]
+    assert 340 <= min(frames) and max(frames) <= 460 and abs(sum(frames) / len(frames) - 400) < 30
+    test = {datasets.recipe_for(k, prof).condition for k in datasets.dataset_keys("adverse_test", prof)}
+    assert test == {"fog", "rain", "snow", "night"}
+
+
+def test_bad_keys_and_profiles(monkeypatch):
+    with pytest.raises(ValueError):
+        datasets.parse_key("nope-1")
+    monkeypatch.setenv("SYNTHSTAB_PROFILE", "huge")
+    with pytest.raises(ValueError):
+        datasets.active_profile()
