@@ -105,7 +105,7 @@ def write_gt_xml(recipe: SceneRecipe, render_dir: str | os.PathLike, xml_dir: st
         old.unlink()
     for i, record in enumerate(records):
         ground_truth.write_frame_xml(record, xml_dir / f"frame_{i:06d}.xml")
-    counts = [len(r.objects) for r in records]
+    counts = [len(r.uids) for r in records]
     return {"xml_files": len(records), "objects_per_frame_mean": float(np.mean(counts)),
             "objects_per_frame_min": int(np.min(counts))}
 
