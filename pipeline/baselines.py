@@ -50,6 +50,9 @@ def run_vidstab(input_path: str | os.PathLike, output_path: str | os.PathLike, *
         tmp_out = work / f"out{output_path.suffix or '.mp4'}"
         transform = [exe, "-hide_banner", "-loglevel", "error", "-nostdin", "-y", *thread_args, "-i", str(input_path),
                      "-vf", f"vidstabtransform=input={trf}:smoothing={smoothing}:optzoom={optzoom}",
+                     # passthrough: one output frame per input frame (a variable-rate phone
+                     # clip must not gain duplicated frames in a constant-rate mp4)
+                     "-fps_mode", "passthrough",
                      "-c:v", "libx264", "-preset", preset, "-crf", str(crf), "-pix_fmt", "yuv420p",
                      "-c:a", "copy", str(tmp_out)]
         for cmd in (detect, transform):
