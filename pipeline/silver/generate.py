@@ -61,7 +61,9 @@ def render_video(recipe: SceneRecipe, out_dir: str | os.PathLike, *,
     n, w, h = len(track.poses), recipe.width, recipe.height
     depth = np.zeros((n, h, w), np.float16)
     t0 = time.perf_counter()
-    with Renderer(world, width=w, height=h, K=track.K, night=recipe.night) as renderer, \
+    # Sun shadows cost ~2.5x per frame; only a visible sun casts them.
+    shadows = recipe.weather in ("sunny", "partly_cloudy") and not recipe.night
+    with Renderer(world, track.K, w, h, shadows=shadows) as renderer, \
             VideoWriter(out / "frames.mp4", fps=recipe.fps, width=w, height=h, crf=14) as writer:
         for i, (pose, t) in enumerate(zip(track.poses, track.times)):
             bgr, d = renderer.render(pose, float(t))

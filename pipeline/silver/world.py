@@ -75,6 +75,8 @@ class Light:
     intensity: float = 3.0
     range: float | None = None
     pose_fn: Callable[[float], np.ndarray] | None = None  # moving lights (car headlights)
+    inner_cone_deg: float = 25.0  # spot lights: full intensity inside this half-angle
+    outer_cone_deg: float = 45.0  # spot lights: dark outside this half-angle
 
 
 @dataclass
