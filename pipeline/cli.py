@@ -63,8 +63,15 @@ def cmd_stabilize(args: argparse.Namespace) -> int:
     if args.transforms:
         _check_writable_file(Path(args.transforms))
     crop = stabilize.parse_crop(args.crop)
+    estimator = None
+    if args.weights and args.motion != "learned":
+        raise SynthstabError("--weights only applies to --motion learned")
+    if args.motion == "learned":
+        from .estimators import make_estimator
+
+        estimator = make_estimator("learned", weights=args.weights)
     result = stabilize.stabilize_video(src, dst, motion_method=args.motion, smoothing=args.smoothing, crop=crop,
-                                       min_crop=args.min_crop, crf=args.crf,
+                                       min_crop=args.min_crop, crf=args.crf, estimator=estimator,
                                        progress=_progress_factory(not args.quiet))
     if args.transforms:
         stabilize.write_transforms_csv(args.transforms, result)
@@ -124,6 +131,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("input", help="shaky input video")
     p.add_argument("-o", "--output", required=True, help="output video (.mp4, .mkv, .mov, .avi)")
     p.add_argument("--motion", default=DEFAULT_METHOD, choices=sorted(ESTIMATORS), help="pair-motion estimator")
+    p.add_argument("--weights", metavar="DIR", help="folder with f_tr.pt and f_rs.pt for --motion learned "
+                   "(default: the shipped assets/models)")
     p.add_argument("--smoothing", default=DEFAULT_SMOOTHING, choices=sorted(SMOOTHERS), help="trajectory smoother")
     p.add_argument("--crop", default="auto", help="'auto' (largest border-free window) or a ratio in (0, 1]")
     p.add_argument("--min-crop", type=float, default=DEFAULT_MIN_CROP, help="smallest ratio 'auto' may pick")

@@ -17,7 +17,9 @@ has no MAGSAC, so MAGSAC selects inliers with a 6-DoF ``estimateAffine2D``.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Callable, Iterable
 
 import cv2
@@ -176,8 +178,26 @@ class FlowTrackEstimator:
         return PairMotion(params=params, ok=True, n_matches=len(src), n_inliers=int(inliers.sum()))
 
 
+SHIPPED_WEIGHTS = Path(__file__).resolve().parents[1] / "assets" / "models"
+
+
+def learned_estimator(*, weights: str | os.PathLike | None = None, **kwargs: Any):
+    """The paper's estimator (f_tr + f_rs); ``weights`` is a folder with ``f_tr.pt`` and
+    ``f_rs.pt`` (default: the weights shipped in ``assets/models``). Imports torch lazily."""
+    from .errors import SynthstabError
+    from .learned import LearnedEstimator
+
+    folder = Path(weights) if weights else SHIPPED_WEIGHTS
+    tr, rs = folder / "f_tr.pt", folder / "f_rs.pt"
+    if not tr.is_file() or not rs.is_file():
+        raise SynthstabError(f"no learned weights in '{folder}' (need f_tr.pt and f_rs.pt); "
+                             "train them with the pipeline or pass --weights")
+    kwargs.pop("max_side", None)  # the network has its own input size
+    return LearnedEstimator(tr, rs, **kwargs)
+
+
 def _registry() -> dict[str, Callable[..., Any]]:
-    reg: dict[str, Callable[..., Any]] = {"klt": FlowTrackEstimator}
+    reg: dict[str, Callable[..., Any]] = {"klt": FlowTrackEstimator, "learned": learned_estimator}
     for feature in FEATURES:
         for robust in ROBUST_METHODS:
             reg[f"{feature}-{robust}"] = lambda f=feature, r=robust, **kw: FeatureEstimator(f, r, **kw)
@@ -185,7 +205,7 @@ def _registry() -> dict[str, Callable[..., Any]]:
 
 
 ESTIMATORS = _registry()
-CLASSICAL_METHODS = tuple(ESTIMATORS)
+CLASSICAL_METHODS = tuple(name for name in ESTIMATORS if name != "learned")
 DEFAULT_METHOD = "sift-ransac"
 
 
