@@ -120,9 +120,10 @@ def compute_gt_motion(recipe: SceneRecipe, render_dir: str | os.PathLike, xml_di
     records = [ground_truth.read_frame_xml(f) for f in files]
     params, rms, n_points = ground_truth.fit_pair_motions(records, recipe.width, recipe.height)
     cam = load_camera(render_dir)
-    exact = ground_truth.exact_pair_motions(cam["poses"], cam["K"], recipe.width, recipe.height,
-                                            load_depth(render_dir))
-    return {"params": params, "rms_px": rms, "n_points": n_points, "exact_params": exact, "n_xml": len(files)}
+    exact, exact_rms, _ = ground_truth.exact_pair_motions(cam["poses"], cam["K"], recipe.width, recipe.height,
+                                                          load_depth(render_dir))
+    return {"params": params, "rms_px": rms, "n_points": n_points, "exact_params": exact,
+            "exact_rms_px": exact_rms, "n_xml": len(files)}
 
 
 def first_frames(path: str | os.PathLike, n: int) -> list[np.ndarray]:

@@ -75,18 +75,23 @@ def _smoothstep(edge0: float, edge1: float, x: np.ndarray) -> np.ndarray:
     return t * t * (3 - 2 * t)
 
 
+def _texture(image: np.ndarray | None) -> pyrender.Texture | None:
+    if image is None:
+        return None
+    img = np.ascontiguousarray(image[..., :3], dtype=np.uint8)
+    return pyrender.Texture(source=img, source_channels="RGB",
+                            sampler=pyrender.Sampler(magFilter=pyrender.constants.GLTF.LINEAR,
+                                                     minFilter=pyrender.constants.GLTF.LINEAR_MIPMAP_LINEAR))
+
+
 def _pyr_material(m: Material) -> pyrender.MetallicRoughnessMaterial:
-    tex = None
-    if m.texture is not None:
-        img = np.ascontiguousarray(m.texture[..., :3], dtype=np.uint8)
-        tex = pyrender.Texture(source=img, source_channels="RGB",
-                               sampler=pyrender.Sampler(magFilter=pyrender.constants.GLTF.LINEAR,
-                                                        minFilter=pyrender.constants.GLTF.LINEAR_MIPMAP_LINEAR))
+    tex = _texture(m.texture)
+    emissive_tex = _texture(getattr(m, "emissive_texture", None))  # lit windows at night
     alpha = float(m.base_color[3]) if len(m.base_color) > 3 else 1.0
     return pyrender.MetallicRoughnessMaterial(
         name=m.name, baseColorFactor=np.asarray(m.base_color, dtype=np.float64),
         baseColorTexture=tex, metallicFactor=float(m.metallic), roughnessFactor=float(m.roughness),
-        emissiveFactor=np.asarray(m.emissive, dtype=np.float64),
+        emissiveFactor=np.asarray(m.emissive, dtype=np.float64), emissiveTexture=emissive_tex,
         alphaMode="BLEND" if alpha < 1.0 else "OPAQUE", doubleSided=False)
 
 

@@ -29,7 +29,11 @@ GL_TO_CV = np.diag([1.0, -1.0, -1.0, 1.0])
 
 @dataclass
 class Material:
-    """A PBR material. ``texture`` is an RGB uint8 image (H, W, 3) or None."""
+    """A PBR material. ``texture`` is an RGB uint8 image (H, W, 3) or None.
+
+    ``emissive_texture`` (optional, RGB uint8, same UVs as ``texture``) is multiplied by
+    ``emissive`` (glTF ``emissiveTexture`` x ``emissiveFactor``): lit windows at night.
+    """
 
     name: str
     base_color: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
@@ -37,6 +41,7 @@ class Material:
     metallic: float = 0.0
     roughness: float = 0.8
     emissive: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    emissive_texture: np.ndarray | None = None
 
 
 @dataclass

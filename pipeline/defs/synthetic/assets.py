@@ -15,7 +15,7 @@ from ...silver.recipe import SceneRecipe
 from ...storage import atomic_write_text
 from ..resources import StorageRoot
 
-MAX_MEDIAN_RESIDUAL_PX = 0.75   # a similarity explains static-scene motion to sub-pixel level
+MAX_MEDIAN_RESIDUAL_PX = 2.5    # parallax of a walking camera leaves ~1 px; wrong UIDs leave tens
 MIN_POINTS_PER_PAIR = 8
 
 
