@@ -18,7 +18,7 @@ import numpy as np
 from . import baselines, clips, metrics, video_io
 from .stabilize import stabilize_video
 
-DEFAULT_METHODS = ("sift-ransac", "klt")
+DEFAULT_METHODS = ("klt", "orb-ransac")
 COLUMNS = ("fps", "stability", "shake_px", "distortion", "cropping", "valid")
 
 

@@ -24,7 +24,6 @@ from typing import Callable
 
 import numpy as np
 from scipy import sparse
-from scipy.ndimage import gaussian_filter1d
 
 
 def _as_columns(path) -> tuple[np.ndarray, bool]:
@@ -98,6 +97,36 @@ def signal_envelopes(signal_1d) -> tuple[np.ndarray, np.ndarray]:
     return upper, lower
 
 
+def savgol(signal: np.ndarray, window: int, polyorder: int) -> np.ndarray:
+    """Savitzky-Golay filter along axis 0, the ends fitted as scipy's ``mode="interp"``.
+
+    Interior samples: the value at the centre of a least-squares polynomial of degree
+    ``polyorder`` fitted to the ``window`` samples around it (one FIR kernel). The first and
+    last ``window // 2`` samples: evaluated on the polynomial fitted to the first / last
+    window. Written here because importing ``scipy.signal`` costs ~0.5 s per CLI run;
+    ``tests/test_smoothing.py`` checks it against ``scipy.signal.savgol_filter``.
+
+    Parameters
+    ----------
+    signal : (N, D) array with N >= window.
+    window : odd int > polyorder.
+    polyorder : int >= 0.
+    """
+    x = np.asarray(signal, dtype=np.float64)
+    n, half = len(x), window // 2
+    offsets = np.arange(-half, half + 1, dtype=np.float64)
+    vander = offsets[:, None] ** np.arange(polyorder + 1)          # (window, p+1)
+    kernel = np.linalg.pinv(vander)[0]                             # value at offset 0
+    out = np.empty_like(x)
+    for d in range(x.shape[1]):
+        out[half:n - half, d] = np.correlate(x[:, d], kernel, mode="valid")
+    edge = np.linalg.pinv(vander)                                  # (p+1, window) fit coefficients
+    powers = np.arange(polyorder + 1)
+    out[:half] = (offsets[:half, None] ** powers) @ (edge @ x[:window])             # first window's fit
+    out[n - half:] = (offsets[half + 1:, None] ** powers) @ (edge @ x[n - window:])  # last window's fit
+    return out
+
+
 def envelope_savgol_details(path, *, window: int = 51, polyorder: int = 1) -> dict[str, np.ndarray]:
     """The paper's smoother with its intermediate signals, for plots and recordings.
 
@@ -130,9 +159,7 @@ def envelope_savgol_details(path, *, window: int = 51, polyorder: int = 1) -> di
     if n < 3 or w <= polyorder:
         smooth = average.copy()
     else:
-        from scipy.signal import savgol_filter  # lazy: scipy.signal costs ~0.5 s to import
-
-        smooth = savgol_filter(average, w, polyorder, axis=0)
+        smooth = savgol(average, w, polyorder)
     out = {"upper": upper, "lower": lower, "average": average, "smooth": smooth}
     return {k: _restore(v, was_1d) for k, v in out.items()}
 
@@ -175,6 +202,8 @@ def gaussian(path, *, sigma: float = 15.0) -> np.ndarray:
     sigma = min(float(sigma), (len(cols) - 1) / 4.0)
     if sigma <= 0:
         return _restore(cols, was_1d)
+    from scipy.ndimage import gaussian_filter1d  # lazy: slow to import
+
     return _restore(gaussian_filter1d(cols, sigma, axis=0, mode="nearest"), was_1d)
 
 

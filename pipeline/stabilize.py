@@ -27,7 +27,29 @@ from .smoothing import SMOOTHERS, smooth_path
 from .storage import atomic_write_text
 
 DEFAULT_SMOOTHING = "envelope_savgol"
-DEFAULT_MIN_CROP = 0.8
+DEFAULT_MIN_CROP = 0.85  # the field reports cropping >= 0.85 as good; measured: stability unchanged
+# A pair motion beyond these is not camera shake but a shot cut (or a wrong fit): hand-held
+# clips measured here stay under 0.051 (t, short-side units), 0.023 rad and 0.012 (log s).
+CUT_TRANSLATION = 0.08
+CUT_ROTATION_RAD = 0.08
+CUT_LOG_SCALE = 0.05
+
+
+def find_cuts(pair_params: np.ndarray) -> np.ndarray:
+    """(N-1,) bool: pairs whose motion is implausible for one camera (a cut between shots)."""
+    add = motion.to_additive(np.asarray(pair_params).reshape(-1, 4))
+    return ((np.abs(add[:, :2]) > CUT_TRANSLATION).any(axis=1) | (np.abs(add[:, 2]) > CUT_ROTATION_RAD)
+            | (np.abs(add[:, 3]) > CUT_LOG_SCALE))
+
+
+def smooth_segments(path: np.ndarray, cuts: np.ndarray, *, method: str, **options) -> np.ndarray:
+    """Smooth each shot separately: a cut after frame i starts a new segment at i + 1."""
+    out = np.empty_like(path)
+    bounds = [0, *(np.flatnonzero(cuts) + 1), len(path)]
+    for start, stop in zip(bounds[:-1], bounds[1:]):
+        if stop > start:
+            out[start:stop] = smooth_path(path[start:stop], method=method, **options)
+    return out
 
 
 @dataclass
@@ -39,6 +61,7 @@ class StabilizationPlan:
     raw_path, smooth_path : (N, 4) additive camera paths (``tx, ty, theta, log s``).
     delta : (N, 4) applied additive corrections (``smooth - raw``, limited by the crop).
     alpha : (N,) limiting factors (1 = the smoothed path was followed exactly).
+    cuts : (N-1,) pairs whose motion was implausible (shot cuts); each shot is smoothed alone.
     crop : float, crop ratio used.
     matrices : (N, 2, 3) input -> output pixel maps (correction and crop composed).
     """
@@ -49,6 +72,7 @@ class StabilizationPlan:
     alpha: np.ndarray
     crop: float
     matrices: np.ndarray
+    cuts: np.ndarray  # (N-1,) bool, pairs treated as shot cuts
 
 
 def parse_crop(value: str | float) -> str | float:
@@ -75,8 +99,10 @@ def plan_stabilization(track: MotionTrack, *, smoothing: str = DEFAULT_SMOOTHING
     if smoothing not in SMOOTHERS:
         raise SynthstabError(f"unknown smoothing {smoothing!r}; choose one of {', '.join(SMOOTHERS)}")
     w, h = track.width, track.height
-    raw = motion.camera_path(track.params)
-    smooth = smooth_path(raw, method=smoothing, **(smoothing_options or {}))
+    cuts = find_cuts(track.params)
+    # Across a cut there is no camera motion to follow: hold the path, smooth each shot alone.
+    raw = motion.camera_path(np.where(cuts[:, None], motion.IDENTITY, track.params))
+    smooth = smooth_segments(raw, cuts, method=smoothing, **(smoothing_options or {}))
     delta = smooth - raw
     if crop == "auto":
         needed = warp.max_crop_ratio(motion.params_to_matrix(motion.from_additive(delta), w, h), w, h)
@@ -86,7 +112,7 @@ def plan_stabilization(track: MotionTrack, *, smoothing: str = DEFAULT_SMOOTHING
     limited, alpha = warp.limit_corrections(delta, ratio, w, h)
     corrections = motion.params_to_matrix(motion.from_additive(limited), w, h)
     return StabilizationPlan(raw_path=raw, smooth_path=smooth, delta=limited, alpha=alpha, crop=ratio,
-                             matrices=warp.output_matrices(corrections, ratio, w, h))
+                             matrices=warp.output_matrices(corrections, ratio, w, h), cuts=cuts)
 
 
 @dataclass
@@ -103,7 +129,8 @@ class StabilizationResult:
         return self.track.n_frames
 
     def summary(self) -> dict:
-        return {"frames": self.n_frames, "failed_pairs": self.track.n_failed, "crop": round(self.plan.crop, 4),
+        return {"frames": self.n_frames, "failed_pairs": self.track.n_failed, "cuts": int(self.plan.cuts.sum()),
+                "crop": round(self.plan.crop, 4),
                 "limited_frames": int((self.plan.alpha < 0.999).sum()),
                 **{f"{k}_s": round(v, 3) for k, v in self.timings.items()}}
 
@@ -116,7 +143,7 @@ def write_transforms_csv(path: str | os.PathLike, result: StabilizationResult) -
     track, plan = result.track, result.plan
     names = motion.PARAM_NAMES
     add_names = ("tx", "ty", "theta", "log_s")
-    header = (["frame"] + [f"pair_{n}" for n in names] + ["pair_ok", "pair_inliers"]
+    header = (["frame"] + [f"pair_{n}" for n in names] + ["pair_ok", "pair_inliers", "pair_cut"]
               + [f"raw_{n}" for n in add_names] + [f"smooth_{n}" for n in add_names]
               + [f"correction_{n}" for n in add_names] + ["limit_alpha", "crop"])
     buf = io.StringIO()
@@ -124,9 +151,10 @@ def write_transforms_csv(path: str | os.PathLike, result: StabilizationResult) -
     out.writerow(header)
     for i in range(track.n_frames):
         if i < len(track.params):
-            pair = [f"{v:.8g}" for v in track.params[i]] + [int(track.ok[i]), int(track.n_inliers[i])]
+            pair = [f"{v:.8g}" for v in track.params[i]] + [int(track.ok[i]), int(track.n_inliers[i]),
+                                                             int(plan.cuts[i])]
         else:
-            pair = [""] * 6
+            pair = [""] * 7
         out.writerow([i] + pair + [f"{v:.8g}" for v in plan.raw_path[i]] + [f"{v:.8g}" for v in plan.smooth_path[i]]
                      + [f"{v:.8g}" for v in plan.delta[i]] + [f"{plan.alpha[i]:.6g}", f"{plan.crop:.6g}"])
     atomic_write_text(path, buf.getvalue())
@@ -167,7 +195,11 @@ def stabilize_video(input_path: str | os.PathLike, output_path: str | os.PathLik
 
     t0 = time.perf_counter()
     on_frame = progress("motion", total) if progress else None
-    track = estimate_motion(video_io.iter_frames(input_path), estimator, on_frame=on_frame)
+    if getattr(estimator, "accepts_gray", False):  # classical: decode small grayscale frames
+        frames = video_io.iter_gray_frames(input_path, max_side=estimator.max_side)
+    else:
+        frames = video_io.iter_frames(input_path)
+    track = estimate_motion(frames, estimator, on_frame=on_frame, frame_size=(info.width, info.height))
     timings["motion"] = time.perf_counter() - t0
     if track.n_frames < 2:
         raise SynthstabError(f"'{input_path}' has {track.n_frames} decodable frame(s); need at least 2")

@@ -206,6 +206,27 @@ def probe_video(path: PathLike) -> VideoInfo:
     return VideoInfo(width=width, height=height, rotation=rotation, **info)
 
 
+def _to_small_gray(frame: av.VideoFrame, max_side: int) -> np.ndarray:
+    scale = min(1.0, max_side / max(frame.width, frame.height))
+    w, h = max(2, round(frame.width * scale)), max(2, round(frame.height * scale))
+    image = frame.reformat(width=w, height=h, format="gray", interpolation="AREA").to_ndarray()
+    rotation = _normalise_rotation(getattr(frame, "rotation", 0))
+    if rotation:
+        image = cv2.rotate(image, _APPLY_ROTATION[rotation])
+    return np.ascontiguousarray(image)
+
+
+def iter_gray_frames(path: PathLike, *, max_side: int, max_frames: int | None = None) -> Iterator[np.ndarray]:
+    """Like :func:`iter_frames` but yields grayscale uint8 (H', W') frames whose longer side
+    is at most ``max_side``, converted and scaled in one swscale step (motion estimation
+    needs no colour and no full resolution: this is the fast path of pass 1)."""
+    if max_frames is not None and max_frames < 0:
+        raise ValueError(f"max_frames must be >= 0, got {max_frames}")
+    container = _open_input(path)
+    stream = _video_stream(container, path)
+    return (_to_small_gray(frame, max_side) for frame in _decode(container, stream, path, max_frames))
+
+
 def iter_frames(path: PathLike, *, max_frames: int | None = None) -> Iterator[np.ndarray]:
     """Decode a video frame by frame (streaming; never holds more than one frame).
 
@@ -307,6 +328,8 @@ class VideoWriter:
             context.color_range = _AVCOL_RANGE_MPEG
             context.time_base = 1 / self.fps
             self._video.options = {"crf": str(crf), "preset": str(preset)}
+            # x264's own threads (0 = one per core): measured 1.7x faster than PyAV's default.
+            context.thread_type, context.thread_count = "AUTO", 0
             self._setup_audio(audio_from)
         except BaseException as err:
             self.abort()

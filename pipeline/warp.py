@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-from scipy.ndimage import gaussian_filter1d, minimum_filter1d
 
 from . import motion
 
@@ -84,10 +83,21 @@ def limit_corrections(delta: np.ndarray, crop: float, width: int, height: int, *
         lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
     alpha = np.where(bad, lo, 1.0)
     if smooth_frames > 1 and len(alpha) > 1:
-        eased = gaussian_filter1d(minimum_filter1d(alpha, size=2 * smooth_frames + 1, mode="nearest"),
-                                  sigma=smooth_frames / 2, mode="nearest")
+        eased = _ease(alpha, smooth_frames)
         alpha = np.minimum(eased, alpha)  # easing may never exceed what fits
     return delta * alpha[:, None], alpha
+
+
+def _ease(alpha: np.ndarray, frames: int) -> np.ndarray:
+    """Running minimum over +-``frames``, then a Gaussian (sigma ``frames / 2``), edges held.
+
+    numpy only: scipy.ndimage would add ~0.3 s to every CLI start."""
+    padded = np.pad(alpha, frames, mode="edge")
+    low = np.lib.stride_tricks.sliding_window_view(padded, 2 * frames + 1).min(axis=1)
+    sigma = frames / 2
+    radius = int(4 * sigma + 0.5)
+    kernel = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma) ** 2)
+    return np.convolve(np.pad(low, radius, mode="edge"), kernel / kernel.sum(), mode="valid")
 
 
 def crop_matrix(crop: float, width: int, height: int) -> np.ndarray:

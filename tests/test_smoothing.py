@@ -210,3 +210,14 @@ def test_property_l1_respects_bound(path, data):
 def test_property_translation_equivariant(path, shift):
     for f in (envelope_savgol, gaussian):
         np.testing.assert_allclose(f(path + shift), f(path) + shift, atol=1e-6, err_msg=f.__name__)
+
+
+@pytest.mark.parametrize("n, window, polyorder", [(51, 51, 1), (200, 51, 1), (60, 11, 2), (9, 9, 3), (5, 3, 0)])
+def test_own_savgol_matches_scipy(n, window, polyorder):
+    from scipy.signal import savgol_filter
+
+    from pipeline.smoothing import savgol
+
+    x = np.random.default_rng(n).normal(size=(n, 3)).cumsum(axis=0)
+    np.testing.assert_allclose(savgol(x, window, polyorder), savgol_filter(x, window, polyorder, axis=0),
+                               atol=1e-9)

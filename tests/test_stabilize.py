@@ -74,3 +74,21 @@ def test_stabilize_video_end_to_end(shaky_video, tmp_path):
     rows = list(csv.DictReader(csv_path.open()))
     assert len(rows) == 48 and rows[-1]["pair_tx"] == ""
     assert {"raw_tx", "smooth_tx", "correction_log_s", "crop"} <= set(rows[0])
+
+
+def test_a_shot_cut_is_detected_and_each_shot_is_smoothed_alone(shaky_clip):
+    from pipeline.sample import make_shaky_frames
+
+    other = make_shaky_frames(width=320, height=180, n_frames=30, seed=9)  # a different "shot"
+    frames = list(shaky_clip.frames[:30]) + list(other.frames)
+    track = estimate_motion(frames, make_estimator("klt"))
+    track.params[29] = [0.17, -0.1, 0.0, 0.87]  # what a tracker reports across a cut (seen on a real clip)
+    plan = plan_stabilization(track, crop=0.8)
+    assert plan.cuts[29] and plan.cuts.sum() == 1
+    # The held path does not jump at the cut, and the second shot is smoothed as if alone.
+    np.testing.assert_allclose(plan.raw_path[30], plan.raw_path[29])
+    from pipeline.smoothing import smooth_path
+
+    alone = motion.camera_path(track.params[30:])
+    np.testing.assert_allclose(plan.smooth_path[30:] - plan.raw_path[30:],
+                               smooth_path(alone, method="envelope_savgol") - alone, atol=1e-9)
