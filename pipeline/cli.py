@@ -118,6 +118,24 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_affine_benchmark(args: argparse.Namespace) -> int:
+    from . import affine_benchmark, clips
+    from .estimators import CLASSICAL_METHODS
+    from .silver import datasets
+    from .storage import default_storage_root
+
+    profile = datasets.active_profile()
+    root = Path(args.synthetic) if args.synthetic else default_storage_root() / "synthetic" / profile.name
+    synthetic = [root / k for k in datasets.dataset_keys("adverse_test", profile) if (root / k / "gt_motion.npz").is_file()]
+    real = [c.path for c in clips.list_clips(args.videos)] if not args.no_real else []
+    if not synthetic and not real:
+        raise SynthstabError(f"nothing to evaluate: no rendered adverse_test videos under '{root}' and no real clips")
+    methods = args.methods or [*CLASSICAL_METHODS, "learned"]
+    affine_benchmark.run(synthetic_dirs=synthetic, real_clips=real, methods=methods, weights=args.weights,
+                         pairs_per_clip=args.pairs_per_clip)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .estimators import DEFAULT_METHOD, ESTIMATORS
     from .smoothing import SMOOTHERS
@@ -166,6 +184,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-vidstab", action="store_true")
     p.add_argument("--markdown", action="store_true", help="print a Markdown table")
     p.set_defaults(func=cmd_benchmark)
+
+    p = sub.add_parser("affine-benchmark", help="affine-estimation accuracy per condition (paper Table 4)")
+    p.add_argument("--synthetic", default=None, help="folder of rendered synthetic videos "
+                   "(default: <storage>/synthetic/<profile>)")
+    p.add_argument("--videos", default=None, help="folder of real clips (default: ../shared/videos/real)")
+    p.add_argument("--no-real", action="store_true", help="skip the real-frames test bed")
+    p.add_argument("--methods", nargs="+", default=None, help="estimators (default: all classical + learned)")
+    p.add_argument("--weights", default=None, help="folder with f_tr.pt and f_rs.pt for 'learned'")
+    p.add_argument("--pairs-per-clip", type=int, default=6)
+    p.set_defaults(func=cmd_affine_benchmark)
     return parser
 
 

@@ -565,3 +565,17 @@ def plot_history(history: Sequence[dict[str, Any]], *, title: str = "") -> bytes
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     return buf.getvalue()
+
+
+def export_weights(checkpoint: str | os.PathLike, destination: str | os.PathLike) -> Path:
+    """A training checkpoint without its optimizer state (what ships in ``assets/models``).
+
+    It loads with :func:`load_model` like the full checkpoint; it cannot resume training.
+    """
+    ckpt = _read_checkpoint(checkpoint)
+    slim = {k: v for k, v in ckpt.items() if k != "optimizer"}
+    slim["exported_from"] = str(Path(checkpoint).name)
+    destination = Path(destination)
+    destination.parent.mkdir(parents=True, exist_ok=True)
+    _save_atomic(slim, destination)
+    return destination

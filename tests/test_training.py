@@ -152,3 +152,23 @@ def test_train_head_checks_the_model_against_the_data(pairs, tmp_path):
     with pytest.raises(ValueError, match="out_features"):
         train_head("all", PairDataset([pairs]), PROFILES["tiny"]["all"], model_config=TINY,
                    checkpoint_path=tmp_path / "x.pt")
+
+
+def test_exported_weights_load_and_match(tmp_path):
+    from pipeline.training import export_weights
+
+    videos = [video_pairs_from_frames(make_shaky_frames(width=96, height=64, n_frames=6, seed=4).frames,
+                                      make_shaky_frames(width=96, height=64, n_frames=6, seed=4).pair_params,
+                                      size=32)]
+    dataset = PairDataset(videos)
+    cfg = PROFILES["tiny"]["tr"]
+    mc = ModelConfig(input_size=32)
+    ckpt = tmp_path / "f_tr.pt"
+    train_head("tr", dataset, cfg, model_config=mc, checkpoint_path=ckpt, progress=False)
+    slim = export_weights(ckpt, tmp_path / "ship" / "f_tr.pt")
+    assert slim.stat().st_size < ckpt.stat().st_size
+    a, head, _ = load_model(ckpt)
+    b, head_b, meta = load_model(slim)
+    x = dataset[0][0][None]
+    assert head == head_b == "tr" and meta["exported_from"] == "f_tr.pt"
+    assert torch.equal(a(x), b(x))

@@ -13,8 +13,18 @@ class StorageRoot(dg.ConfigurableResource):
 
     root: str = ""
 
+    def base(self) -> Path:
+        """The root folder (not created)."""
+        return Path(self.root) if self.root else default_storage_root()
+
     def path(self, *parts: str) -> Path:
-        base = Path(self.root) if self.root else default_storage_root()
-        out = base.joinpath(*parts)
+        """A path under the root, its parent folder created (for writing)."""
+        out = self.base().joinpath(*parts)
         out.parent.mkdir(parents=True, exist_ok=True)
+        return out
+
+    def folder(self, *parts: str) -> Path:
+        """A folder under the root, created."""
+        out = self.base().joinpath(*parts)
+        out.mkdir(parents=True, exist_ok=True)
         return out

@@ -29,7 +29,7 @@ def build_learning_assets(profile: datasets.Profile | None = None):
     partitions = dg.StaticPartitionsDefinition(datasets.all_keys(profile))
 
     def video_dir(storage: StorageRoot, key: str):
-        return storage.path("synthetic", profile.name, key, "x").parent
+        return storage.base() / "synthetic" / profile.name / key
 
     @dg.asset(group_name="learning", partitions_def=partitions, deps=["rendered_videos", "gt_motion"],
               description="Network images + DIS optical flow (float16) of one synthetic video, with its GT motion.")

@@ -56,7 +56,7 @@ def build_real_assets(video_folder: str | Path | None = None):
         if key not in by_key:
             raise dg.Failure(f"no clip {key!r} in {folder}")
         clip = by_key[key]
-        out_dir = storage.path("stabilized", key, "x").parent
+        out_dir = storage.folder("stabilized", key)
         source = clip.path
         if config.max_frames:
             source = out_dir / "input.mp4"
@@ -101,7 +101,7 @@ def build_real_assets(video_folder: str | Path | None = None):
     def metric_tables(context: dg.AssetExecutionContext, storage: StorageRoot) -> dg.MaterializeResult:
         rows = []
         for clip in found:
-            path = storage.path("stabilized", clip.key, "scores.json")
+            path = storage.base() / "stabilized" / clip.key / "scores.json"
             if path.is_file():
                 rows += json.loads(path.read_text())
             else:

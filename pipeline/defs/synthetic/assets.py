@@ -34,7 +34,7 @@ def build_synthetic_assets(profile: datasets.Profile | None = None):
     partitions = dg.StaticPartitionsDefinition(datasets.all_keys(profile))
 
     def video_dir(storage: StorageRoot, key: str):
-        return storage.path("synthetic", profile.name, key, "x").parent
+        return storage.base() / "synthetic" / profile.name / key
 
     def load_recipe(storage: StorageRoot, key: str) -> SceneRecipe:
         path = video_dir(storage, key) / "recipe.json"
@@ -46,7 +46,7 @@ def build_synthetic_assets(profile: datasets.Profile | None = None):
               description="The seeded scene recipe of one synthetic video (all its random choices).")
     def scene_recipes(context: dg.AssetExecutionContext, storage: StorageRoot) -> dg.MaterializeResult:
         recipe = datasets.recipe_for(context.partition_key, profile)
-        atomic_write_text(video_dir(storage, recipe.name) / "recipe.json", recipe.to_json())
+        atomic_write_text(video_dir(storage, recipe.name) / "recipe.json", recipe.to_json())  # creates the folder
         return dg.MaterializeResult(metadata={
             "condition": recipe.condition, "weather": recipe.weather, "night": recipe.night,
             "frames": recipe.n_frames, "size": f"{recipe.width}x{recipe.height}", "seed": recipe.seed,

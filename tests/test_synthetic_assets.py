@@ -1,0 +1,33 @@
+"""Silver through Dagster on the tiny profile: one video per condition kind, GT checks pass."""
+
+import json
+
+import dagster as dg
+import numpy as np
+
+from pipeline.definitions import build_definitions
+
+
+def test_tiny_synthetic_videos_materialize_with_passing_checks(tmp_path):
+    storage = tmp_path / "data"
+    local = build_definitions(storage_root=storage, profile="tiny", video_folder=tmp_path / "none")
+    assets = {k.to_user_string(): a for a in local.assets for k in a.keys}
+    resources = {"storage": local.resources["storage"]}
+    instance = dg.DagsterInstance.ephemeral()
+    chain = [assets[n] for n in ("scene_recipes", "rendered_videos", "gt_xml", "gt_motion", "flow_cache_synthetic")]
+    for key in ("vsnc35-000", "adverse_test-003"):  # a normal day and a night
+        result = dg.materialize(chain, resources=resources, instance=instance, partition_key=key)
+        assert result.success
+        checks = result.get_asset_check_evaluations()
+        assert {c.check_name for c in checks} == {"fit_residual", "tracked_objects", "xml_count", "finite"}
+        assert all(c.passed for c in checks), [(c.check_name, c.metadata) for c in checks if not c.passed]
+        vdir = storage / "synthetic" / "tiny" / key
+        recipe = json.loads((vdir / "recipe.json").read_text())
+        assert len(list((vdir / "xml").glob("frame_*.xml"))) == recipe["n_frames"]
+        with np.load(vdir / "depth.npz") as d:
+            assert d["depth"].shape == (recipe["n_frames"], recipe["height"], recipe["width"])
+        assert np.load(vdir / "flow_cache" / "flows.npy").shape == (recipe["n_frames"] - 1, 2, 256, 256)
+    assert json.loads((storage / "synthetic" / "tiny" / "adverse_test-003" / "recipe.json").read_text())["night"]
+    result = dg.materialize([assets["synthetic_contact_sheets"]], resources=resources, instance=instance)
+    assert result.success
+    assert (storage / "synthetic" / "tiny" / "contact_vsnc35.png").is_file()
