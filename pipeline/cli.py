@@ -136,6 +136,13 @@ def cmd_affine_benchmark(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_render_benchmark(args: argparse.Namespace) -> int:
+    from .silver.benchmark import run
+
+    run(n_frames=args.frames)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .estimators import DEFAULT_METHOD, ESTIMATORS
     from .smoothing import SMOOTHERS
@@ -194,6 +201,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--weights", default=None, help="folder with f_tr.pt and f_rs.pt for 'learned'")
     p.add_argument("--pairs-per-clip", type=int, default=6)
     p.set_defaults(func=cmd_affine_benchmark)
+
+    p = sub.add_parser("render-benchmark", help="Silver rendering speed per condition and size")
+    p.add_argument("--frames", type=int, default=24, help="frames rendered per measurement")
+    p.set_defaults(func=cmd_render_benchmark)
     return parser
 
 
