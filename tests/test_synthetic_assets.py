@@ -27,6 +27,18 @@ def test_tiny_synthetic_videos_materialize_with_passing_checks(tmp_path):
         with np.load(vdir / "depth.npz") as d:
             assert d["depth"].shape == (recipe["n_frames"], recipe["height"], recipe["width"])
         assert np.load(vdir / "flow_cache" / "flows.npy").shape == (recipe["n_frames"] - 1, 2, 256, 256)
+        assert (vdir / "preview.mp4").is_file()
+        # Hypothetical objects sit on the *rendered* surface: their depth equals the depth map.
+        from pipeline.silver.ground_truth import read_frame_xml
+
+        with np.load(vdir / "depth.npz") as d:
+            depth = d["depth"].astype(np.float32)
+        for i in (0, recipe["n_frames"] - 1):
+            rec = read_frame_xml(vdir / "xml" / f"frame_{i:06d}.xml")
+            u, v = np.round(rec.uv).astype(int).T
+            rendered = depth[i][v, u]
+            assert len(rec.uids) > 8
+            assert np.median(np.abs(rendered - rec.depth) / rec.depth) < 0.02
     assert json.loads((storage / "synthetic" / "tiny" / "adverse_test-003" / "recipe.json").read_text())["night"]
     result = dg.materialize([assets["synthetic_contact_sheets"]], resources=resources, instance=instance)
     assert result.success

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import cv2
 import numpy as np
 
@@ -29,3 +31,17 @@ def contact_sheet(rows: list[tuple[str, list[np.ndarray]]], *, n_columns: int = 
         strips.append(strip)
     width = max(s.shape[1] for s in strips)
     return np.vstack([np.pad(s, ((0, 2), (0, width - s.shape[1]), (0, 0))) for s in strips])
+
+
+def write_preview_clip(frames: list[np.ndarray], path: str | os.PathLike, *, fps: float, seconds: float = 3.0,
+                       height: int = 180) -> str:
+    """A short, small H.264 preview of a video (first ``seconds``), for asset metadata."""
+    from ..video_io import VideoWriter
+
+    keep = frames[: max(1, int(round(seconds * fps)))]
+    scale = min(1.0, height / keep[0].shape[0])
+    size = (max(2, round(keep[0].shape[1] * scale)), max(2, round(keep[0].shape[0] * scale)))
+    with VideoWriter(path, fps=fps, width=size[0], height=size[1], crf=26) as writer:
+        for f in keep:
+            writer.write(cv2.resize(f, size, interpolation=cv2.INTER_AREA))
+    return os.fspath(path)

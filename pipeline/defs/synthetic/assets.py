@@ -61,9 +61,12 @@ def build_synthetic_assets(profile: datasets.Profile | None = None):
         out = video_dir(storage, key)
         summary = generate.render_video(recipe, out)
         context.log.info(f"{key}: {summary['frames']} frames at {summary['render_fps']} fps")
-        strip = previews.frame_strip(generate.first_frames(out / "frames.mp4", recipe.n_frames), n=4)
+        frames = generate.first_frames(out / "frames.mp4", recipe.n_frames)
+        strip = previews.frame_strip(frames, n=4)
+        clip = previews.write_preview_clip(frames, out / "preview.mp4", fps=recipe.fps)
         return dg.MaterializeResult(metadata={**summary, "condition": recipe.condition,
-                                              "preview": _png_md(strip, key)})
+                                              "preview": _png_md(strip, key),
+                                              "preview_clip": dg.MetadataValue.path(str(clip))})
 
     @dg.asset(group_name="synthetic", partitions_def=partitions, deps=[rendered_videos],
               description="Algorithm 1: hypothetical objects on static geometry, one XML file per frame.")
