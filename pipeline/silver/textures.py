@@ -271,9 +271,11 @@ def random_style(rng: np.random.Generator, kind: str | None = None) -> FacadeSty
     )
 
 
-def _brick(rng, h, w, ppm, base, tile_w_m, tile_h_m) -> np.ndarray:
-    n_len = max(1, int(round(tile_w_m / 0.24)))
-    n_course = max(2, 2 * int(round(tile_h_m / 0.075 / 2)))
+def _running_bond(h, w, ppm, tile_w_m, tile_h_m, unit_len_m, unit_h_m):
+    """Brick/stone layout: per-pixel course ``row``, unit ``col`` and fractional position
+    ``fx, fy`` within the unit (odd courses offset by half a unit), tiling the texture."""
+    n_len = max(1, int(round(tile_w_m / unit_len_m)))
+    n_course = max(2, 2 * int(round(tile_h_m / unit_h_m / 2)))
     length, course = tile_w_m / n_len, tile_h_m / n_course
     ys = (np.arange(h, dtype=np.float32)[:, None] + 0.5) / ppm
     xs = (np.arange(w, dtype=np.float32)[None, :] + 0.5) / ppm
@@ -282,6 +284,11 @@ def _brick(rng, h, w, ppm, base, tile_w_m, tile_h_m) -> np.ndarray:
     xo = xs + (row % 2) * (length / 2)
     col = np.floor(xo / length).astype(np.int32)
     fx = xo / length - col
+    return row, col, fx, fy, length, course
+
+
+def _brick(rng, h, w, ppm, base, tile_w_m, tile_h_m) -> np.ndarray:
+    row, col, fx, fy, length, course = _running_bond(h, w, ppm, tile_w_m, tile_h_m, 0.24, 0.075)
     jt = 0.012
     mortar_a = np.maximum(np.clip(1.0 - fy * course / jt, 0, 1), np.clip(1.0 - fx * length / jt, 0, 1))
     table = rng.normal(0, 0.015, (61, 67, 3)).astype(np.float32) + rng.normal(0, 0.08, (61, 67, 1)).astype(np.float32)
@@ -294,16 +301,7 @@ def _brick(rng, h, w, ppm, base, tile_w_m, tile_h_m) -> np.ndarray:
 
 
 def _stone(rng, h, w, ppm, base, tile_w_m, tile_h_m) -> np.ndarray:
-    n_len = max(1, int(round(tile_w_m / 0.6)))
-    n_course = max(2, 2 * int(round(tile_h_m / 0.35 / 2)))
-    length, course = tile_w_m / n_len, tile_h_m / n_course
-    ys = (np.arange(h, dtype=np.float32)[:, None] + 0.5) / ppm
-    xs = (np.arange(w, dtype=np.float32)[None, :] + 0.5) / ppm
-    row = np.floor(ys / course).astype(np.int32)
-    fy = ys / course - row
-    xo = xs + (row % 2) * (length / 2)
-    col = np.floor(xo / length).astype(np.int32)
-    fx = xo / length - col
+    row, col, fx, fy, length, course = _running_bond(h, w, ppm, tile_w_m, tile_h_m, 0.6, 0.35)
     joint = np.maximum(np.clip(1 - fy * course / 0.01, 0, 1), np.clip(1 - fx * length / 0.01, 0, 1))
     table = rng.normal(0, 0.012, (31, 37, 3)).astype(np.float32) + rng.normal(0, 0.06, (31, 37, 1)).astype(np.float32)
     img = np.asarray(base, np.float32) * (1.0 + table[row % 31, col % 37])
