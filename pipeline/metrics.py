@@ -173,7 +173,24 @@ def fit_homography(
     hom = hom / hom[2, 2]
     if np.linalg.det(hom[:2, :2]) <= 1e-12:  # singular or mirrored: not a camera motion
         return None
+    if not plausible_homography(hom, feat_a.width, feat_a.height):
+        return None
     return hom
+
+
+# A fit beyond these is a RANSAC accident (seen on rain frames: a 3.4x "zoom" between
+# consecutive frames), not a camera motion; it is a failed fit, never a score.
+MAX_SCALE_CHANGE = 3.0
+MAX_PERSPECTIVE_SHIFT = 0.5
+
+
+def plausible_homography(hom: np.ndarray, width: int, height: int) -> bool:
+    """Both singular values of ``H[:2, :2]`` within [1/3, 3], and the projective row moving
+    the image's far corner by less than half its scale (``|h20| W + |h21| H < 0.5``)."""
+    sv = np.linalg.svd(hom[:2, :2], compute_uv=False)
+    if sv[0] > MAX_SCALE_CHANGE or sv[1] < 1.0 / MAX_SCALE_CHANGE:
+        return False
+    return abs(hom[2, 0]) * width + abs(hom[2, 1]) * height < MAX_PERSPECTIVE_SHIFT
 
 
 def _as_homographies(homographies) -> np.ndarray:

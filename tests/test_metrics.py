@@ -278,3 +278,14 @@ def test_many_to_one_hub_matches_do_not_make_a_fit():
     a = FrameFeatures(pts_a, desc_a, 320, 240, 1.0)
     b = FrameFeatures(pts_b, desc_b, 320, 240, 1.0)
     assert fit_homography(a, b) is None
+
+
+def test_implausible_homographies_are_failed_fits_not_scores():
+    from pipeline.metrics import plausible_homography
+
+    assert plausible_homography(np.eye(3), 640, 360)
+    zoom = np.diag([1.2, 1.2, 1.0])
+    assert plausible_homography(zoom, 640, 360)
+    accident = np.array([[3.35, 0.30, -1241.0], [0.66, 3.20, -921.0], [0.0021, -0.0001, 1.0]])  # seen on rain
+    assert not plausible_homography(accident, 478, 850)
+    assert not plausible_homography(np.array([[1, 0, 0], [0, 1, 0], [0.002, 0, 1.0]]), 640, 360)
