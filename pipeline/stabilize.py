@@ -21,13 +21,15 @@ import numpy as np
 
 from . import motion, video_io, warp
 from .errors import SynthstabError
-from .prefetch import prefetch
 from .estimators import DEFAULT_METHOD, MotionTrack, estimate_motion, make_estimator
+from .prefetch import prefetch
 from .smoothing import SMOOTHERS, smooth_path
 from .storage import atomic_write_text
 
 DEFAULT_SMOOTHING = "envelope_savgol"
-DEFAULT_MIN_CROP = 0.85  # the field reports cropping >= 0.85 as good; measured: stability unchanged
+# The field counts cropping >= 0.85 as good; on strongly shaking clips this limits the
+# corrections (more residual shake than at 0.8: README benchmark).
+DEFAULT_MIN_CROP = 0.85
 # A pair motion beyond these is not camera shake but a shot cut (or a wrong fit): hand-held
 # clips measured here stay under 0.051 (t, short-side units), 0.023 rad and 0.012 (log s).
 CUT_TRANSLATION = 0.08
