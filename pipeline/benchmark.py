@@ -43,10 +43,7 @@ def benchmark_clip(clip: clips.Clip, methods, out_dir: Path, *, include_vidstab:
     source = clip.path
     if max_frames:  # trim once so every method sees the same frames
         source = out_dir / f"{clip.key}.input.mp4"
-        info = video_io.probe_video(clip.path)
-        with video_io.VideoWriter(source, fps=info.fps_fraction, width=info.width, height=info.height, crf=12) as w:
-            for frame in video_io.iter_frames(clip.path, max_frames=max_frames):
-                w.write(frame)
+        video_io.trim_video(clip.path, source, max_frames=max_frames)
     n_frames = video_io.count_frames(source)
     rows = []
     for method in methods:

@@ -474,3 +474,12 @@ class VideoWriter:
             self.close()
         else:
             self.abort()
+
+
+def trim_video(src: PathLike, dst: PathLike, *, max_frames: int, crf: int = 12) -> None:
+    """The first ``max_frames`` frames of ``src`` re-encoded (near-lossless) into ``dst``,
+    so every method of a comparison sees exactly the same frames."""
+    info = probe_video(src)
+    with VideoWriter(dst, fps=info.fps_fraction, width=info.width, height=info.height, crf=crf) as writer:
+        for frame in iter_frames(src, max_frames=max_frames):
+            writer.write(frame)

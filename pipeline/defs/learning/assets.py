@@ -4,7 +4,6 @@ Checkpoints are written under the storage root (``models/<profile>/``) and resum
 their last epoch; ``make ship-weights`` copies the default profile's into ``assets/models``.
 """
 
-import base64
 import time
 
 import dagster as dg
@@ -14,7 +13,7 @@ from ... import flow_cache, training
 from ...model import ModelConfig
 from ...silver import datasets, generate
 from ...silver.recipe import SceneRecipe
-from ..resources import StorageRoot
+from ..resources import StorageRoot, png_md
 
 TRAIN_DATASET = "vsnc35"  # the paper trains on VSNC35Synth only
 
@@ -29,7 +28,7 @@ def build_learning_assets(profile: datasets.Profile | None = None):
     partitions = dg.StaticPartitionsDefinition(datasets.all_keys(profile))
 
     def video_dir(storage: StorageRoot, key: str):
-        return storage.base() / "synthetic" / profile.name / key
+        return storage.synthetic_video(profile.name, key)
 
     @dg.asset(group_name="learning", partitions_def=partitions, deps=["rendered_videos", "gt_motion"],
               description="Network images + DIS optical flow (float16) of one synthetic video, with its GT motion.")
@@ -76,7 +75,7 @@ def build_learning_assets(profile: datasets.Profile | None = None):
             "checkpoint": dg.MetadataValue.path(str(ckpt)), "pairs": len(dataset), "epochs": len(result.history),
             "final_train_loss": last.get("train_loss"), "final_val_loss": last.get("val_loss"),
             "seconds": round(time.perf_counter() - t0, 1),
-            "loss_curve": dg.MetadataValue.md(f"![loss](data:image/png;base64,{base64.b64encode(png).decode()})")})
+            "loss_curve": png_md(png, name)})
 
     @dg.asset(group_name="learning", deps=[flow_cache_synthetic],
               description="f_tr: translation network (tx, ty), trained on VSNC35Synth-like data only.")

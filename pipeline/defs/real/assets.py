@@ -60,11 +60,7 @@ def build_real_assets(video_folder: str | Path | None = None):
         source = clip.path
         if config.max_frames:
             source = out_dir / "input.mp4"
-            info = video_io.probe_video(clip.path)
-            with video_io.VideoWriter(source, fps=info.fps_fraction, width=info.width, height=info.height,
-                                      crf=12) as writer:
-                for frame in video_io.iter_frames(clip.path, max_frames=config.max_frames):
-                    writer.write(frame)
+            video_io.trim_video(clip.path, source, max_frames=config.max_frames)
         runs = [(m, m, config.smoothing) for m in config.methods]
         if config.l1_baseline:
             runs.append(("grundmann-l1", "sift-ransac", "l1"))

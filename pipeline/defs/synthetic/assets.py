@@ -4,8 +4,6 @@ Partitioned per synthetic video (``vsnc35-000``, ``vsac65-004``, ``adverse_test-
 the profile (``SYNTHSTAB_PROFILE``: tiny / default / paper) fixes the partitions at load.
 """
 
-import base64
-
 import cv2
 import dagster as dg
 import numpy as np
@@ -13,7 +11,7 @@ import numpy as np
 from ...silver import datasets, generate, previews
 from ...silver.recipe import SceneRecipe
 from ...storage import atomic_write_text
-from ..resources import StorageRoot
+from ..resources import StorageRoot, image_md
 
 MAX_MEDIAN_RESIDUAL_PX = 2.5    # parallax of a walking camera leaves ~1 px; wrong UIDs leave tens
 MIN_POINTS_PER_PAIR = 8
@@ -24,17 +22,12 @@ class GroundTruthCheckConfig(dg.Config):
     min_points_per_pair: int = MIN_POINTS_PER_PAIR
 
 
-def _png_md(image_bgr: np.ndarray, title: str, *, quality: int = 80) -> dg.MetadataValue:
-    ok, buf = cv2.imencode(".jpg", image_bgr, [cv2.IMWRITE_JPEG_QUALITY, quality])
-    return dg.MetadataValue.md(f"![{title}](data:image/jpeg;base64,{base64.b64encode(buf.tobytes()).decode()})")
-
-
 def build_synthetic_assets(profile: datasets.Profile | None = None):
     profile = profile or datasets.active_profile()
     partitions = dg.StaticPartitionsDefinition(datasets.all_keys(profile))
 
     def video_dir(storage: StorageRoot, key: str):
-        return storage.base() / "synthetic" / profile.name / key
+        return storage.synthetic_video(profile.name, key)
 
     def load_recipe(storage: StorageRoot, key: str) -> SceneRecipe:
         path = video_dir(storage, key) / "recipe.json"
@@ -65,7 +58,7 @@ def build_synthetic_assets(profile: datasets.Profile | None = None):
         strip = previews.frame_strip(frames, n=4)
         clip = previews.write_preview_clip(frames, out / "preview.mp4", fps=recipe.fps)
         return dg.MaterializeResult(metadata={**summary, "condition": recipe.condition,
-                                              "preview": _png_md(strip, key),
+                                              "preview": image_md(strip, key),
                                               "preview_clip": dg.MetadataValue.path(str(clip))})
 
     @dg.asset(group_name="synthetic", partitions_def=partitions, deps=[rendered_videos],
@@ -129,7 +122,7 @@ def build_synthetic_assets(profile: datasets.Profile | None = None):
             sheet = previews.contact_sheet(rows, n_columns=4)
             path = storage.path("synthetic", profile.name, f"contact_{dataset}.png")
             cv2.imwrite(str(path), sheet)
-            metadata[dataset] = _png_md(cv2.resize(sheet, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA),
+            metadata[dataset] = image_md(cv2.resize(sheet, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA),
                                         dataset, quality=70)
             metadata[f"{dataset}_path"] = dg.MetadataValue.path(str(path))
         if not metadata:
