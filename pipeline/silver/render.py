@@ -137,7 +137,8 @@ class Renderer:
     def __init__(self, world: World, K: np.ndarray, width: int, height: int, *, znear: float = 0.1,
                  zfar: float | None = None, shadows: bool = True, spot_shadows: bool = False,
                  exact_depth: bool = True, max_lights: int = _MAX_LIGHTS,
-                 light_fade_m: tuple[float, float] = (16.0, 28.0), shadow_extent_m: float = 60.0):
+                 light_fade_m: tuple[float, float] = (16.0, 28.0), shadow_extent_m: float = 60.0,
+                 merge_dynamic: bool = True):
         self.world, self.width, self.height = world, int(width), int(height)
         self.K = np.asarray(K, dtype=np.float64)
         self.exact_depth = bool(exact_depth)
@@ -152,9 +153,13 @@ class Renderer:
             node = self.scene.add(_pyr_mesh(part, materials), name=part.material.name)
             self._mesh_nodes.append(node)
             self._static_meshes.append((node, bool(part.mesh.bounds[1][2] < RECEIVER_ONLY_BELOW_M)))
-        # dynamic objects: a parent node per object, one child per part
+        # dynamic objects: either re-merged per frame and material (few draw calls: pyrender's
+        # per-primitive Python overhead dominated render time), or a node per part
+        self._materials = materials
+        self.merge_dynamic = bool(merge_dynamic)
+        self._merged_nodes: list[pyrender.Node] = []
         self._dynamic: list[tuple[DynamicObject, pyrender.Node, list[pyrender.Node]]] = []
-        for obj in world.dynamic:
+        for obj in ([] if self.merge_dynamic else world.dynamic):
             parent = pyrender.Node(name=obj.name, matrix=np.asarray(obj.pose(0.0), dtype=np.float64))
             self.scene.add_node(parent)
             children = []
@@ -290,6 +295,8 @@ class Renderer:
     def _update(self, pose: np.ndarray, t: float, lights: bool) -> None:
         pose = np.asarray(pose, dtype=np.float64)
         self.scene.set_pose(self._cam_node, pose)
+        if self.merge_dynamic:
+            self._replace_merged_dynamic(t)
         for obj, parent, children in self._dynamic:
             self.scene.set_pose(parent, np.asarray(obj.pose(t), dtype=np.float64))
             local = obj.articulated(t) if obj.articulated is not None else None
@@ -323,6 +330,20 @@ class Renderer:
                     node.light.outerConeAngle = float(np.deg2rad(lp.outer_cone_deg))
                     node.light.innerConeAngle = float(np.deg2rad(min(lp.inner_cone_deg, lp.outer_cone_deg)))
                 self.scene.set_pose(node, poses[j])
+
+    def _replace_merged_dynamic(self, t: float) -> None:
+        if self._merged_nodes and getattr(self, "_merged_t", None) == t:
+            return
+        for node in self._merged_nodes:
+            self.scene.remove_node(node)
+            self._seg_map.pop(node, None)
+        from .scene import posed_dynamic_parts  # pure numpy; no cycle at import time
+
+        self._merged_nodes = [self.scene.add(_pyr_mesh(part, self._materials), name=part.material.name)
+                              for part in posed_dynamic_parts(self.world, t) if len(part.mesh.faces)]
+        for node in self._merged_nodes:
+            self._seg_map[node] = 255
+        self._merged_t = t
 
     def render(self, pose: np.ndarray, t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Colour (BGR uint8) and depth (float32 metres along the optical axis, 0 = sky)."""
