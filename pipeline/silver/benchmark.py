@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
-
 from .recipe import sample_recipe
 
 SIZES = ((256, 256), (640, 360))

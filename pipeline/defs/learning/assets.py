@@ -12,8 +12,8 @@ import numpy as np
 from ... import flow_cache, training
 from ...model import ModelConfig
 from ...silver import datasets, generate
-from ...silver.recipe import SceneRecipe
 from ..resources import StorageRoot, png_md
+from ..synthetic.assets import load_recipe, video_partitions
 
 TRAIN_DATASET = "vsnc35"  # the paper trains on VSNC35Synth only
 
@@ -25,7 +25,7 @@ class TrainingConfig(dg.Config):
 
 def build_learning_assets(profile: datasets.Profile | None = None):
     profile = profile or datasets.active_profile()
-    partitions = dg.StaticPartitionsDefinition(datasets.all_keys(profile))
+    partitions = video_partitions(profile)
 
     def video_dir(storage: StorageRoot, key: str):
         return storage.synthetic_video(profile.name, key)
@@ -35,7 +35,7 @@ def build_learning_assets(profile: datasets.Profile | None = None):
     def flow_cache_synthetic(context: dg.AssetExecutionContext, storage: StorageRoot) -> dg.MaterializeResult:
         key = context.partition_key
         vdir = video_dir(storage, key)
-        recipe = SceneRecipe.from_json((vdir / "recipe.json").read_text())
+        recipe = load_recipe(storage, profile, key)
         with np.load(vdir / "gt_motion.npz") as gt:
             params = gt["params"]
         frames = generate.first_frames(vdir / "frames.mp4", recipe.n_frames)

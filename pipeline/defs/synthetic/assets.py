@@ -22,18 +22,25 @@ class GroundTruthCheckConfig(dg.Config):
     min_points_per_pair: int = MIN_POINTS_PER_PAIR
 
 
+def video_partitions(profile: datasets.Profile) -> dg.StaticPartitionsDefinition:
+    """One partition per synthetic video of the profile (shared by the learning assets)."""
+    return dg.StaticPartitionsDefinition(datasets.all_keys(profile))
+
+
+def load_recipe(storage: StorageRoot, profile: datasets.Profile, key: str) -> SceneRecipe:
+    """The stored recipe of one synthetic video, or a clear failure if it was never made."""
+    path = storage.synthetic_video(profile.name, key) / "recipe.json"
+    if not path.is_file():
+        raise dg.Failure(f"no recipe for {key}: materialize scene_recipes first")
+    return SceneRecipe.from_json(path.read_text())
+
+
 def build_synthetic_assets(profile: datasets.Profile | None = None):
     profile = profile or datasets.active_profile()
-    partitions = dg.StaticPartitionsDefinition(datasets.all_keys(profile))
+    partitions = video_partitions(profile)
 
     def video_dir(storage: StorageRoot, key: str):
         return storage.synthetic_video(profile.name, key)
-
-    def load_recipe(storage: StorageRoot, key: str) -> SceneRecipe:
-        path = video_dir(storage, key) / "recipe.json"
-        if not path.is_file():
-            raise dg.Failure(f"no recipe for {key}: materialize scene_recipes first")
-        return SceneRecipe.from_json(path.read_text())
 
     @dg.asset(group_name="synthetic", partitions_def=partitions,
               description="The seeded scene recipe of one synthetic video (all its random choices).")
@@ -50,7 +57,7 @@ def build_synthetic_assets(profile: datasets.Profile | None = None):
               description="Frames (H.264) + depth + exact camera poses of one synthetic video.")
     def rendered_videos(context: dg.AssetExecutionContext, storage: StorageRoot) -> dg.MaterializeResult:
         key = context.partition_key
-        recipe = load_recipe(storage, key)
+        recipe = load_recipe(storage, profile, key)
         out = video_dir(storage, key)
         summary = generate.render_video(recipe, out)
         context.log.info(f"{key}: {summary['frames']} frames at {summary['render_fps']} fps")
@@ -66,7 +73,7 @@ def build_synthetic_assets(profile: datasets.Profile | None = None):
     def gt_xml(context: dg.AssetExecutionContext, storage: StorageRoot) -> dg.MaterializeResult:
         key = context.partition_key
         out = video_dir(storage, key)
-        summary = generate.write_gt_xml(load_recipe(storage, key), out, out / "xml")
+        summary = generate.write_gt_xml(load_recipe(storage, profile, key), out, out / "xml")
         return dg.MaterializeResult(metadata=summary)
 
     @dg.asset(group_name="synthetic", partitions_def=partitions, deps=[gt_xml],
@@ -79,7 +86,7 @@ def build_synthetic_assets(profile: datasets.Profile | None = None):
     def gt_motion(context: dg.AssetExecutionContext, config: GroundTruthCheckConfig,
                   storage: StorageRoot) -> dg.MaterializeResult:
         key = context.partition_key
-        recipe = load_recipe(storage, key)
+        recipe = load_recipe(storage, profile, key)
         out = video_dir(storage, key)
         gt = generate.compute_gt_motion(recipe, out, out / "xml")
         generate.save_npz(out / "gt_motion.npz", **{k: np.asarray(v) for k, v in gt.items()})
@@ -115,7 +122,7 @@ def build_synthetic_assets(profile: datasets.Profile | None = None):
             for key in datasets.dataset_keys(dataset, profile):
                 path = video_dir(storage, key) / "frames.mp4"
                 if path.is_file():
-                    recipe = load_recipe(storage, key)
+                    recipe = load_recipe(storage, profile, key)
                     rows.append((f"{key} {recipe.condition}", generate.first_frames(path, recipe.n_frames)))
             if not rows:
                 continue
