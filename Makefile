@@ -5,8 +5,9 @@ PY := $(VENV)/bin/python
 export DAGSTER_HOME ?= $(CURDIR)/.dagster_home
 export SYNTHSTAB_DATA ?= $(CURDIR)/data
 DAGSTER := $(VENV)/bin/dagster
+comma := ,
 
-.PHONY: setup demo test benchmark affine-benchmark render-benchmark synthetic train ship-weights ui clean
+.PHONY: setup demo test benchmark affine-benchmark render-benchmark synthetic train ship-weights ui report clean
 
 setup:
 	@./scripts/bootstrap.sh
@@ -28,19 +29,27 @@ affine-benchmark: setup
 render-benchmark: setup
 	$(VENV)/bin/synthstab render-benchmark
 
-# Silver datasets of SYNTHSTAB_PROFILE (default: default) through Dagster, then f_tr and f_rs.
+# Silver datasets of SYNTHSTAB_PROFILE (default: default) through Dagster, then the networks.
+# MODELS: which checkpoints `make train` / `make ship-weights` handle (pipeline/defs/learning/assets.py).
+MODELS ?= f_fit,f_tr,f_rs,f_single,f_tr_noflow,f_rs_noflow,f_tr_vsac65,f_rs_vsac65
 synthetic: setup
-	./scripts/materialize_synthetic.sh vsnc35 adverse_test
+	./scripts/materialize_synthetic.sh vsnc35 vsac65 adverse_test
 
 train: setup
-	OMP_NUM_THREADS=1 $(DAGSTER) asset materialize -m pipeline.definitions --select f_tr,f_rs
+	OMP_NUM_THREADS=2 $(DAGSTER) asset materialize -m pipeline.definitions --select $(MODELS)
 
 # Copy the trained default-profile checkpoints (without optimizer state) into assets/models.
 ship-weights: setup
-	$(PY) -c "from pipeline.training import export_weights as e; [e(f'$(SYNTHSTAB_DATA)/models/default/{h}.pt', f'assets/models/{h}.pt') for h in ('f_tr', 'f_rs')]"
+	$(PY) -c "from pipeline.training import export_weights as e; [e(f'$(SYNTHSTAB_DATA)/models/default/{h}.pt', f'assets/models/{h}.pt') for h in '$(MODELS)'.split(',')]"
 
 ui: setup
 	$(DAGSTER) dev -m pipeline.definitions -h 127.0.0.1 -p 3000
+
+# The report (Tables 1, 3, 4, datasets, trajectory plots) from whatever the other assets left
+# under SYNTHSTAB_DATA: notebooks/report.py run by papermill -> data/reports/report.html.
+# `make report AFFINE=1` first recomputes Table 4 (affine_accuracy; minutes on a CPU).
+report: setup
+	$(DAGSTER) asset materialize -m pipeline.definitions --select $(if $(AFFINE),affine_accuracy$(comma))report
 
 clean:
 	rm -rf data .pytest_cache

@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from . import motion
-from .estimators import make_estimator
+from .estimators import LEARNED_VARIANTS, make_estimator
 
 
 def corner_error_px(est: np.ndarray, true: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -102,7 +102,7 @@ def evaluate(pairs, methods, *, weights=None) -> dict[str, dict[str, list[float]
     """``errors[method][condition]`` = list of corner errors (px)."""
     estimators = {}
     for m in methods:
-        estimators[m] = make_estimator(m, weights=weights) if m == "learned" else make_estimator(m)
+        estimators[m] = make_estimator(m, weights=weights) if m in LEARNED_VARIANTS else make_estimator(m)
     errors: dict[str, dict[str, list[float]]] = {m: defaultdict(list) for m in methods}
     failures: dict[str, int] = defaultdict(int)
     for cond, a, b, true in pairs:
@@ -129,15 +129,72 @@ def format_table(errors: dict[str, dict[str, list[float]]], *, markdown: bool = 
     return "\n".join("  ".join(x.ljust(w) for x, w in zip(r, widths)) for r in [head, *rows])
 
 
-def run(*, synthetic_dirs=(), real_clips=(), methods, weights=None, markdown=True, pairs_per_clip=6,
-        max_pairs_per_video=40) -> None:
+def summarize(errors: dict[str, dict[str, list[float]]]) -> dict:
+    """Machine-readable form of :func:`evaluate`'s errors (what :func:`format_table` prints).
+
+    Returns
+    -------
+    dict
+        ``{"conditions": [...], "methods": {method: {"per_condition": {cond: mean px},
+        "pairs": {cond: count}, "mean": mean px over all pairs}}}``; a condition without
+        pairs has mean ``None``.
+    """
+    conditions = sorted({c for per in errors.values() for c in per})
+    methods = {}
+    for m, per in errors.items():
+        allv = [v for c in conditions for v in per.get(c, [])]
+        methods[m] = {"per_condition": {c: float(np.mean(per[c])) if per.get(c) else None for c in conditions},
+                      "pairs": {c: len(per.get(c, [])) for c in conditions},
+                      "mean": float(np.mean(allv)) if allv else None}
+    return {"conditions": conditions, "methods": methods}
+
+
+def _test_beds(synthetic_dirs, real_clips, methods, weights, pairs_per_clip, max_pairs_per_video):
+    """Yield ``(name, heading, n_sources, errors)`` per test bed present, synthetic first."""
     if synthetic_dirs:
         errs = evaluate(synthetic_pairs(synthetic_dirs, max_pairs_per_video=max_pairs_per_video), methods,
                         weights=weights)
-        print(f"## Synthetic held-out adverse test set ({len(synthetic_dirs)} videos): mean corner error, px\n")
-        print(format_table(errs, markdown=markdown) + "\n")
+        yield ("synthetic", f"Synthetic held-out adverse test set ({len(synthetic_dirs)} videos)",
+               len(synthetic_dirs), errs)
     if real_clips:
         errs = evaluate(real_pairs(real_clips, pairs_per_clip=pairs_per_clip), methods, weights=weights)
-        print(f"## Real frames + known similarity ({len(real_clips)} clips): mean corner error, px\n")
-        print(format_table(errs, markdown=markdown))
+        yield "real", f"Real frames + known similarity ({len(real_clips)} clips)", len(real_clips), errs
+
+
+def run(*, synthetic_dirs=(), real_clips=(), methods, weights=None, markdown=True, pairs_per_clip=6,
+        max_pairs_per_video=40, json_path=None) -> dict:
+    """Print the tables (``synthstab affine-benchmark``) and return them machine-readable.
+
+    Returns
+    -------
+    dict
+        ``{bed: {"title", "sources", **summarize(errors)}}`` for ``bed`` in
+        ``"synthetic"``, ``"real"`` (those evaluated); also written to ``json_path``
+        (atomically) when given.
+    """
+    results = {}
+    for name, title, n_sources, errs in _test_beds(synthetic_dirs, real_clips, methods, weights, pairs_per_clip,
+                                                   max_pairs_per_video):
+        print(f"## {title}: mean corner error, px\n")
+        # The blank line after the synthetic table only separates it from the real one.
+        print(format_table(errs, markdown=markdown) + ("\n" if name == "synthetic" else ""))
+        results[name] = {"title": title, "sources": n_sources, **summarize(errs)}
     sys.stdout.flush()
+    if json_path is not None:
+        write_json(json_path, results)
+    return results
+
+
+def accuracy(*, synthetic_dirs=(), real_clips=(), methods, weights=None, pairs_per_clip=6,
+             max_pairs_per_video=40) -> dict:
+    """The same results as :func:`run` without printing (for assets)."""
+    return {name: {"title": title, "sources": n_sources, **summarize(errs)}
+            for name, title, n_sources, errs in _test_beds(synthetic_dirs, real_clips, methods, weights,
+                                                           pairs_per_clip, max_pairs_per_video)}
+
+
+def write_json(path, results: dict):
+    """Write :func:`run` / :func:`accuracy` results as JSON, atomically; returns the path."""
+    from .atomic import atomic_write_json
+
+    return atomic_write_json(path, results)

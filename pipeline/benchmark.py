@@ -7,6 +7,7 @@ Run it with ``synthstab benchmark`` (or ``make benchmark``); it is not a test.
 
 from __future__ import annotations
 
+import resource
 import shutil
 import sys
 import tempfile
@@ -140,4 +141,130 @@ def run_benchmark(*, videos=None, methods=None, out_dir=None, max_frames=None, i
         if tmp:
             shutil.rmtree(tmp, ignore_errors=True)
     print(format_table(rows, markdown=markdown))
+    return rows
+
+
+# --------------------------------------------------------------------------- throughput on generated clips
+
+SYNTHETIC_SIZES = ("640x360", "1920x1080")
+
+
+def _median_fps(n_frames: int, seconds: list[float]) -> float:
+    done = [s for s in seconds if np.isfinite(s) and s > 0]
+    return n_frames / float(np.median(done)) if done else float("nan")
+
+
+def throughput_on_clip(source: Path, out_dir: Path, *, methods, repeats: int, include_vidstab: bool,
+                       label: str) -> list[dict]:
+    """Median end-to-end fps of each method and vid.stab on one clip, ``repeats`` runs each.
+
+    The methods alternate within every repeat (ours, vid.stab, ours, ...), so load from
+    other processes on a shared machine hits both alike; compare the ratio, not the fps.
+    """
+    n_frames = video_io.count_frames(source)
+    runners = {m: (lambda out, m=m: stabilize_video(source, out, motion_method=m)) for m in methods}
+    if include_vidstab:
+        runners["vidstab"] = lambda out: baselines.run_vidstab(source, out)
+    seconds: dict[str, list[float]] = {name: [] for name in runners}
+    cpu: dict[str, list[float]] = {name: [] for name in runners}
+    for rep in range(repeats):
+        for name, run in runners.items():
+            out = out_dir / f"{source.stem}.{name}.mp4"
+            c0, t0 = _cpu_seconds(), time.perf_counter()
+            try:
+                run(out)
+                seconds[name].append(time.perf_counter() - t0)
+                cpu[name].append(_cpu_seconds() - c0)
+            except Exception as err:  # a failure is reported, the other runs still count
+                print(f"  {label} {name}: failed: {err}", file=sys.stderr)
+                seconds[name].append(float("nan"))
+                cpu[name].append(float("nan"))
+            out.unlink(missing_ok=True)
+            print(f"  {label} {name} run {rep + 1}/{repeats}: {seconds[name][-1]:.2f} s "
+                  f"({cpu[name][-1]:.2f} CPU s)", file=sys.stderr)
+    rows = []
+    for name, secs in seconds.items():
+        done = [c for c in cpu[name] if np.isfinite(c)]
+        rows.append({"size": label, "frames": n_frames, "method": name, "fps": _median_fps(n_frames, secs),
+                     "runs_s": [round(s, 2) for s in secs],
+                     "cpu_ms_per_frame": 1000 * float(np.median(done)) / n_frames if done else float("nan")})
+    base = next((r for r in rows if r["method"] == "vidstab"), None)
+    for r in rows:
+        mine = r["method"] != "vidstab" and base is not None
+        r["ratio"] = r["fps"] / base["fps"] if mine and base["fps"] > 0 else float("nan")
+        # CPU per frame hardly depends on what else runs on the machine: vid.stab's over ours.
+        r["cpu_ratio"] = base["cpu_ms_per_frame"] / r["cpu_ms_per_frame"] if mine else float("nan")
+    return rows
+
+
+def _cpu_seconds() -> float:
+    """User + system CPU of this process (all threads) and of its finished children (ffmpeg)."""
+    me, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + children.ru_utime + children.ru_stime
+
+
+def format_throughput_table(rows: list[dict], *, markdown: bool = False) -> str:
+    """One line per size and method: median fps, the runs (s), CPU per frame, ratios to vid.stab.
+
+    ``fps ratio`` is ours / vid.stab (higher is faster); ``CPU ratio`` is vid.stab's CPU
+    per frame over ours (higher: we need less CPU), the number a loaded machine distorts least.
+    """
+    head = ["size", "frames", "method", "fps (median)", "runs (s)", "CPU ms/frame", "fps ratio", "CPU ratio"]
+    table = [[r["size"], str(r["frames"]), r["method"], _fmt(r["fps"]), " ".join(f"{s:.2f}" for s in r["runs_s"]),
+              _fmt(r["cpu_ms_per_frame"]), "" if r["method"] == "vidstab" else _fmt(r["ratio"]),
+              "" if r["method"] == "vidstab" else _fmt(r["cpu_ratio"])] for r in rows]
+    if markdown:
+        return "\n".join(["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|",
+                          *("| " + " | ".join(row) + " |" for row in table)])
+    widths = [max(len(x) for x in col) for col in zip(head, *table)]
+    return "\n".join("  ".join(x.ljust(w) for x, w in zip(row, widths)) for row in [head, *table])
+
+
+def run_synthetic_benchmark(*, sizes=SYNTHETIC_SIZES, n_frames: int = 150, fps: float = 30.0, repeats: int = 3,
+                            methods=("klt",), out_dir=None, include_vidstab=True, markdown=False,
+                            seed: int = 0) -> list[dict]:
+    """Throughput on generated shaky clips (:mod:`pipeline.shaky_clips`) of each size.
+
+    Parameters
+    ----------
+    sizes : ``"WxH"`` strings.
+    n_frames, fps : length of each generated clip.
+    repeats : runs per method; the table reports the median.
+
+    Returns
+    -------
+    list of dict, one per size and method (also printed as a table).
+    """
+    from .errors import SynthstabError
+    from .shaky_clips import parse_size, write_shaky_video
+
+    try:
+        parsed = [(s, *parse_size(s)) for s in sizes]
+    except ValueError as err:
+        raise SynthstabError(str(err)) from None
+    if repeats < 1:
+        raise SynthstabError(f"--repeats must be at least 1, got {repeats}")
+    if n_frames < 2:
+        raise SynthstabError(f"--synthetic-frames must be at least 2, got {n_frames}")
+    if include_vidstab and not baselines.has_vidstab():
+        print("ffmpeg with vid.stab not found: skipping the baseline", file=sys.stderr)
+        include_vidstab = False
+    tmp = None
+    if out_dir is None:
+        tmp = tempfile.mkdtemp(prefix="synthstab-throughput-")
+        out_dir = tmp
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rows: list[dict] = []
+    try:
+        for label, width, height in parsed:
+            clip = out / f"shaky_{label}.mp4"
+            print(f"generating {clip.name} ({n_frames} frames)", file=sys.stderr)
+            write_shaky_video(clip, width=width, height=height, n_frames=n_frames, fps=fps, seed=seed)
+            rows += throughput_on_clip(clip, out, methods=methods, repeats=repeats, include_vidstab=include_vidstab,
+                                       label=label)
+    finally:
+        if tmp:
+            shutil.rmtree(tmp, ignore_errors=True)
+    print(format_throughput_table(rows, markdown=markdown))
     return rows

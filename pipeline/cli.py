@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -54,27 +56,55 @@ def _check_writable_file(path: Path) -> None:
         raise SynthstabError(f"cannot write '{path}': folder '{parent}' is missing or not writable")
 
 
+def _check_options(args: argparse.Namespace) -> None:
+    """Numeric options argparse cannot range-check (NaN would pass a plain comparison)."""
+    min_crop = getattr(args, "min_crop", None)
+    if min_crop is not None and not (math.isfinite(min_crop) and 0.0 < min_crop <= 1.0):
+        raise SynthstabError(f"--min-crop must be in (0, 1], got {min_crop}")
+    crf = getattr(args, "crf", None)
+    if crf is not None and not 0 <= crf <= 51:
+        raise SynthstabError(f"--crf must be in 0..51 (x264), got {crf}")
+    max_side = getattr(args, "max_side", None)
+    if max_side is not None and max_side < 32:
+        raise SynthstabError(f"--max-side must be at least 32 pixels, got {max_side}")
+
+
 def cmd_stabilize(args: argparse.Namespace) -> int:
     from . import stabilize, video_io
 
     src, dst = Path(args.input), Path(args.output)
+    _check_options(args)
     video_io.probe_video(src)  # one-line error for a missing or non-video input, before any work
     _check_output(dst)
+    if video_io.same_file(src, dst):
+        raise SynthstabError(f"output '{dst}' is the input file; choose another path")
     if args.transforms:
-        _check_writable_file(Path(args.transforms))
+        transforms = Path(args.transforms)
+        _check_writable_file(transforms)
+        for other, what in ((src, "input"), (dst, "output")):
+            if video_io.same_file(transforms, other):  # the CSV would overwrite a video
+                raise SynthstabError(f"--transforms '{transforms}' is the {what} video; choose another path")
+    if args.rrd:
+        if Path(args.rrd).suffix.lower() != ".rrd":
+            raise SynthstabError(f"--rrd '{args.rrd}' needs the .rrd extension")
+        _check_writable_file(Path(args.rrd))
     crop = stabilize.parse_crop(args.crop)
     estimator = None
-    if args.weights and args.motion != "learned":
-        raise SynthstabError("--weights only applies to --motion learned")
-    if args.motion == "learned":
-        from .estimators import make_estimator
+    from .estimators import LEARNED_VARIANTS, make_estimator
 
-        estimator = make_estimator("learned", weights=args.weights)
+    if args.weights and args.motion not in LEARNED_VARIANTS:
+        raise SynthstabError("--weights only applies to the learned estimators (--motion learned...)")
+    if args.motion in LEARNED_VARIANTS:
+        estimator = make_estimator(args.motion, weights=args.weights)
     result = stabilize.stabilize_video(src, dst, motion_method=args.motion, smoothing=args.smoothing, crop=crop,
                                        min_crop=args.min_crop, crf=args.crf, estimator=estimator,
                                        progress=_progress_factory(not args.quiet))
     if args.transforms:
         stabilize.write_transforms_csv(args.transforms, result)
+    if args.rrd:
+        from .recording import record_stabilization
+
+        record_stabilization(args.rrd, result, src, dst, smoothing=args.smoothing, info={"method": args.motion})
     summary = result.summary()
     if not args.quiet:
         print(f"wrote {dst}: {summary['frames']} frames, crop {summary['crop']:.3f}, "
@@ -85,10 +115,16 @@ def cmd_stabilize(args: argparse.Namespace) -> int:
 def cmd_score(args: argparse.Namespace) -> int:
     from . import metrics, video_io
 
+    _check_options(args)
     for p in (args.original, args.stabilized):
         video_io.probe_video(p)
-    scores = metrics.score_videos(video_io.iter_frames(args.original), video_io.iter_frames(args.stabilized),
-                                  max_side=args.max_side)
+    try:
+        scores = metrics.score_videos(video_io.iter_frames(args.original), video_io.iter_frames(args.stabilized),
+                                      max_side=args.max_side)
+    except ValueError as err:  # e.g. the two videos have different frame counts: the user's input
+        if isinstance(err, SynthstabError):
+            raise
+        raise SynthstabError(f"cannot score '{args.stabilized}' against '{args.original}': {err}") from err
     data = scores.as_dict()
     if args.json:
         print(json.dumps(data, indent=2, default=float))
@@ -111,10 +147,24 @@ def cmd_sample(args: argparse.Namespace) -> int:
 
 
 def cmd_benchmark(args: argparse.Namespace) -> int:
-    from .benchmark import run_benchmark
+    from .benchmark import run_benchmark, run_synthetic_benchmark
 
+    if args.synthetic_sizes:  # throughput on generated clips instead of the real folder
+        sizes = [s.strip() for s in args.synthetic_sizes.split(",") if s.strip()]
+        run_synthetic_benchmark(sizes=sizes, n_frames=args.synthetic_frames, repeats=args.repeats,
+                                methods=args.methods or ("klt",), out_dir=args.out,
+                                include_vidstab=not args.no_vidstab, markdown=args.markdown)
+        return 0
     run_benchmark(videos=args.videos, methods=args.methods, out_dir=args.out, max_frames=args.max_frames,
                   include_vidstab=not args.no_vidstab, markdown=args.markdown)
+    return 0
+
+
+def cmd_memory_benchmark(args: argparse.Namespace) -> int:
+    from .memory_benchmark import run_memory_benchmark
+
+    run_memory_benchmark(seconds=args.seconds, size=args.size, fps=args.fps, out_dir=args.out,
+                         motion=args.motion, markdown=args.markdown)
     return 0
 
 
@@ -156,12 +206,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("input", help="shaky input video")
     p.add_argument("-o", "--output", required=True, help="output video (.mp4, .mkv, .mov, .avi)")
     p.add_argument("--motion", default=DEFAULT_METHOD, choices=sorted(ESTIMATORS), help="pair-motion estimator")
-    p.add_argument("--weights", metavar="DIR", help="folder with f_tr.pt and f_rs.pt for --motion learned "
-                   "(default: the shipped assets/models)")
+    p.add_argument("--weights", metavar="DIR", help="folder with the checkpoints of the learned estimators "
+                   "(f_fit.pt for 'learned', f_tr.pt + f_rs.pt for 'learned-paper', ...; default: assets/models)")
     p.add_argument("--smoothing", default=DEFAULT_SMOOTHING, choices=sorted(SMOOTHERS), help="trajectory smoother")
     p.add_argument("--crop", default="auto", help="'auto' (largest border-free window) or a ratio in (0, 1]")
     p.add_argument("--min-crop", type=float, default=DEFAULT_MIN_CROP, help="smallest ratio 'auto' may pick")
     p.add_argument("--transforms", metavar="FILE", help="write per-frame motion and trajectories as CSV")
+    p.add_argument("--rrd", metavar="FILE", help="write a Rerun recording (trajectories, envelopes, frames); "
+                   "open it with .venv/bin/rerun FILE")
     p.add_argument("--crf", type=int, default=18, help="x264 quality (lower is better)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_stabilize)
@@ -190,7 +242,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-frames", type=int, default=None, help="use at most this many frames per clip")
     p.add_argument("--no-vidstab", action="store_true")
     p.add_argument("--markdown", action="store_true", help="print a Markdown table")
+    p.add_argument("--synthetic-sizes", metavar="WxH,...", default=None,
+                   help="throughput on generated shaky clips of these sizes (e.g. 640x360,1920x1080) "
+                        "instead of the real folder")
+    p.add_argument("--synthetic-frames", type=int, default=150, help="frames per generated clip")
+    p.add_argument("--repeats", type=int, default=3, help="runs per method on generated clips (median reported)")
     p.set_defaults(func=cmd_benchmark)
+
+    p = sub.add_parser("memory-benchmark", help="peak RSS of 'synthstab stabilize' on a short and a long clip")
+    p.add_argument("--seconds", type=float, nargs="+", default=[10.0, 60.0], help="clip lengths in seconds")
+    p.add_argument("--size", default="1920x1080", help="frame size WxH")
+    p.add_argument("--fps", type=float, default=30.0)
+    p.add_argument("--motion", default="klt", help="motion estimator passed to stabilize")
+    p.add_argument("--out", default=None, help="folder for the clips, reused when run again (default: a temp folder)")
+    p.add_argument("--markdown", action="store_true", help="print a Markdown table")
+    p.set_defaults(func=cmd_memory_benchmark)
 
     p = sub.add_parser("affine-benchmark", help="affine-estimation accuracy per condition (paper Table 4)")
     p.add_argument("--synthetic", default=None, help="folder of rendered synthetic videos "
@@ -198,7 +264,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--videos", default=None, help="folder of real clips (default: ../shared/videos/real)")
     p.add_argument("--no-real", action="store_true", help="skip the real-frames test bed")
     p.add_argument("--methods", nargs="+", default=None, help="estimators (default: all classical + learned)")
-    p.add_argument("--weights", default=None, help="folder with f_tr.pt and f_rs.pt for 'learned'")
+    p.add_argument("--weights", default=None, help="folder with the learned estimators' checkpoints "
+                   "(default: assets/models)")
     p.add_argument("--pairs-per-clip", type=int, default=6)
     p.set_defaults(func=cmd_affine_benchmark)
 
@@ -208,25 +275,63 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _Terminated(BaseException):
+    """SIGTERM, raised in the main thread so ``with`` blocks remove their partial outputs."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated()
+
+
+def _one_line(text: object, limit: int = 600) -> str:
+    """A message on one line (OpenCV and others put newlines in theirs), at most ``limit`` chars."""
+    line = " ".join(str(text).split())
+    return line if len(line) <= limit else line[: limit - 3] + "..."
+
+
+def _os_error_text(err: OSError) -> str:
+    where = f" '{err.filename}'" if getattr(err, "filename", None) else ""
+    return f"{err.strerror or err}{where}"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    previous = None
+    try:  # only the main thread may install handlers (tests call main() from others)
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:
+        pass
     try:
         return args.func(args)
     except SynthstabError as err:
         if args.debug:
             raise
-        print(f"synthstab: error: {err}", file=sys.stderr)
+        print(f"synthstab: error: {_one_line(err)}", file=sys.stderr)
+        return 2
+    except OSError as err:  # disk full, permissions, ...: the environment, not a bug
+        if args.debug:
+            raise
+        print(f"synthstab: error: {_one_line(_os_error_text(err))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("synthstab: interrupted", file=sys.stderr)
         return 130
+    except _Terminated:
+        print("synthstab: terminated", file=sys.stderr)
+        return 143
+    except MemoryError:
+        print("synthstab: error: out of memory", file=sys.stderr)
+        return 1
     except Exception as err:  # a bug, not the user's fault: still one line unless --debug
         if args.debug:
             raise
-        print(f"synthstab: internal error: {type(err).__name__}: {err} (rerun with --debug for a traceback)",
-              file=sys.stderr)
+        print(_one_line(f"synthstab: internal error: {type(err).__name__}: {err}") +
+              " (rerun with --debug for a traceback)", file=sys.stderr)
         return 1
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

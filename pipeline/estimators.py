@@ -183,23 +183,53 @@ class FlowTrackEstimator:
 SHIPPED_WEIGHTS = Path(__file__).resolve().parents[1] / "assets" / "models"
 
 
-def learned_estimator(*, weights: str | os.PathLike | None = None, **kwargs: Any):
-    """The paper's estimator (f_tr + f_rs); ``weights`` is a folder with ``f_tr.pt`` and
-    ``f_rs.pt`` (default: the weights shipped in ``assets/models``). Imports torch lazily."""
+#: Learned estimators and their checkpoint files (in a weights folder, default ``assets/models``):
+#: ``learned`` is FlowFitNet (learned confidences + weighted least-squares fit of the flow,
+#: beyond the paper); ``learned-paper`` is the paper's f_tr + f_rs; the rest are the paper's
+#: ablations (Table 3): one network for all four outputs, no optical flow, more data (VSAC65).
+LEARNED_VARIANTS: dict[str, tuple[str, ...]] = {
+    "learned": ("f_fit.pt",),
+    "learned-paper": ("f_tr.pt", "f_rs.pt"),
+    "learned-single": ("f_single.pt",),
+    "learned-noflow": ("f_tr_noflow.pt", "f_rs_noflow.pt"),
+    "learned-vsac65": ("f_tr_vsac65.pt", "f_rs_vsac65.pt"),
+}
+
+
+def learned_estimator(*, weights: str | os.PathLike | None = None, variant: str = "learned", **kwargs: Any):
+    """A learned estimator of :data:`LEARNED_VARIANTS`; ``weights`` is the folder holding its
+    checkpoints (default: the weights shipped in ``assets/models``). Imports torch lazily."""
     from .errors import SynthstabError
     from .learned import LearnedEstimator
 
     folder = Path(weights) if weights else SHIPPED_WEIGHTS
-    tr, rs = folder / "f_tr.pt", folder / "f_rs.pt"
-    if not tr.is_file() or not rs.is_file():
-        raise SynthstabError(f"no learned weights in '{folder}' (need f_tr.pt and f_rs.pt); "
+    files = [folder / name for name in LEARNED_VARIANTS[variant]]
+    missing = [f.name for f in files if not f.is_file()]
+    if missing:
+        raise SynthstabError(f"no weights for '{variant}' in '{folder}' (need {', '.join(missing)}); "
                              "train them with the pipeline or pass --weights")
     kwargs.pop("max_side", None)  # the network has its own input size
-    return LearnedEstimator(tr, rs, **kwargs)
+    est = LearnedEstimator(*files, **kwargs)
+    est.name = variant
+    return est
+
+
+def flowfit_huber_estimator(**kwargs: Any):
+    """FlowFitNet without its learned part: a Huber IRLS similarity fit of the derained
+    full-frame DIS flow (the baseline that shows what the learned confidences add)."""
+    from .learned import LearnedEstimator
+    from .model import FlowFitConfig, FlowFitNet
+
+    kwargs.pop("max_side", None)
+    est = LearnedEstimator.from_models({"fit": FlowFitNet(FlowFitConfig(iterations=0))}, **kwargs)
+    est.name = "flowfit-huber"
+    return est
 
 
 def _registry() -> dict[str, Callable[..., Any]]:
-    reg: dict[str, Callable[..., Any]] = {"klt": FlowTrackEstimator, "learned": learned_estimator}
+    reg: dict[str, Callable[..., Any]] = {"klt": FlowTrackEstimator, "flowfit-huber": flowfit_huber_estimator}
+    for variant in LEARNED_VARIANTS:
+        reg[variant] = lambda v=variant, **kw: learned_estimator(variant=v, **kw)
     for feature in FEATURES:
         for robust in ROBUST_METHODS:
             reg[f"{feature}-{robust}"] = lambda f=feature, r=robust, **kw: FeatureEstimator(f, r, **kw)
@@ -207,7 +237,7 @@ def _registry() -> dict[str, Callable[..., Any]]:
 
 
 ESTIMATORS = _registry()
-CLASSICAL_METHODS = tuple(name for name in ESTIMATORS if name != "learned")
+CLASSICAL_METHODS = tuple(name for name in ESTIMATORS if name not in LEARNED_VARIANTS)
 # KLT: the fastest and, on our known-motion tests, the most accurate classical estimator;
 # the learned model replaces it as the default once it beats it (issue 4).
 DEFAULT_METHOD = "klt"

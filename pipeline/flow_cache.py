@@ -3,6 +3,8 @@
 A cache folder holds ``grays.npy`` (N, 256, 256) uint8, ``flows.npy`` (N-1, 2, 256, 256)
 float16 (layout of :mod:`pipeline.flow`, in network pixels) and ``params.npy`` (N-1, 4)
 ground-truth motions (NaN when unknown, e.g. real clips). See :mod:`pipeline.training`.
+A full-frame cache (``full_frame=True``, for FlowFitNet) holds (N, H, W) images instead,
+shorter side 256 (:func:`pipeline.network_input.full_frame_geometry`).
 """
 
 from __future__ import annotations
@@ -34,11 +36,12 @@ def exact_network_flow(depth0: np.ndarray, pose0: np.ndarray, pose1: np.ndarray,
 
 
 def build_flow_cache(frames, pair_params: np.ndarray | None, out_dir: str | os.PathLike, *,
-                     flow_method: str = "dis", name: str = "") -> dict:
-    """Network images + flows of a video's frames (list of BGR) into ``out_dir``."""
+                     flow_method: str = "dis", full_frame: bool = False, name: str = "") -> dict:
+    """Network images + flows of a video's frames (list of BGR) into ``out_dir``
+    (``full_frame``: whole-frame network images, for FlowFitNet)."""
     n = len(frames)
     params = np.full((max(n - 1, 0), 4), np.nan) if pair_params is None else np.asarray(pair_params, float)
-    pairs = video_pairs_from_frames(frames, params, flow_method=flow_method, name=name)
+    pairs = video_pairs_from_frames(frames, params, flow_method=flow_method, full_frame=full_frame, name=name)
     save_video_pairs(out_dir, pairs)
     mag = np.hypot(pairs.flows[:, 0].astype(np.float32), pairs.flows[:, 1].astype(np.float32))
     return {"frames": n, "pairs": n - 1, "flow_method": flow_method,

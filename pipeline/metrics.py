@@ -36,8 +36,9 @@ from __future__ import annotations
 import dataclasses
 import functools
 from collections import deque
+from collections.abc import Iterable, Mapping
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any, Iterable
+from typing import Any
 
 import cv2
 import numpy as np
@@ -116,16 +117,18 @@ def _two_nearest(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
 
     Returns the index of the nearest neighbour and the squared distances to the two nearest.
     ``cv2.gemm`` rather than ``@``: OpenBLAS threads spin against the SIFT threads (3x the CPU).
+    ``|a_i|^2`` is the same along a row, so it is added to the two selected distances only
+    (two fewer passes over the K x K matrix; the ranking is unchanged).
     """
     d2 = cv2.gemm(a, b, -2.0, None, 0.0, flags=cv2.GEMM_2_T)
-    d2 += (a * a).sum(1)[:, None]
     d2 += (b * b).sum(1)[None, :]
-    np.maximum(d2, 0.0, out=d2)
     rows = np.arange(len(a))
     nearest = np.argmin(d2, axis=1)
     first = d2[rows, nearest].copy()
     d2[rows, nearest] = np.inf
-    return nearest, first, d2.min(axis=1)
+    second = d2.min(axis=1)
+    norms = (a * a).sum(1)
+    return nearest, np.maximum(first + norms, 0.0), np.maximum(second + norms, 0.0)
 
 
 def fit_homography(
@@ -394,42 +397,91 @@ def fit_video_homographies(
     -------
     io : (N, 3, 3) float64, NaN for failed frames; oo : (N-1, 3, 3) float64, NaN for failed pairs.
     """
+    fits = fit_many_homographies(original_frames, {"stabilized": stabilized_frames}, max_side=max_side,
+                                 n_features=n_features, progress=progress, workers=workers)
+    return fits["stabilized"]
+
+
+def fit_many_homographies(
+    original_frames: Iterable[np.ndarray], stabilized: Mapping[str, Iterable[np.ndarray]], *,
+    max_side: int = DEFAULT_MAX_SIDE, n_features: int = DEFAULT_N_FEATURES, progress: Any = None, workers: int = 2,
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """:func:`fit_video_homographies` for several stabilizations of one original, in one pass.
+
+    The original frame's features are extracted once and matched against every output's
+    (scoring M methods costs M + 1 feature extractions per frame, not 2 M); each output's
+    features serve both its ``M_i`` and its ``H_{i-1}``, ``H_i``. All videos are decoded in
+    lockstep and only the previous output features of each are kept.
+
+    Parameters
+    ----------
+    original_frames : iterable of (H, W, 3) uint8 BGR frames.
+    stabilized : name -> iterable of frames, each with as many frames as the original.
+    max_side, n_features, progress, workers : as :func:`fit_video_homographies`.
+
+    Returns
+    -------
+    dict name -> ``(io, oo)``: (N, 3, 3) and (N-1, 3, 3) float64, NaN for failed fits.
+    """
     extract = functools.partial(extract_features, max_side=max_side, n_features=n_features)
-    io, oo, prev = [], [], None
+    names = list(stabilized)
+    io: dict[str, list] = {n: [] for n in names}
+    oo: dict[str, list] = {n: [] for n in names}
+    prev: dict[str, FrameFeatures | None] = dict.fromkeys(names)
     pending: deque = deque()
     nan = np.full((3, 3), np.nan)
+    done = 0
 
-    def finish(fut_in, fut_out):
-        nonlocal prev
+    def finish(fut_in, futs_out):
+        nonlocal done
         feat_in = fut_in.result()
-        feat_out = fut_out.result().rescaled(feat_in.width, feat_in.height)
-        m = fit_homography(feat_in, feat_out)
-        io.append(nan if m is None else m)
-        if prev is not None:
-            h = fit_homography(prev, feat_out)
-            oo.append(nan if h is None else h)
-        prev = feat_out
+        for name, fut_out in zip(names, futs_out):
+            feat_out = fut_out.result().rescaled(feat_in.width, feat_in.height)
+            m = fit_homography(feat_in, feat_out)
+            io[name].append(nan if m is None else m)
+            if prev[name] is not None:
+                h = fit_homography(prev[name], feat_out)
+                oo[name].append(nan if h is None else h)
+            prev[name] = feat_out
+        done += 1
         if hasattr(progress, "update"):
             progress.update(1)
         elif progress is not None:
-            progress(len(io))
+            progress(done)
 
+    outputs = {n: iter(frames) for n, frames in stabilized.items()}
     with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
-        outputs = iter(stabilized_frames)
         for f_in in original_frames:
-            f_out = next(outputs, _END)
-            if f_out is _END:
-                raise ValueError("the stabilized video has fewer frames than the original")
             fut_in = pool.submit(extract, f_in)
-            same = np.shape(f_in) == np.shape(f_out) and np.array_equal(f_in, f_out)
-            pending.append((fut_in, fut_in if same else pool.submit(extract, f_out)))
+            futs_out = []
+            for name in names:
+                f_out = next(outputs[name], _END)
+                if f_out is _END:
+                    raise ValueError(f"the stabilized video ({name}) has fewer frames than the original")
+                # an unchanged frame (e.g. an output identical to its input) reuses the input's features
+                same = np.shape(f_in) == np.shape(f_out) and np.array_equal(f_in, f_out)
+                futs_out.append(fut_in if same else pool.submit(extract, f_out))
+            pending.append((fut_in, futs_out))
             while len(pending) > 2 * max(1, workers):
                 finish(*pending.popleft())
-        if next(outputs, _END) is not _END:
-            raise ValueError("the stabilized video has more frames than the original")
+        for name in names:
+            if next(outputs[name], _END) is not _END:
+                raise ValueError(f"the stabilized video ({name}) has more frames than the original")
         while pending:
             finish(*pending.popleft())
-    return np.array(io).reshape(-1, 3, 3), np.array(oo).reshape(-1, 3, 3)
+    return {n: (np.array(io[n]).reshape(-1, 3, 3), np.array(oo[n]).reshape(-1, 3, 3)) for n in names}
+
+
+def score_many(
+    original_frames: Iterable[np.ndarray], stabilized: Mapping[str, Iterable[np.ndarray]], *,
+    max_side: int = DEFAULT_MAX_SIDE, progress: Any = None, n_features: int = DEFAULT_N_FEATURES,
+    min_valid_fraction: float = 0.8, workers: int = 2,
+) -> dict[str, VideoScores]:
+    """:func:`score_videos` for several stabilizations of one original (one decoding pass,
+    the original's features extracted once; see :func:`fit_many_homographies`)."""
+    fits = fit_many_homographies(original_frames, stabilized, max_side=max_side, n_features=n_features,
+                                 progress=progress, workers=workers)
+    return {n: scores_from_homographies(io, oo, min_valid_fraction=min_valid_fraction) for n, (io, oo) in fits.items()}
 
 
 def score_videos(

@@ -4,7 +4,12 @@ Two streaming passes over the video (frames are never all in memory):
 
 1. decode and estimate the pair motions (:mod:`pipeline.estimators`);
 2. plan (:func:`plan_stabilization`: path, smoothing, crop, limited corrections), then
-   decode again, warp, crop and encode (audio copied through).
+   decode again, warp, crop and encode (audio copied through). A BT.709 yuv420p input is
+   warped plane by plane as decoded (:func:`pipeline.warp.warp_yuv420`), with no colour
+   conversion; other inputs go through BGR frames.
+
+Memory is bounded whatever the length: pass 1 keeps two prepared frames and the (N-1, 4)
+pair motions; pass 2 a few frames in flight (``synthstab memory-benchmark``).
 """
 
 from __future__ import annotations
@@ -119,12 +124,14 @@ def plan_stabilization(track: MotionTrack, *, smoothing: str = DEFAULT_SMOOTHING
 
 @dataclass
 class StabilizationResult:
-    """What a run did: the motion track, the plan, and timings in seconds."""
+    """What a run did: the motion track, the plan, timings in seconds, and how pass 2 ran
+    (``warp_path``: ``"yuv420"``, planes warped as decoded, or ``"bgr"``)."""
 
     track: MotionTrack
     plan: StabilizationPlan
     info: video_io.VideoInfo
     timings: dict[str, float] = field(default_factory=dict)
+    warp_path: str = "bgr"
 
     @property
     def n_frames(self) -> int:
@@ -216,12 +223,21 @@ def stabilize_video(input_path: str | os.PathLike, output_path: str | os.PathLik
     h, w = track.height, track.width
     with video_io.VideoWriter(output_path, fps=info.fps_fraction, width=w, height=h, crf=crf,
                               audio_from=str(input_path) if info.has_audio else None) as writer:
+        # BT.709 yuv420p input (what our writer produces, and most HD video): warp the decoded
+        # planes as they are, skipping two colour conversions per frame (~15 % of the CPU
+        # at 1080p) and swscale's round-trip bias; anything else goes through BGR.
+        if video_io.yuv420_passthrough(input_path):
+            frames, warp_one, write = (video_io.iter_yuv420_frames(input_path, max_frames=track.n_frames),
+                                       warp.warp_yuv420, writer.write_yuv420)
+        else:
+            frames, warp_one, write = (video_io.iter_frames(input_path, max_frames=track.n_frames),
+                                       warp.warp_frame, writer.write)
         # Decode + warp run ahead in a thread while this one encodes (both release the GIL).
-        warped = (warp.warp_frame(frame, plan.matrices[i])
-                  for i, frame in enumerate(video_io.iter_frames(input_path, max_frames=track.n_frames)))
+        warped = (warp_one(frame, plan.matrices[i]) for i, frame in enumerate(frames))
         for i, frame in enumerate(prefetch(warped, depth=8)):
-            writer.write(frame)
+            write(frame)
             if on_frame:
                 on_frame(i)
     timings["warp"] = time.perf_counter() - t0
-    return StabilizationResult(track=track, plan=plan, info=info, timings=timings)
+    return StabilizationResult(track=track, plan=plan, info=info, timings=timings,
+                               warp_path="yuv420" if warp_one is warp.warp_yuv420 else "bgr")

@@ -15,9 +15,17 @@ Conventions
   directory) raise :class:`pipeline.errors.VideoError` with a one-line message naming the
   file; no raw ``av`` or ``OSError`` exception escapes for bad input. Programming errors
   (a frame of the wrong shape or dtype) raise ``ValueError``.
-- A truncated or damaged file is decoded as far as it goes: decoding stops quietly (with a
-  logged warning) after the last good frame; only a file whose first frame does not decode
-  raises ``VideoError``.
+- A truncated or damaged file is decoded as far as it goes, the way ffmpeg does: a packet
+  that does not decode is skipped, and a container that ends early (or stops demuxing)
+  ends the video after the frames still buffered in the decoder; both are logged as a
+  warning. Only a file of which no frame decodes raises ``VideoError``.
+- Limits: a frame larger than :data:`MAX_PIXELS` (8K UHD, 7680 x 4320 = 33.2 MP) is refused
+  with ``VideoError`` before anything is decoded (one BGR frame of that size is 100 MB and
+  the stabilizer keeps a few in flight). Only regular files are read (a FIFO or device
+  would block or never end). Any pixel format FFmpeg decodes (10-bit, 4:4:4, gray, RGB,
+  palette, ...) is converted to BGR uint8. A stream whose frame size changes mid-way is
+  scaled to its first frame's size (as ffmpeg does), so every frame a reader yields has
+  one size; likewise the first frame's rotation applies to all frames.
 - :class:`VideoWriter` writes H.264 (libx264, yuv420p) with the frame rate kept exactly
   (a ``Fraction``; timestamps advance by one frame). yuv420p needs even dimensions, so an
   odd width or height is padded by replicating the last column/row: the written file (and
@@ -32,7 +40,6 @@ from __future__ import annotations
 
 import logging
 import os
-import secrets
 from collections.abc import Iterator
 from dataclasses import dataclass
 from fractions import Fraction
@@ -41,6 +48,7 @@ import av
 import cv2
 import numpy as np
 
+from pipeline.atomic import temp_path
 from pipeline.errors import VideoError
 
 log = logging.getLogger(__name__)
@@ -55,6 +63,9 @@ _NOT_VIDEO_CODECS = {"ansi", "bintext", "xbin", "idf"}
 _APPLY_ROTATION = {90: cv2.ROTATE_90_COUNTERCLOCKWISE, 180: cv2.ROTATE_180, 270: cv2.ROTATE_90_CLOCKWISE}
 #: FFmpeg's AVCOL_SPC/PRI/TRC_BT709 and AVCOL_RANGE_MPEG (TV range) enum values.
 _AVCOL_BT709, _AVCOL_RANGE_MPEG = 1, 1
+#: Largest frame (width x height, display size) this module decodes: 8K UHD. Larger inputs
+#: raise :class:`~pipeline.errors.VideoError` before any frame is decoded.
+MAX_PIXELS = 7680 * 4320
 
 
 @dataclass(frozen=True)
@@ -110,6 +121,8 @@ def _open_input(path: PathLike) -> av.container.InputContainer:
         raise VideoError(f"{_q(p)} not found")
     if os.path.isdir(p):
         raise VideoError(f"{_q(p)} is a directory, not a video file")
+    if not os.path.isfile(p):  # a FIFO blocks in open(), a device never ends
+        raise VideoError(f"{_q(p)} is not a regular file")
     try:
         return av.open(p)
     except (av.FFmpegError, OSError) as err:
@@ -124,36 +137,103 @@ def _video_stream(container: av.container.InputContainer, path: PathLike) -> av.
             raise VideoError(f"cannot open {_q(path)}: not a video file (it reads as text)")
         raise VideoError(f"{_q(path)} has no video stream")
     stream = streams[0]
+    _check_size(stream.codec_context.width or 0, stream.codec_context.height or 0, path, container)
     stream.thread_type = "AUTO"
     return stream
 
 
-def _decode(container, stream, path: PathLike, max_frames: int | None = None) -> Iterator[av.VideoFrame]:
-    """Decoded frames; stops cleanly at a damaged tail, raises if nothing decodes."""
-    n = 0
-    frames = container.decode(stream)
+def _check_size(width: int, height: int, path: PathLike, container=None) -> None:
+    """Refuse frames above :data:`MAX_PIXELS` (from the header, before decoding)."""
+    if width * height > MAX_PIXELS:
+        if container is not None:
+            container.close()
+        raise VideoError(f"{_q(path)} has {width}x{height} frames, more than the limit of "
+                         f"{MAX_PIXELS:,} pixels (8K UHD, 7680x4320)")
+
+
+def _packet_frames(container, stream, errors: list[BaseException], counts: dict[str, int]
+                   ) -> Iterator[av.VideoFrame]:
+    """Demux and decode like ffmpeg: skip packets that do not decode, flush at the end.
+
+    The first error met is appended to ``errors``; ``counts["bad_packets"]`` counts the
+    skipped packets and ``counts["demux_stopped"]`` is 1 when the container ended early.
+    """
+    packets = container.demux(stream)
+    while True:
+        try:
+            packet = next(packets)
+        except StopIteration:
+            break
+        except (av.FFmpegError, OSError) as err:  # truncated or damaged container: flush what is buffered
+            counts["demux_stopped"] = 1
+            errors.append(err)
+            packet = None
+        try:
+            frames = stream.decode(packet)
+        except (av.FFmpegError, OSError) as err:  # a damaged packet: skip it, as ffmpeg does
+            counts["bad_packets"] += 1
+            if not errors:  # keep the first cause; later ones are usually its echoes
+                errors.append(err)
+            frames = []
+        yield from frames
+        if packet is None:
+            break
+
+
+#: Damage warnings already logged (path, text): a file is decoded two or three times per run.
+_WARNED: set[tuple[str, str]] = set()
+
+
+def _warn_damage(path: PathLike, n: int, errors: list[BaseException], counts: dict[str, int]) -> None:
+    parts = []
+    if counts["bad_packets"]:
+        parts.append(f"skipped {counts['bad_packets']} damaged packet(s)")
+    if counts["demux_stopped"]:
+        parts.append("the file ends early")
+    if not parts:
+        return
+    text = f"{os.fspath(path)}: {' and '.join(parts)} ({_reason(errors[0])}); decoded {n} frame(s)"
+    if (os.fspath(path), text) not in _WARNED:
+        _WARNED.add((os.fspath(path), text))
+        log.warning("%s", text)
+
+
+def _decode(container, stream, path: PathLike, max_frames: int | None = None
+            ) -> Iterator[tuple[av.VideoFrame, int]]:
+    """``(frame, rotation)`` pairs, every frame at the first frame's size and rotation.
+
+    Raises ``VideoError`` if nothing decodes (or the first frame is above :data:`MAX_PIXELS`);
+    damage in a file that does decode is logged once as a warning.
+    """
+    n, size, rotation = 0, None, 0
+    errors: list[BaseException] = []
+    counts = {"bad_packets": 0, "demux_stopped": 0}
+    frames = _packet_frames(container, stream, errors, counts)
     try:
         while max_frames is None or n < max_frames:
             try:
                 frame = next(frames)
             except StopIteration:
-                break
-            except (av.FFmpegError, OSError) as err:
                 if n == 0:
-                    raise VideoError(f"cannot decode {_q(path)}: {_reason(err)}") from err
-                log.warning("%s: decoding stopped after %d frames (%s)", os.fspath(path), n, _reason(err))
+                    reason = f": {_reason(errors[0])}" if errors else ""
+                    raise VideoError(f"{_q(path)} has no decodable video frames{reason}") from None
+                _warn_damage(path, n, errors, counts)
                 break
+            if size is None:
+                _check_size(frame.width, frame.height, path)
+                size = (frame.width, frame.height)
+                rotation = _normalise_rotation(getattr(frame, "rotation", 0))
+            elif (frame.width, frame.height) != size:  # a mid-stream size change: scale like ffmpeg
+                frame = frame.reformat(width=size[0], height=size[1])
             n += 1
-            yield frame
-        if n == 0 and max_frames != 0:
-            raise VideoError(f"{_q(path)} has no decodable video frames")
+            yield frame, rotation
     finally:
+        frames.close()
         container.close()
 
 
-def _to_bgr(frame: av.VideoFrame) -> np.ndarray:
+def _to_bgr(frame: av.VideoFrame, rotation: int) -> np.ndarray:
     image = frame.to_ndarray(format="bgr24")
-    rotation = _normalise_rotation(getattr(frame, "rotation", 0))
     if rotation:
         image = cv2.rotate(image, _APPLY_ROTATION[rotation])
     return np.ascontiguousarray(image)
@@ -175,7 +255,8 @@ def probe_video(path: PathLike) -> VideoInfo:
     ------
     VideoError
         Missing path, a directory, a file that is not a video, a file without a video
-        stream (e.g. audio only), or a video whose first frame does not decode.
+        stream (e.g. audio only), a video of which no frame decodes, a non-regular file
+        (FIFO, device), or frames larger than :data:`MAX_PIXELS`.
     """
     container = _open_input(path)
     stream = _video_stream(container, path)
@@ -197,20 +278,18 @@ def probe_video(path: PathLike) -> VideoInfo:
         pix_fmt=stream.codec_context.pix_fmt or "unknown",
     )
     frames = _decode(container, stream, path, max_frames=1)
-    first = next(frames)
+    first, rotation = next(frames)
     frames.close()  # closes the container
-    rotation = _normalise_rotation(getattr(first, "rotation", 0))
     width, height = first.width, first.height
     if rotation in (90, 270):
         width, height = height, width
     return VideoInfo(width=width, height=height, rotation=rotation, **info)
 
 
-def _to_small_gray(frame: av.VideoFrame, max_side: int) -> np.ndarray:
+def _to_small_gray(frame: av.VideoFrame, rotation: int, max_side: int) -> np.ndarray:
     scale = min(1.0, max_side / max(frame.width, frame.height))
     w, h = max(2, round(frame.width * scale)), max(2, round(frame.height * scale))
     image = frame.reformat(width=w, height=h, format="gray", interpolation="AREA").to_ndarray()
-    rotation = _normalise_rotation(getattr(frame, "rotation", 0))
     if rotation:
         image = cv2.rotate(image, _APPLY_ROTATION[rotation])
     return np.ascontiguousarray(image)
@@ -224,7 +303,8 @@ def iter_gray_frames(path: PathLike, *, max_side: int, max_frames: int | None = 
         raise ValueError(f"max_frames must be >= 0, got {max_frames}")
     container = _open_input(path)
     stream = _video_stream(container, path)
-    return (_to_small_gray(frame, max_side) for frame in _decode(container, stream, path, max_frames))
+    return (_to_small_gray(frame, rotation, max_side)
+            for frame, rotation in _decode(container, stream, path, max_frames))
 
 
 def iter_frames(path: PathLike, *, max_frames: int | None = None) -> Iterator[np.ndarray]:
@@ -245,14 +325,51 @@ def iter_frames(path: PathLike, *, max_frames: int | None = None) -> Iterator[np
     Raises
     ------
     VideoError
-        As :func:`probe_video`; also when the first frame does not decode. A damaged tail
-        only ends the iteration early.
+        As :func:`probe_video`; also when no frame decodes. Damaged packets are skipped and
+        a truncated file only ends the iteration early (see the module docstring).
     """
     if max_frames is not None and max_frames < 0:
         raise ValueError(f"max_frames must be >= 0, got {max_frames}")
     container = _open_input(path)
     stream = _video_stream(container, path)
-    return (_to_bgr(frame) for frame in _decode(container, stream, path, max_frames))
+    return (_to_bgr(frame, rotation) for frame, rotation in _decode(container, stream, path, max_frames))
+
+
+#: FFmpeg's AVCOL_RANGE_UNSPECIFIED: decoded (and converted by swscale) as TV range.
+_AVCOL_RANGE_UNSPECIFIED = 0
+
+
+def yuv420_passthrough(path: PathLike) -> bool:
+    """Whether :func:`iter_yuv420_frames` may feed :meth:`VideoWriter.write_yuv420` directly.
+
+    True when the first frame decodes as 8-bit yuv420p tagged BT.709, TV (or unspecified)
+    range, with an even size and no rotation: exactly what :class:`VideoWriter` writes, so
+    warping the planes as they are skips a YUV -> BGR -> YUV round trip (which also darkens
+    luma by ~1.6 levels through swscale's rounding). Anything else takes the BGR path.
+    """
+    container = _open_input(path)
+    stream = _video_stream(container, path)
+    frames = _decode(container, stream, path, max_frames=1)
+    first, rotation = next(frames)
+    frames.close()  # closes the container
+    return (first.format.name == "yuv420p" and first.colorspace == _AVCOL_BT709 and rotation == 0
+            and first.color_range in (_AVCOL_RANGE_UNSPECIFIED, _AVCOL_RANGE_MPEG)
+            and first.width % 2 == 0 and first.height % 2 == 0)
+
+
+def iter_yuv420_frames(path: PathLike, *, max_frames: int | None = None) -> Iterator[np.ndarray]:
+    """Decoded frames as I420 arrays of shape (H * 3 / 2, W), no colour conversion.
+
+    The buffer holds the Y plane (H, W), then the U and V planes (H/2, W/2 each), back to
+    back (PyAV's layout). Use only where :func:`yuv420_passthrough` says so (no rotation is
+    applied here).
+    """
+    if max_frames is not None and max_frames < 0:
+        raise ValueError(f"max_frames must be >= 0, got {max_frames}")
+    container = _open_input(path)
+    stream = _video_stream(container, path)
+    return (frame.to_ndarray() if frame.format.name == "yuv420p" else frame.reformat(format="yuv420p").to_ndarray()
+            for frame, _ in _decode(container, stream, path, max_frames))
 
 
 def count_frames(path: PathLike) -> int:
@@ -310,12 +427,11 @@ class VideoWriter:
         self._closed = False
         self._out = self._audio_src = None
         directory, name = os.path.split(os.path.abspath(self.path))
-        stem, ext = os.path.splitext(name)
+        ext = os.path.splitext(name)[1]
         if os.path.isdir(self.path):
             raise VideoError(f"cannot write {_q(path)}: it is a directory")
-        self._tmp = os.path.join(directory, f".{stem}.partial-{secrets.token_hex(4)}{ext or '.mp4'}")
-        try:
-            os.close(os.open(self._tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+        try:  # FFmpeg picks the muxer from the name: an extension-less target gets a .mp4 temp
+            self._tmp = os.fspath(temp_path(self.path if ext else self.path + ".mp4"))
         except OSError as err:
             raise VideoError(f"cannot write {_q(path)}: {_reason(err)} (in '{directory}')") from err
         try:
@@ -417,8 +533,27 @@ class VideoWriter:
         even_w, even_h = frame_size_even(self.width, self.height)
         if (even_w, even_h) != (self.width, self.height):
             image = np.pad(image, ((0, even_h - self.height), (0, even_w - self.width), (0, 0)), mode="edge")
-        video_frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format="bgr24").reformat(
+        # from_numpy_buffer wraps the array without a copy (from_ndarray copied 6 MB per
+        # 1080p frame); reformat reads it before returning.
+        video_frame = av.VideoFrame.from_numpy_buffer(np.ascontiguousarray(image), format="bgr24").reformat(
             format="yuv420p", dst_colorspace="ITU709", dst_color_range="MPEG")
+        self._encode(video_frame)
+
+    def write_yuv420(self, frame: np.ndarray) -> None:
+        """Append one I420 frame, shape (height * 3 / 2, width), already BT.709 TV range.
+
+        The layout of :func:`iter_yuv420_frames`; width and height must be even.
+        """
+        if self._closed:
+            raise ValueError("write_yuv420() on a closed VideoWriter")
+        image = np.asarray(frame)
+        if (self.width % 2 or self.height % 2 or image.dtype != np.uint8
+                or image.shape != (self.height * 3 // 2, self.width)):
+            raise ValueError(f"expected an even-sized uint8 I420 frame of shape {(self.height * 3 // 2, self.width)}, "
+                             f"got {image.dtype} {image.shape}")
+        self._encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format="yuv420p"))
+
+    def _encode(self, video_frame: av.VideoFrame) -> None:
         video_frame.pts, video_frame.time_base = self.frames_written, 1 / self.fps
         try:
             self._out.mux(self._video.encode(video_frame))

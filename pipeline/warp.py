@@ -119,3 +119,39 @@ def warp_frame(frame: np.ndarray, matrix: np.ndarray) -> np.ndarray:
     h, w = frame.shape[:2]
     return cv2.warpAffine(frame, np.asarray(matrix, dtype=np.float64), (w, h), flags=cv2.INTER_LINEAR,
                           borderMode=cv2.BORDER_REPLICATE)
+
+
+def chroma_matrix(matrix: np.ndarray) -> np.ndarray:
+    """The 2x3 map of a luma-pixel matrix on 4:2:0 chroma planes (half size each way).
+
+    Chroma sample ``c`` sits at luma position ``2 c + 0.5`` (centre siting; H.264's default
+    left siting differs by a quarter luma pixel, far below what a warp of a few percent
+    moves it), so ``M_c(c) = (M (2 c + 0.5) - 0.5) / 2``.
+    """
+    s = np.array([[2.0, 0.0, 0.5], [0.0, 2.0, 0.5], [0.0, 0.0, 1.0]])
+    full = np.vstack([np.asarray(matrix, dtype=np.float64).reshape(2, 3), [0.0, 0.0, 1.0]])
+    return (np.linalg.inv(s) @ full @ s)[:2]
+
+
+def warp_yuv420(frame: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """:func:`warp_frame` for an I420 frame of shape (H * 3 / 2, W) (even H and W).
+
+    The buffer holds the Y plane (H, W), then U and V (H/2, W/2 each), back to back. Each
+    plane is warped where it lies (chroma with :func:`chroma_matrix`), so no colour
+    conversion is needed around the warp, and half the samples of a BGR frame are
+    interpolated.
+    """
+    rows, w = frame.shape
+    h = rows * 2 // 3
+    hc, wc = h // 2, w // 2
+    src, out = np.ascontiguousarray(frame).reshape(-1), np.empty(frame.size, dtype=frame.dtype)
+    m = np.asarray(matrix, dtype=np.float64)
+    mc = chroma_matrix(m)
+    offset = 0
+    for (ph, pw), pm in (((h, w), m), ((hc, wc), mc), ((hc, wc), mc)):
+        size = ph * pw
+        cv2.warpAffine(src[offset:offset + size].reshape(ph, pw), pm, (pw, ph),
+                       dst=out[offset:offset + size].reshape(ph, pw), flags=cv2.INTER_LINEAR,
+                       borderMode=cv2.BORDER_REPLICATE)
+        offset += size
+    return out.reshape(rows, w)

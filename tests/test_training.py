@@ -30,7 +30,7 @@ def test_profiles_follow_the_paper():
     assert tr.lr_at(9) == 1e-4 and tr.lr_at(10) == 1e-5
     assert rs.epochs == 2 and rs.lr_at(1) == 1e-4
     assert set(PROFILES) == {"paper", "default", "tiny"}
-    assert all(set(p) == {"tr", "rs", "all"} for p in PROFILES.values())
+    assert all(set(p) == {"tr", "rs", "all", "fit"} for p in PROFILES.values())
 
 
 def test_dataset_items_skip_and_cache(pairs, tmp_path):

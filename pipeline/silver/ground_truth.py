@@ -53,8 +53,10 @@ XML schema ``synthstab-gt/1`` (one file per frame, UTF-8)
 - Numbers are written with ``repr`` so a round trip is exact. Readers must reject any other
   ``schema`` value; a new version is introduced whenever a field changes meaning.
 
-Reading uses ``defusedxml`` (entity expansion, external entities and DTD tricks are
-refused); every problem raises :class:`GroundTruthError` with a one-line message.
+Reading uses ``defusedxml`` with DTDs forbidden (entity expansion, external entities and
+DTD tricks are refused; the writer never emits a DTD). Values are checked: numbers finite,
+integers within int64, focal lengths and depths positive, ``born <= index``. Every problem
+raises :class:`GroundTruthError` (a ``ValueError``) with a one-line message.
 """
 
 from __future__ import annotations
@@ -310,16 +312,27 @@ def write_frames_xml(records: Sequence[FrameRecord], folder: str | os.PathLike) 
     return [write_frame_xml(r, folder / FRAME_FILE_PATTERN.format(r.index)) for r in records]
 
 
+_INT64 = (-(2**63), 2**63 - 1)
+
+
+def _shown(raw: str, limit: int = 40) -> str:
+    """``repr`` of an attribute value, cut short (a hostile file may hold megabytes in one)."""
+    return repr(raw) if len(raw) <= limit else repr(raw[:limit]) + f"... ({len(raw)} chars)"
+
+
 def _attr(el, name: str, kind, where: str):
     raw = el.get(name)
     if raw is None:
         raise GroundTruthError(f"{where}: <{el.tag}> lacks the required attribute '{name}'")
     try:
         val = kind(raw)
-    except ValueError:
-        raise GroundTruthError(f"{where}: <{el.tag}> attribute {name}={raw!r} is not a valid {kind.__name__}") from None
+    except ValueError:  # also int() of more than 4300 digits
+        raise GroundTruthError(f"{where}: <{el.tag}> attribute {name}={_shown(raw)} is not a valid {kind.__name__}"
+                               ) from None
     if kind is float and not np.isfinite(val):
-        raise GroundTruthError(f"{where}: <{el.tag}> attribute {name}={raw!r} is not finite")
+        raise GroundTruthError(f"{where}: <{el.tag}> attribute {name}={_shown(raw)} is not finite")
+    if kind is int and not _INT64[0] <= val <= _INT64[1]:  # stored as int64
+        raise GroundTruthError(f"{where}: <{el.tag}> attribute {name}={_shown(raw)} is out of range")
     return val
 
 
@@ -330,8 +343,8 @@ def frame_from_xml(data: bytes | str, where: str = "<ground-truth xml>") -> Fram
     declarations, external references), malformed XML, another schema version, or missing /
     invalid attributes.
     """
-    try:
-        root = DET.fromstring(data)
+    try:  # the writer never emits a DTD: refuse any, not only entity declarations
+        root = DET.fromstring(data, forbid_dtd=True)
     except defusedxml.DefusedXmlException as err:
         raise GroundTruthError(f"{where}: refused unsafe XML ({type(err).__name__}: entities/DTD tricks are not allowed)") from None
     except ET.ParseError as err:
@@ -353,6 +366,8 @@ def frame_from_xml(data: bytes | str, where: str = "<ground-truth xml>") -> Fram
         raise GroundTruthError(f"{where}: expected exactly one <camera>, found {len(cams)}")
     cam = cams[0]
     fx, fy, cx, cy = (_attr(cam, k, float, where) for k in ("fx", "fy", "cx", "cy"))
+    if fx <= 0 or fy <= 0:
+        raise GroundTruthError(f"{where}: <camera> needs positive focal lengths, got fx={fx}, fy={fy}")
     pose_el = cam.find("pose")
     if pose_el is None or not (pose_el.text or "").strip():
         raise GroundTruthError(f"{where}: <camera> lacks its <pose>")
@@ -369,6 +384,10 @@ def frame_from_xml(data: bytes | str, where: str = "<ground-truth xml>") -> Fram
                     dtype=np.float64).reshape(-1, 6)
     if len(np.unique(uids)) != len(uids):
         raise GroundTruthError(f"{where}: duplicate object uid")
+    if np.any(born > index) or np.any(born < 0):
+        raise GroundTruthError(f"{where}: an <object> is born outside frames 0..{index}")
+    if np.any(vals[:, 2] <= 0):  # recorded objects are in front of the camera
+        raise GroundTruthError(f"{where}: an <object> has depth <= 0")
     K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
     return FrameRecord(index=index, time=time, fps=fps, width=width, height=height, K=K,
                        pose=pose.reshape(4, 4), uids=uids, born=born, uv=vals[:, :2].copy(),

@@ -1,26 +1,42 @@
-"""Real videos: the clip collection, per-clip stabilizations with every classical method, metric tables."""
+"""Real videos: the clip collection, per-clip stabilizations with every evaluated method, metric tables."""
 
 import json
-import time
 from pathlib import Path
 
 import dagster as dg
 
-from ... import baselines, clips, metrics, tables, video_io
-from ...estimators import CLASSICAL_METHODS
-from ...stabilize import DEFAULT_SMOOTHING, stabilize_video, write_transforms_csv
-from ...storage import atomic_write_json
+from ... import clips, evaluation, recording, tables, video_io
+from ...atomic import atomic_write_json
+from ...errors import SynthstabError
+from ...stabilize import DEFAULT_SMOOTHING
 from ..resources import StorageRoot
 
 
 class StabilizedVideosConfig(dg.Config):
-    """Which methods run on each clip (defaults: every classical estimator + baselines)."""
+    """Which methods run on each clip (default: every method of :data:`pipeline.evaluation.METHODS`
+    whose dependencies are here; the others are skipped with a logged reason)."""
 
-    methods: list[str] = list(CLASSICAL_METHODS)
+    # names of pipeline.evaluation.METHODS ("ours", "paper", "klt", "vidstab", ...) or bare
+    # estimator names ("orb-ransac", stabilized with `smoothing`); None = all available methods
+    methods: list[str] | None = None
     smoothing: str = DEFAULT_SMOOTHING
-    l1_baseline: bool = True      # Grundmann L1 path with SIFT motion (paper's baseline and ablation)
-    vidstab: bool = True          # FFmpeg vid.stab, when ffmpeg has it
+    l1_baseline: bool = True      # add Grundmann L1 (SIFT motion + L1 path) when not listed; False drops it
+    vidstab: bool = True          # add FFmpeg vid.stab when not listed (and ffmpeg has it); False drops it
+    weights: str = ""             # folder of the learned checkpoints (default: assets/models)
     max_frames: int = 0           # 0 = whole clip
+    recordings: bool = True       # a Rerun .rrd per stabilized video (trajectories + frames), next to it
+    recording_width: int = 320    # frames in the recordings are downscaled to this width
+
+
+def requested_methods(config: StabilizedVideosConfig) -> list[str]:
+    """The method names a config asks for, baselines added or dropped by its flags."""
+    names = list(evaluation.METHODS) if config.methods is None else list(config.methods)
+    for flag, name in ((config.l1_baseline, "grundmann-l1"), (config.vidstab, "vidstab")):
+        if flag and name not in names:
+            names.append(name)
+        elif not flag and name in names:
+            names.remove(name)
+    return list(dict.fromkeys(names))
 
 
 def build_real_assets(video_folder: str | Path | None = None):
@@ -49,7 +65,8 @@ def build_real_assets(video_folder: str | Path | None = None):
         })
 
     @dg.asset(group_name="real", partitions_def=partitions, deps=[real_videos],
-              description="One clip stabilized by every classical method (+ L1 and vid.stab), with scores.")
+              description="One clip stabilized by every evaluated method (ours, the paper's ablations, "
+                          "baselines), with scores.")
     def stabilized_videos(context: dg.AssetExecutionContext, config: StabilizedVideosConfig,
                           storage: StorageRoot) -> dg.MaterializeResult:
         key = context.partition_key
@@ -61,33 +78,37 @@ def build_real_assets(video_folder: str | Path | None = None):
         if config.max_frames:
             source = out_dir / "input.mp4"
             video_io.trim_video(clip.path, source, max_frames=config.max_frames)
-        runs = [(m, m, config.smoothing) for m in config.methods]
-        if config.l1_baseline:
-            runs.append(("grundmann-l1", "sift-ransac", "l1"))
-        rows = []
-        for name, motion_method, smoothing in runs:
-            out = out_dir / f"{name}.mp4"
-            t0 = time.perf_counter()
-            result = stabilize_video(source, out, motion_method=motion_method, smoothing=smoothing)
-            seconds = time.perf_counter() - t0
-            write_transforms_csv(out_dir / f"{name}.transforms.csv", result)
-            scores = metrics.score_videos(video_io.iter_frames(source), video_io.iter_frames(out))
-            rows.append({"clip": key, "condition": clip.condition, "method": name, "seconds": round(seconds, 2),
-                         "crop_used": round(result.plan.crop, 3), "failed_pairs": result.track.n_failed,
-                         **scores.as_dict()})
-            context.log.info(f"{key} {name}: stability {scores.stability:.3f} in {seconds:.1f}s")
-        if config.vidstab and baselines.has_vidstab():
-            out = out_dir / "vidstab.mp4"
-            t0 = time.perf_counter()
-            baselines.run_vidstab(source, out)
-            seconds = time.perf_counter() - t0
-            scores = metrics.score_videos(video_io.iter_frames(source), video_io.iter_frames(out))
-            rows.append({"clip": key, "condition": clip.condition, "method": "vidstab",
-                         "seconds": round(seconds, 2), "crop_used": float("nan"), "failed_pairs": 0,
-                         **scores.as_dict()})
+        try:
+            specs, skipped = evaluation.available_methods(requested_methods(config), smoothing=config.smoothing,
+                                                          weights=config.weights or None)
+        except SynthstabError as err:
+            raise dg.Failure(str(err)) from None
+        for name, why in skipped.items():
+            context.log.warning(f"skipping {name}: {why}")
+        if not specs:
+            raise dg.Failure("none of the requested methods can run here")
+        runs, rrds = [], {}
+        for name, spec in specs.items():
+            run = evaluation.run_method(name, spec, source, out_dir, weights=config.weights or None)
+            runs.append(run)
+            if run.error:
+                context.log.warning(f"{key} {name} failed: {run.error}")
+                continue
+            context.log.info(f"{key} {name}: stabilized in {run.seconds:.1f}s")
+            if config.recordings and run.result is not None:
+                rrds[name] = out_dir / f"{name}.rrd"
+                recording.record_stabilization(rrds[name], run.result, source, run.video, smoothing=spec.smoothing,
+                                               width=config.recording_width, info={"clip": key, "method": name})
+        # one scoring pass: the clip's features are extracted once for every method
+        rows = [{"clip": key, "condition": clip.condition, **row,
+                 "motion": specs[row["method"]].motion, "smoothing": specs[row["method"]].smoothing}
+                for row in evaluation.score_runs(source, runs)]
         atomic_write_json(out_dir / "scores.json", rows)
         return dg.MaterializeResult(metadata={
             "clip": key, "condition": clip.condition, "methods": len(rows),
+            "skipped": dg.MetadataValue.json(skipped),
+            "recordings": dg.MetadataValue.json({n: str(p) for n, p in rrds.items()}),
+            **({"recording": dg.MetadataValue.path(str(next(iter(rrds.values()))))} if rrds else {}),
             "scores": dg.MetadataValue.md(tables.markdown_table(
                 rows, ["method", "stability", "residual_shake_px", "distortion", "cropping", "valid", "seconds"])),
         })
@@ -104,7 +125,7 @@ def build_real_assets(video_folder: str | Path | None = None):
                 context.log.warning(f"no scores for {clip.key}: materialize stabilized_videos for it first")
         if not rows:
             raise dg.Failure("no stabilized_videos partitions have been materialized")
-        summary = tables.condition_summary(rows)
+        summary = evaluation.method_summary(rows)
         atomic_write_json(storage.path("metrics", "real_scores.json"), rows)
         atomic_write_json(storage.path("metrics", "real_summary.json"), summary)
         return dg.MaterializeResult(metadata={

@@ -8,9 +8,9 @@ import cv2
 import dagster as dg
 import numpy as np
 
+from ...atomic import atomic_save_npz, atomic_write_bytes, atomic_write_text
 from ...silver import datasets, generate, previews
 from ...silver.recipe import SceneRecipe
-from ...storage import atomic_write_text
 from ..resources import StorageRoot, image_md
 
 MAX_MEDIAN_RESIDUAL_PX = 2.5    # parallax of a walking camera leaves ~1 px; wrong UIDs leave tens
@@ -89,7 +89,7 @@ def build_synthetic_assets(profile: datasets.Profile | None = None):
         recipe = load_recipe(storage, profile, key)
         out = video_dir(storage, key)
         gt = generate.compute_gt_motion(recipe, out, out / "xml")
-        generate.save_npz(out / "gt_motion.npz", **{k: np.asarray(v) for k, v in gt.items()})
+        atomic_save_npz(out / "gt_motion.npz", **{k: np.asarray(v) for k, v in gt.items()})
         params, rms, n_points = gt["params"], gt["rms_px"], gt["n_points"]
         finite = np.all(np.isfinite(params), axis=1)
         median_rms = float(np.median(rms[finite])) if finite.any() else float("inf")
@@ -128,7 +128,10 @@ def build_synthetic_assets(profile: datasets.Profile | None = None):
                 continue
             sheet = previews.contact_sheet(rows, n_columns=4)
             path = storage.path("synthetic", profile.name, f"contact_{dataset}.png")
-            cv2.imwrite(str(path), sheet)
+            ok, png = cv2.imencode(".png", sheet)  # imwrite fails silently and is not atomic
+            if not ok:
+                raise dg.Failure(f"could not encode the {dataset} contact sheet as PNG")
+            atomic_write_bytes(path, png.tobytes())
             metadata[dataset] = image_md(cv2.resize(sheet, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA),
                                         dataset, quality=70)
             metadata[f"{dataset}_path"] = dg.MetadataValue.path(str(path))

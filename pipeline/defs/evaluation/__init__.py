@@ -1,0 +1,1 @@
+"""Evaluation on the held-out synthetic test set (true camera paths known)."""

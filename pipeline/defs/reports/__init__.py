@@ -1,0 +1,1 @@
+"""Reports: affine accuracy (Table 4) and the papermill report notebook."""

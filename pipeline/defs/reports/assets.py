@@ -1,0 +1,104 @@
+"""Reports: the affine-accuracy table (paper Table 4) and the executed report notebook."""
+
+from pathlib import Path
+
+import dagster as dg
+
+from ... import affine_benchmark, clips, reports, tables
+from ...clips import REPO_ROOT
+from ...errors import SynthstabError
+from ...estimators import ESTIMATORS, LEARNED_VARIANTS, make_estimator
+from ...silver import datasets
+from ..resources import StorageRoot
+
+REPORT_NOTEBOOK = REPO_ROOT / "notebooks" / "report.py"
+
+
+class AffineAccuracyConfig(dg.Config):
+    """Which estimators and how many pairs (defaults: every estimator that can be built)."""
+
+    methods: list[str] = []        # empty = every registered estimator whose weights are present
+    weights: str = ""              # weights folder for the learned estimators (default: the shipped ones)
+    real_clips: bool = True        # also frames of the real clips moved by a known similarity
+    pairs_per_clip: int = 6
+    max_pairs_per_video: int = 40
+
+
+def buildable_methods(names, weights: str | None) -> tuple[list[str], dict[str, str]]:
+    """The estimators of ``names`` that can be built here, and why the others cannot."""
+    ok, skipped = [], {}
+    for name in names:
+        try:
+            make_estimator(name, weights=weights) if name in LEARNED_VARIANTS else make_estimator(name)
+            ok.append(name)
+        except (SynthstabError, ValueError, OSError) as err:  # e.g. a learned variant not trained yet
+            skipped[name] = str(err)
+    return ok, skipped
+
+
+def build_report_assets(video_folder: str | Path | None = None, profile: datasets.Profile | None = None):
+    """``affine_accuracy`` and ``report`` (group ``reports``).
+
+    ``profile`` picks the synthetic data (default: ``SYNTHSTAB_PROFILE``); the real clips
+    come from ``video_folder`` (default :func:`clips.default_video_folder`).
+    """
+    folder = Path(video_folder) if video_folder else clips.default_video_folder()
+    profile = profile or datasets.active_profile()
+
+    @dg.asset(group_name="reports", deps=["gt_motion"],
+              description="Table 4: mean corner error (px) per estimator and condition, on the held-out "
+                          "synthetic set (when rendered) and on real frames moved by a known similarity.")
+    def affine_accuracy(context: dg.AssetExecutionContext, config: AffineAccuracyConfig,
+                        storage: StorageRoot) -> dg.MaterializeResult:
+        keys = datasets.dataset_keys("adverse_test", profile)
+        synthetic = [storage.synthetic_video(profile.name, k) for k in keys
+                     if (storage.synthetic_video(profile.name, k) / "gt_motion.npz").is_file()]
+        if not synthetic:
+            context.log.warning(f"no rendered adverse_test videos of profile {profile.name!r}: real frames only")
+        real = [c.path for c in clips.list_clips(folder)] if config.real_clips else []
+        if not synthetic and not real:
+            raise dg.Failure("nothing to evaluate: no rendered adverse_test videos and no real clips")
+        methods, skipped = buildable_methods(config.methods or list(ESTIMATORS), config.weights or None)
+        for name, why in skipped.items():
+            context.log.warning(f"skipping {name}: {why}")
+        if not methods:
+            raise dg.Failure("none of the requested estimators can be built")
+        results = affine_benchmark.accuracy(synthetic_dirs=synthetic, real_clips=real, methods=methods,
+                                            weights=config.weights or None, pairs_per_clip=config.pairs_per_clip,
+                                            max_pairs_per_video=config.max_pairs_per_video)
+        path = affine_benchmark.write_json(storage.path("metrics", "affine_accuracy.json"), results)
+        metadata = {"path": dg.MetadataValue.path(str(path)), "methods": len(methods),
+                    "synthetic_videos": len(synthetic), "real_clips": len(real),
+                    "skipped": dg.MetadataValue.json(skipped)}
+        for bed in reports.affine_tables(results):
+            metadata[f"table_{bed['bed']}"] = dg.MetadataValue.md(
+                f"{bed['title']}: mean corner error, px\n\n" + tables.markdown_table(bed["rows"], bed["columns"]))
+        return dg.MaterializeResult(metadata=metadata)
+
+    @dg.asset(group_name="reports", deps=["metric_tables", affine_accuracy],
+              description="The report (Tables 1, 3, 4, dataset statistics, trajectory plots, frame strips): "
+                          "notebooks/report.py executed by papermill, exported to HTML.")
+    def report(context: dg.AssetExecutionContext, storage: StorageRoot) -> dg.MaterializeResult:
+        base = storage.base().resolve()
+        out_dir = storage.folder("reports")
+        params = {"scores_path": str(base / "metrics" / "real_scores.json"),
+                  "affine_path": str(base / "metrics" / "affine_accuracy.json"),
+                  "synthetic_root": str(base / "synthetic" / profile.name),
+                  "stabilized_root": str(base / "stabilized"),
+                  "real_index_path": str(base / "real_videos" / "index.json"),
+                  "output_dir": str(out_dir.resolve())}
+        missing = [k for k in ("scores_path", "affine_path") if not Path(params[k]).is_file()]
+        for key in missing:
+            context.log.warning(f"{key}: no file at {params[key]}; that section of the report is empty")
+        ipynb, html = reports.run_notebook(REPORT_NOTEBOOK, out_dir, params)
+        data = reports.report_tables(params["scores_path"], params["affine_path"], params["synthetic_root"],
+                                     params["real_index_path"])
+        return dg.MaterializeResult(metadata={
+            "html": dg.MetadataValue.path(str(html)), "notebook": dg.MetadataValue.path(str(ipynb)),
+            "tables_json": dg.MetadataValue.path(str(out_dir / "report_tables.json")),
+            "methods": dg.MetadataValue.json(data["methods"]), "missing_inputs": dg.MetadataValue.json(missing),
+            "html_kib": round(html.stat().st_size / 1024, 1),
+            "preview": dg.MetadataValue.md(reports.preview_markdown(data)),
+        })
+
+    return [affine_accuracy, report]

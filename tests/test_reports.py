@@ -1,0 +1,216 @@
+"""Report tables, plots and the report asset, on small handmade inputs."""
+
+import csv
+import json
+import math
+
+import dagster as dg
+import numpy as np
+import pytest
+
+from pipeline import affine_benchmark, reports
+from pipeline.silver.recipe import sample_recipe
+
+
+def _row(clip, condition, method, stability, *, valid=True, distortion=0.99, cropping=0.85, shake=1.0):
+    return {"clip": clip, "condition": condition, "method": method, "valid": valid, "stability": stability,
+            "distortion": distortion, "cropping": cropping, "residual_shake_px": shake}
+
+
+# Two conditions with different clip counts (so the paper's average of condition means
+# differs from the mean over clips), a method the code has never heard of, a failure.
+ROWS = [
+    _row("a", "fog", "klt", 0.6), _row("a", "fog", "learned-vsac65", 0.8), _row("a", "fog", "zz-new", 0.5),
+    _row("b", "normal", "klt", 0.8), _row("b", "normal", "learned-vsac65", 0.9),
+    _row("b", "normal", "zz-new", float("nan"), valid=False),
+    _row("c", "normal", "klt", 1.0), _row("c", "normal", "learned-vsac65", 0.7), _row("c", "normal", "zz-new", 0.7),
+]
+
+
+def test_methods_and_conditions_come_from_the_data():
+    assert reports.methods_in(ROWS) == ["klt", "learned-vsac65", "zz-new"]
+    assert reports.conditions_in(ROWS) == ["fog", "normal"]
+
+
+def test_table1_average_is_the_mean_of_condition_means():
+    rows = {r["method"]: r for r in reports.condition_table(ROWS, "stability")}
+    assert rows["klt"]["fog"] == pytest.approx(0.6)
+    assert rows["klt"]["normal"] == pytest.approx(0.9)
+    assert rows["klt"]["average"] == pytest.approx(0.75)  # not (0.6 + 0.8 + 1.0) / 3
+    # Failures: excluded from metric means, counted in the success rate.
+    assert rows["zz-new"]["normal"] == pytest.approx(0.7)
+    success = {r["method"]: r for r in reports.condition_table(ROWS, "success_rate")}
+    assert success["zz-new"]["normal"] == pytest.approx(0.5) and success["zz-new"]["average"] == pytest.approx(0.75)
+    assert set(reports.table1(ROWS)) == set(reports.METRICS)
+    with pytest.raises(ValueError, match="unknown metric"):
+        reports.condition_table(ROWS, "speed")
+
+
+def test_condition_without_valid_videos_is_nan_and_skipped_in_average():
+    rows = ROWS + [_row("d", "snow", "klt", float("nan"), valid=False)]
+    klt = {r["method"]: r for r in reports.condition_table(rows, "stability")}["klt"]
+    assert math.isnan(klt["snow"]) and klt["average"] == pytest.approx(0.75)
+    # zz-new has no snow clip at all: also NaN.
+    assert math.isnan({r["method"]: r for r in reports.condition_table(rows, "stability")}["zz-new"]["snow"])
+
+
+def test_ablation_table_has_every_method_paper_ones_first():
+    table = reports.ablation_table(ROWS)
+    assert [r["method"] for r in table] == ["learned-vsac65", "klt", "zz-new"]
+    by = {r["method"]: r for r in table}
+    assert by["learned-vsac65"]["variant"] == "more data (VSAC65Synth)"
+    assert by["zz-new"]["variant"] == "zz-new" and by["zz-new"]["videos"] == 3
+    t1 = {r["method"]: r["average"] for r in reports.condition_table(ROWS, "cropping")}
+    assert by["klt"]["cropping"] == pytest.approx(t1["klt"])
+
+
+def test_load_scores_json_and_csv(tmp_path):
+    (tmp_path / "s.json").write_text(json.dumps(ROWS))
+    assert reports.load_scores(tmp_path / "s.json")[0]["method"] == "klt"
+    with (tmp_path / "s.csv").open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(ROWS[0]))
+        writer.writeheader()
+        writer.writerows(ROWS)
+    rows = reports.load_scores(tmp_path / "s.csv")
+    assert rows[0]["valid"] is True and rows[0]["stability"] == pytest.approx(0.6)
+    assert reports.condition_table(rows, "stability")[0]["average"] == pytest.approx(0.75)
+    with pytest.raises(FileNotFoundError, match="no metric table"):
+        reports.load_scores(tmp_path / "missing.json")
+
+
+def test_affine_tables_from_the_benchmark_summary():
+    errors = {"klt": {"fog": [1.0, 3.0], "rain": [2.0]}, "learned": {"fog": [4.0]}}
+    results = {"synthetic": {"title": "Synthetic (2 videos)", "sources": 2, **affine_benchmark.summarize(errors)}}
+    (bed,) = reports.affine_tables(json.loads(json.dumps(results)))  # survives a JSON round trip
+    assert bed["columns"] == ["method", "fog", "rain", "mean"]
+    klt, learned = bed["rows"]
+    assert klt["fog"] == pytest.approx(2.0) and klt["mean"] == pytest.approx(2.0)
+    assert learned["fog"] == pytest.approx(4.0) and math.isnan(learned["rain"])
+    # The same numbers format_table prints for the CLI.
+    assert "| klt | 2.00 | 2.00 | 2.00 |" in affine_benchmark.format_table(errors)
+
+
+def _write_recipe(folder, key, condition, n_frames):
+    recipe = sample_recipe(7, name=key, condition=condition, n_frames=n_frames, width=160, height=96, complexity=0.2)
+    (folder / key).mkdir(parents=True)
+    (folder / key / "recipe.json").write_text(recipe.to_json())
+    return folder / key
+
+
+def test_dataset_statistics(tmp_path):
+    root = tmp_path / "synthetic"
+    _write_recipe(root, "vsnc35-000", "normal", 10)
+    (_write_recipe(root, "vsnc35-001", "normal", 20) / "frames.mp4").write_bytes(b"")
+    _write_recipe(root, "adverse_test-000", "fog", 30)
+    _write_recipe(root, "adverse_test-001", "night", 30)
+    index = tmp_path / "index.json"
+    index.write_text(json.dumps([{"key": "x", "condition": "rain", "frames": 100, "width": 320, "height": 180},
+                                 {"key": "y", "condition": "fog", "frames": 50, "width": 320, "height": 180}]))
+    rows = {r["dataset"]: r for r in reports.dataset_statistics(root, index)}
+    assert list(rows) == ["VSNC35Synth", "adverse test (held out)", "real clips"]
+    assert rows["VSNC35Synth"]["videos"] == 2 and rows["VSNC35Synth"]["rendered"] == 1
+    assert rows["VSNC35Synth"]["avg_frames"] == 15 and rows["VSNC35Synth"]["total_frames"] == 30
+    assert rows["adverse test (held out)"]["conditions"] == "fog 1, night 1"
+    assert rows["real clips"]["total_frames"] == 150 and rows["real clips"]["size"] == "320x180"
+    assert reports.dataset_statistics(tmp_path / "nothing") == []
+
+
+def test_plot_layers_keep_envelopes_only_when_they_reproduce_the_path():
+    rng = np.random.default_rng(1)
+    raw = np.cumsum(rng.normal(size=(60, 4)), axis=0)
+    from pipeline.smoothing import envelope_savgol, gaussian
+
+    layers = reports.plot_layers(raw, envelope_savgol(raw))
+    assert set(layers) == {"raw", "upper", "lower", "average", "smooth"}
+    assert set(reports.plot_layers(raw, gaussian(raw))) == {"raw", "smooth"}
+    fig = reports.trajectory_figure(layers, "t")
+    assert reports.figure_png(fig)[:4] == b"\x89PNG"
+
+
+def test_pick_clips_covers_conditions_first_and_pick_method():
+    assert reports.pick_clips(ROWS, 2) == ["a", "b"]
+    assert reports.pick_clips(ROWS, 5) == ["a", "b", "c"]
+    assert reports.pick_method(["orb-ransac", "klt", "learned"]) == "learned"
+    assert reports.pick_method(["vidstab", "grundmann-l1", "sift-ransac"]) == "sift-ransac"
+    assert reports.pick_method(["vidstab"]) is None
+
+
+def test_html_table_escapes_and_marks_best():
+    rows = [{"method": "<a>", "distortion": 0.9}, {"method": "b", "distortion": 1.02}]
+    out = reports.html_table(rows, ["method", "distortion"], best={"distortion": "one"})
+    assert "&lt;a&gt;" in out and "<b>1.020</b>" in out
+
+
+# --- the report asset, end to end ---------------------------------------------------------
+
+
+def _stabilized_clip(storage, clip):
+    from pipeline.sample import write_shaky_clip
+    from pipeline.stabilize import stabilize_video, write_transforms_csv
+
+    folder = storage / "stabilized" / clip
+    folder.mkdir(parents=True)
+    write_shaky_clip(folder / "input.mp4", width=128, height=80, n_frames=16, seed=2)
+    result = stabilize_video(folder / "input.mp4", folder / "klt.mp4", motion_method="klt")
+    write_transforms_csv(folder / "klt.transforms.csv", result)
+
+
+def test_report_asset_materializes(tmp_path):
+    from pipeline.definitions import build_definitions
+
+    storage = tmp_path / "data"
+    (storage / "metrics").mkdir(parents=True)
+    (storage / "metrics" / "real_scores.json").write_text(json.dumps(ROWS))
+    errors = {"klt": {"fog": [1.0]}, "learned-noflow": {"fog": [2.5]}}
+    affine_benchmark.write_json(storage / "metrics" / "affine_accuracy.json",
+                                {"synthetic": {"title": "Synthetic (1 video)", "sources": 1,
+                                               **affine_benchmark.summarize(errors)}})
+    _write_recipe(storage / "synthetic" / "tiny", "vsnc35-000", "normal", 10)
+    _stabilized_clip(storage, "a")
+
+    local = build_definitions(video_folder=tmp_path / "no_videos", storage_root=storage, profile="tiny")
+    assets = {k.to_user_string(): a for a in local.assets for k in a.keys}
+    result = dg.materialize([assets["report"]], resources={"storage": local.resources["storage"]},
+                            instance=dg.DagsterInstance.ephemeral())
+    assert result.success
+    meta = result.asset_materializations_for_node("report")[0].metadata
+    html_path = storage / "reports" / "report.html"
+    assert meta["html"].value == str(html_path) and html_path.is_file()
+    assert "zz-new" in meta["preview"].value and "VSNC35Synth" in meta["preview"].value
+    html = html_path.read_text()
+    for needle in ("Table 1", "Table 3", "Table 4", "learned-noflow", "more data (VSAC65Synth)", "VSNC35Synth",
+                   "data:image/png;base64"):
+        assert needle in html, needle
+    tables = json.loads((storage / "reports" / "report_tables.json").read_text())
+    assert tables["methods"] == ["klt", "learned-vsac65", "zz-new"]
+    # The kernel ran this interpreter (the venv's), whatever kernelspecs the machine has.
+    import sys
+
+    import nbformat
+
+    nb = nbformat.read(storage / "reports" / "report.ipynb", as_version=4)
+    printed = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
+    assert f"kernel: {sys.executable}" in printed
+
+
+def test_affine_accuracy_asset_on_a_handmade_held_out_video(tmp_path):
+    from pipeline.definitions import build_definitions
+    from pipeline.sample import write_shaky_clip
+
+    storage = tmp_path / "data"
+    vdir = _write_recipe(storage / "synthetic" / "tiny", "adverse_test-000", "fog", 12)
+    clip = write_shaky_clip(vdir / "frames.mp4", width=160, height=96, n_frames=12, seed=4)
+    np.savez(vdir / "gt_motion.npz", params=clip.pair_params)  # the exact motion of the rendered shake
+
+    local = build_definitions(video_folder=tmp_path / "no_videos", storage_root=storage, profile="tiny")
+    assets = {k.to_user_string(): a for a in local.assets for k in a.keys}
+    config = {"ops": {"affine_accuracy": {"config": {"methods": ["klt", "no-such-method"], "real_clips": False}}}}
+    result = dg.materialize([assets["affine_accuracy"]], resources={"storage": local.resources["storage"]},
+                            run_config=config, instance=dg.DagsterInstance.ephemeral())
+    assert result.success
+    meta = result.asset_materializations_for_node("affine_accuracy")[0].metadata
+    assert meta["synthetic_videos"].value == 1 and "no-such-method" in meta["skipped"].value
+    data = reports.load_affine(storage / "metrics" / "affine_accuracy.json")
+    assert data["synthetic"]["conditions"] == ["fog"]
+    klt = data["synthetic"]["methods"]["klt"]
+    assert klt["pairs"]["fog"] == 11 and klt["mean"] < 2.0  # KLT recovers a known shake within ~px
