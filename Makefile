@@ -7,15 +7,18 @@ export SYNTHSTAB_DATA ?= $(CURDIR)/data
 DAGSTER := $(VENV)/bin/dagster
 comma := ,
 
-.PHONY: setup demo test benchmark affine-benchmark render-benchmark synthetic train ship-weights ui report clean
+.PHONY: evaluate setup demo test benchmark affine-benchmark render-benchmark synthetic train ship-weights ui report clean
 
 setup:
 	@./scripts/bootstrap.sh
 
-# The main job on the embedded default: the synthetic sample clip, every classical method,
-# vid.stab, and the metric tables (materialized through Dagster, persisted in DAGSTER_HOME).
+# The main job on the embedded default: the sample clips stabilized by every evaluated method
+# (ours, the paper's ablations, classical, L1, vid.stab) with a Rerun recording each, the metric
+# tables, and the report HTML (materialized through Dagster, persisted in DAGSTER_HOME).
 demo: setup
 	SYNTHSTAB_REAL_VIDEOS=$(CURDIR)/assets/sample ./scripts/materialize_real.sh
+	SYNTHSTAB_REAL_VIDEOS=$(CURDIR)/assets/sample $(DAGSTER) asset materialize -m pipeline.definitions --select report
+	@echo "report: $(SYNTHSTAB_DATA)/reports/report.html"
 
 test: setup
 	$(PY) -m pytest
@@ -41,6 +44,11 @@ train: setup
 # Copy the trained default-profile checkpoints (without optimizer state) into assets/models.
 ship-weights: setup
 	$(PY) -c "from pipeline.training import export_weights as e; [e(f'$(SYNTHSTAB_DATA)/models/default/{h}.pt', f'assets/models/{h}.pt') for h in '$(MODELS)'.split(',')]"
+
+# Every evaluated method on the held-out synthetic videos, Table 4, and the report
+# (after `make synthetic`, or at least scripts/materialize_synthetic.sh adverse_test).
+evaluate: setup
+	./scripts/materialize_evaluation.sh
 
 ui: setup
 	$(DAGSTER) dev -m pipeline.definitions -h 127.0.0.1 -p 3000

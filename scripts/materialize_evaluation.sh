@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# The evaluation and the report on the active profile (SYNTHSTAB_PROFILE, default: default):
+# every evaluated method on each held-out synthetic video (synthetic_stabilized, needs the
+# adverse_test videos: scripts/materialize_synthetic.sh adverse_test), the synthetic metric
+# tables, Table 4 (affine_accuracy), then the report HTML.
+# Real clips are evaluated by scripts/materialize_real.sh (make demo / SYNTHSTAB_REAL_VIDEOS).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+VENV=${VENV:-.venv}
+export DAGSTER_HOME=${DAGSTER_HOME:-$PWD/.dagster_home}
+mkdir -p "$DAGSTER_HOME"
+dagster=("$VENV/bin/dagster" asset materialize -m pipeline.definitions)
+for key in $("$VENV/bin/python" -c "from pipeline.silver import datasets as d; print(' '.join(d.dataset_keys('adverse_test')))"); do
+  "${dagster[@]}" --select synthetic_stabilized --partition "$key" >/dev/null
+done
+"${dagster[@]}" --select synthetic_metric_tables,affine_accuracy >/dev/null
+"${dagster[@]}" --select report >/dev/null
+echo "report: ${SYNTHSTAB_DATA:-data}/reports/report.html"
