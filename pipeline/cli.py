@@ -170,19 +170,21 @@ def cmd_memory_benchmark(args: argparse.Namespace) -> int:
 
 def cmd_affine_benchmark(args: argparse.Namespace) -> int:
     from . import affine_benchmark, clips
-    from .estimators import CLASSICAL_METHODS
+    from .estimators import CLASSICAL_METHODS, LEARNED_VARIANTS
     from .silver import datasets
     from .storage import default_storage_root
 
+    if args.json_out:
+        _check_writable_file(Path(args.json_out))
     profile = datasets.active_profile()
     root = Path(args.synthetic) if args.synthetic else default_storage_root() / "synthetic" / profile.name
     synthetic = [root / k for k in datasets.dataset_keys("adverse_test", profile) if (root / k / "gt_motion.npz").is_file()]
     real = [c.path for c in clips.list_clips(args.videos)] if not args.no_real else []
     if not synthetic and not real:
         raise SynthstabError(f"nothing to evaluate: no rendered adverse_test videos under '{root}' and no real clips")
-    methods = args.methods or [*CLASSICAL_METHODS, "learned"]
+    methods = args.methods or [*CLASSICAL_METHODS, *LEARNED_VARIANTS]
     affine_benchmark.run(synthetic_dirs=synthetic, real_clips=real, methods=methods, weights=args.weights,
-                         pairs_per_clip=args.pairs_per_clip)
+                         pairs_per_clip=args.pairs_per_clip, json_path=args.json_out)
     return 0
 
 
@@ -267,6 +269,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--weights", default=None, help="folder with the learned estimators' checkpoints "
                    "(default: assets/models)")
     p.add_argument("--pairs-per-clip", type=int, default=6)
+    p.add_argument("--json-out", metavar="FILE", default=None,
+                   help="also write the errors as JSON (the report's Table 4 reads data/metrics/affine_accuracy.json)")
     p.set_defaults(func=cmd_affine_benchmark)
 
     p = sub.add_parser("render-benchmark", help="Silver rendering speed per condition and size")
