@@ -2,7 +2,8 @@
 # The evaluation and the report on the active profile (SYNTHSTAB_PROFILE, default: default):
 # every evaluated method on each held-out synthetic video (synthetic_stabilized, needs the
 # adverse_test videos: scripts/materialize_synthetic.sh adverse_test), the synthetic metric
-# tables, Table 4 (affine_accuracy), then the report HTML.
+# tables, Table 4 (affine_accuracy; AFFINE=0 keeps the last one, e.g. from
+# `synthstab affine-benchmark --json-out data/metrics/affine_accuracy.json`), then the report HTML.
 # Real clips are evaluated by scripts/materialize_real.sh (make demo / SYNTHSTAB_REAL_VIDEOS).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -13,6 +14,7 @@ dagster=("$VENV/bin/dagster" asset materialize -m pipeline.definitions)
 for key in $("$VENV/bin/python" -c "from pipeline.silver import datasets as d; print(' '.join(d.dataset_keys('adverse_test')))"); do
   "${dagster[@]}" --select synthetic_stabilized --partition "$key" >/dev/null
 done
-"${dagster[@]}" --select synthetic_metric_tables,affine_accuracy >/dev/null
+"${dagster[@]}" --select synthetic_metric_tables >/dev/null
+if [ "${AFFINE:-1}" != 0 ]; then "${dagster[@]}" --select affine_accuracy >/dev/null; fi
 "${dagster[@]}" --select report >/dev/null
 echo "report: ${SYNTHSTAB_DATA:-data}/reports/report.html"
