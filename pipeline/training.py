@@ -39,7 +39,7 @@ import torch
 from torch import nn
 from torch.utils.data import DataLoader, Dataset, Subset
 
-from .atomic import atomic_path
+from .atomic import atomic_path, atomic_save_npy
 from .errors import SynthstabError
 from .flow_estimators import DEFAULT_FLOW_METHOD
 from .model import AffineNet, FlowFitConfig, FlowFitNet, ModelConfig
@@ -201,9 +201,7 @@ def save_video_pairs(directory: str | os.PathLike, pairs: VideoPairs) -> Path:
         arr = getattr(pairs, key)
         if arr is None:
             continue
-        tmp = directory / f".{key}.tmp.npy"
-        np.save(tmp, np.ascontiguousarray(arr))
-        os.replace(tmp, directory / f"{key}.npy")
+        atomic_save_npy(directory / f"{key}.npy", np.ascontiguousarray(arr))
     return directory
 
 

@@ -16,6 +16,7 @@ Files of one video (under its own folder):
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -101,12 +102,23 @@ def write_gt_xml(recipe: SceneRecipe, render_dir: str | os.PathLike, xml_dir: st
     records = ground_truth.track_hypothetical_objects(
         world.static_mesh(), cam["poses"], cam["K"], recipe.width, recipe.height, depth, fps=recipe.fps,
         seed=recipe.seed)
+    # Write the whole set into a sibling folder, then swap it in: a crash never leaves a
+    # partial or mixed set under xml_dir (at worst no set, which gt_xml's check reports).
     xml_dir = Path(xml_dir)
-    xml_dir.mkdir(parents=True, exist_ok=True)
-    for old in xml_dir.glob("frame_*.xml"):  # a rerun replaces, never mixes
-        old.unlink()
-    for i, record in enumerate(records):
-        ground_truth.write_frame_xml(record, xml_dir / f"frame_{i:06d}.xml")
+    xml_dir.parent.mkdir(parents=True, exist_ok=True)
+    staging = xml_dir.with_name(f".{xml_dir.name}.partial-{os.getpid()}")
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir()
+    try:
+        for i, record in enumerate(records):
+            ground_truth.write_frame_xml(record, staging / f"frame_{i:06d}.xml")
+        retired = xml_dir.with_name(f".{xml_dir.name}.old-{os.getpid()}")
+        if xml_dir.exists():
+            os.replace(xml_dir, retired)
+        os.replace(staging, xml_dir)
+        shutil.rmtree(retired, ignore_errors=True)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
     counts = [len(r.uids) for r in records]
     return {"xml_files": len(records), "objects_per_frame_mean": float(np.mean(counts)),
             "objects_per_frame_min": int(np.min(counts))}
