@@ -7,11 +7,14 @@ Run it with ``synthstab benchmark`` (or ``make benchmark``); it is not a test.
 
 from __future__ import annotations
 
+import os
 import resource
 import shutil
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +24,29 @@ from .stabilize import stabilize_video
 
 DEFAULT_METHODS = ("klt", "orb-ransac")
 COLUMNS = ("fps", "stability", "shake_px", "distortion", "cropping", "valid")
+
+
+@contextmanager
+def work_folder(out_dir: str | os.PathLike | None, *, prefix: str) -> Iterator[Path]:
+    """``out_dir`` (created; kept), or a temporary folder removed afterwards when it is None."""
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        yield out
+        return
+    tmp = tempfile.mkdtemp(prefix=prefix)
+    try:
+        yield Path(tmp)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _vidstab_wanted(include_vidstab: bool) -> bool:
+    """``include_vidstab``, unless ffmpeg lacks vid.stab (then say so once)."""
+    if include_vidstab and not baselines.has_vidstab():
+        print("ffmpeg with vid.stab not found: skipping the baseline", file=sys.stderr)
+        return False
+    return include_vidstab
 
 
 def _score(original: Path, stabilized: Path) -> metrics.VideoScores:
@@ -122,24 +148,13 @@ def run_benchmark(*, videos=None, methods=None, out_dir=None, max_frames=None, i
     if not selected:
         from .errors import SynthstabError
         raise SynthstabError(f"no video clips found in '{videos or clips.default_video_folder()}'")
-    if include_vidstab and not baselines.has_vidstab():
-        print("ffmpeg with vid.stab not found: skipping the baseline", file=sys.stderr)
-        include_vidstab = False
-    tmp = None
-    if out_dir is None:
-        tmp = tempfile.mkdtemp(prefix="synthstab-bench-")
-        out_dir = tmp
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    include_vidstab = _vidstab_wanted(include_vidstab)
     rows: list[dict] = []
-    try:
+    with work_folder(out_dir, prefix="synthstab-bench-") as out:
         for clip in selected:
             print(f"benchmarking {clip.key} ({clip.condition})", file=sys.stderr)
             rows += benchmark_clip(clip, methods or DEFAULT_METHODS, out, include_vidstab=include_vidstab,
                                    max_frames=max_frames)
-    finally:
-        if tmp:
-            shutil.rmtree(tmp, ignore_errors=True)
     print(format_table(rows, markdown=markdown))
     return rows
 
@@ -246,25 +261,14 @@ def run_synthetic_benchmark(*, sizes=SYNTHETIC_SIZES, n_frames: int = 150, fps: 
         raise SynthstabError(f"--repeats must be at least 1, got {repeats}")
     if n_frames < 2:
         raise SynthstabError(f"--synthetic-frames must be at least 2, got {n_frames}")
-    if include_vidstab and not baselines.has_vidstab():
-        print("ffmpeg with vid.stab not found: skipping the baseline", file=sys.stderr)
-        include_vidstab = False
-    tmp = None
-    if out_dir is None:
-        tmp = tempfile.mkdtemp(prefix="synthstab-throughput-")
-        out_dir = tmp
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    include_vidstab = _vidstab_wanted(include_vidstab)
     rows: list[dict] = []
-    try:
+    with work_folder(out_dir, prefix="synthstab-throughput-") as out:
         for label, width, height in parsed:
             clip = out / f"shaky_{label}.mp4"
             print(f"generating {clip.name} ({n_frames} frames)", file=sys.stderr)
             write_shaky_video(clip, width=width, height=height, n_frames=n_frames, fps=fps, seed=seed)
             rows += throughput_on_clip(clip, out, methods=methods, repeats=repeats, include_vidstab=include_vidstab,
                                        label=label)
-    finally:
-        if tmp:
-            shutil.rmtree(tmp, ignore_errors=True)
     print(format_throughput_table(rows, markdown=markdown))
     return rows

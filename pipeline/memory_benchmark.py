@@ -9,14 +9,13 @@ stabilizes each in a fresh subprocess and reads that process's own peak RSS from
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 import sys
 import tempfile
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
+from .benchmark import work_folder
 from .errors import SynthstabError
 
 
@@ -93,14 +92,8 @@ def run_memory_benchmark(*, seconds=(10.0, 60.0), size: str = "1920x1080", fps: 
         raise SynthstabError(str(err)) from None
     if not seconds or min(seconds) <= 0 or fps <= 0:
         raise SynthstabError("--seconds and --fps must be positive")
-    tmp = None
-    if out_dir is None:
-        tmp = tempfile.mkdtemp(prefix="synthstab-memory-")
-        out_dir = tmp
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     rows: list[dict] = []
-    try:
+    with work_folder(out_dir, prefix="synthstab-memory-") as out:
         for length in sorted(seconds):
             n_frames = max(2, round(length * fps))
             clip = out / f"shaky_{size}_{length:g}s_{fps:g}fps_seed{seed}.mp4"
@@ -112,9 +105,6 @@ def run_memory_benchmark(*, seconds=(10.0, 60.0), size: str = "1920x1080", fps: 
             rows.append({"clip": f"{length:g} s", "size": size, "frames": run.frames,
                          "peak_rss_mib": run.peak_rss_mib, "seconds": run.seconds})
             (out / f"{clip.stem}.stable.mp4").unlink(missing_ok=True)
-    finally:
-        if tmp:
-            shutil.rmtree(tmp, ignore_errors=True)
     for r in rows:
         r["delta_mib"] = r["peak_rss_mib"] - rows[0]["peak_rss_mib"]
     print(format_table(rows, markdown=markdown))
