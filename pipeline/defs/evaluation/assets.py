@@ -33,6 +33,20 @@ class SyntheticStabilizedConfig(dg.Config):
     weights: str = ""                     # folder of the learned checkpoints (default: assets/models)
 
 
+def runnable_methods(context, methods, *, smoothing: str, weights: str | None):
+    """``(specs, skipped)`` of :func:`pipeline.evaluation.available_methods`, each skip logged;
+    a ``dg.Failure`` when none can run."""
+    try:
+        specs, skipped = evaluation.available_methods(methods, smoothing=smoothing, weights=weights or None)
+    except SynthstabError as err:
+        raise dg.Failure(str(err)) from None
+    for name, why in skipped.items():
+        context.log.warning(f"skipping {name}: {why}")
+    if not specs:
+        raise dg.Failure("none of the requested methods can run here")
+    return specs, skipped
+
+
 def build_evaluation_assets(profile: datasets.Profile | None = None):
     """``synthetic_stabilized`` (partitioned per held-out video) and ``synthetic_metric_tables``."""
     profile = profile or datasets.active_profile()
@@ -56,14 +70,9 @@ def build_evaluation_assets(profile: datasets.Profile | None = None):
         condition = load_recipe(storage, profile, key).condition
         try:
             true_params = evaluation.load_true_motion(gt_path)
-            specs, skipped = evaluation.available_methods(config.methods, smoothing=config.smoothing,
-                                                          weights=config.weights or None)
         except SynthstabError as err:
             raise dg.Failure(str(err)) from None
-        for name, why in skipped.items():
-            context.log.warning(f"skipping {name}: {why}")
-        if not specs:
-            raise dg.Failure("none of the requested methods can run here")
+        specs, skipped = runnable_methods(context, config.methods, smoothing=config.smoothing, weights=config.weights)
         out_dir = storage.folder("evaluation", "synthetic", profile.name, key)
         runs = []
         for name, spec in specs.items():

@@ -7,8 +7,8 @@ import dagster as dg
 
 from ... import clips, evaluation, recording, tables, video_io
 from ...atomic import atomic_write_json
-from ...errors import SynthstabError
 from ...stabilize import DEFAULT_SMOOTHING
+from ..evaluation.assets import runnable_methods
 from ..resources import StorageRoot
 
 
@@ -78,15 +78,8 @@ def build_real_assets(video_folder: str | Path | None = None):
         if config.max_frames:
             source = out_dir / "input.mp4"
             video_io.trim_video(clip.path, source, max_frames=config.max_frames)
-        try:
-            specs, skipped = evaluation.available_methods(requested_methods(config), smoothing=config.smoothing,
-                                                          weights=config.weights or None)
-        except SynthstabError as err:
-            raise dg.Failure(str(err)) from None
-        for name, why in skipped.items():
-            context.log.warning(f"skipping {name}: {why}")
-        if not specs:
-            raise dg.Failure("none of the requested methods can run here")
+        specs, skipped = runnable_methods(context, requested_methods(config), smoothing=config.smoothing,
+                                          weights=config.weights)
         runs, rrds = [], {}
         for name, spec in specs.items():
             run = evaluation.run_method(name, spec, source, out_dir, weights=config.weights or None)
