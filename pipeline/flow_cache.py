@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 
 from . import flow as flow_conv
+from .flow_estimators import DEFAULT_FLOW_METHOD
 from .network_input import NETWORK_SIZE, network_transform
 from .training import save_video_pairs, video_pairs_from_frames
 
@@ -36,7 +37,7 @@ def exact_network_flow(depth0: np.ndarray, pose0: np.ndarray, pose1: np.ndarray,
 
 
 def build_flow_cache(frames, pair_params: np.ndarray | None, out_dir: str | os.PathLike, *,
-                     flow_method: str = "dis", full_frame: bool = False, name: str = "") -> dict:
+                     flow_method: str = DEFAULT_FLOW_METHOD, full_frame: bool = False, name: str = "") -> dict:
     """Network images + flows of a video's frames (list of BGR) into ``out_dir``
     (``full_frame``: whole-frame network images, for FlowFitNet)."""
     n = len(frames)

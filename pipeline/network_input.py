@@ -57,6 +57,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from .flow_estimators import DEFAULT_FLOW_METHOD, estimate_flow
+
 __all__ = [
     "NETWORK_SIZE", "FLOW_SCALE", "TR_SCALE", "RS_THETA_SCALE", "RS_SCALE_SCALE", "HEADS",
     "DERAIN_WIDTH", "crop_geometry", "full_frame_geometry", "network_transform", "to_network_gray", "flow_image", "network_flow",
@@ -150,10 +152,8 @@ def flow_image(gray: np.ndarray) -> np.ndarray:
     return cv2.morphologyEx(np.asarray(gray), cv2.MORPH_OPEN, np.ones((1, DERAIN_WIDTH), np.uint8))
 
 
-def network_flow(gray_i: np.ndarray, gray_j: np.ndarray, *, method: str = "dis") -> np.ndarray:
+def network_flow(gray_i: np.ndarray, gray_j: np.ndarray, *, method: str = DEFAULT_FLOW_METHOD) -> np.ndarray:
     """Flow ``(2, S, S)`` float32 (network pixels) between two network images, on their :func:`flow_image`."""
-    from .flow_estimators import estimate_flow
-
     return estimate_flow(flow_image(gray_i), flow_image(gray_j), method=method)
 
 

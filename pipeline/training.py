@@ -523,16 +523,17 @@ def train_head(head: str, dataset: PairDataset, config: TrainConfig, *,
         model_config = model_config or FlowFitConfig(input_size=dataset.size)
         if not dataset.use_flow:
             raise ValueError("head 'fit' (FlowFitNet) fits the flow: the dataset needs use_flow=True")
-    elif model_config is None:
-        model_config = ModelConfig(in_channels=dataset.in_channels, input_size=dataset.size, out_features=n_out)
-    if head != "fit" and model_config.out_features != n_out:
-        raise ValueError(f"head {head!r} predicts {n_out} values, model_config.out_features is "
-                         f"{model_config.out_features}")
-    if head != "fit" and model_config.in_channels != dataset.in_channels:
-        raise ValueError(f"model_config.in_channels={model_config.in_channels} but the dataset gives "
-                         f"{dataset.in_channels}-channel inputs (use_flow={dataset.use_flow})")
-    if head != "fit" and dataset.shape[0] != dataset.shape[1]:
-        raise ValueError(f"AffineNet takes square centre crops; the dataset's images are {dataset.shape}")
+    else:
+        if model_config is None:
+            model_config = ModelConfig(in_channels=dataset.in_channels, input_size=dataset.size, out_features=n_out)
+        if model_config.out_features != n_out:
+            raise ValueError(f"head {head!r} predicts {n_out} values, model_config.out_features is "
+                             f"{model_config.out_features}")
+        if model_config.in_channels != dataset.in_channels:
+            raise ValueError(f"model_config.in_channels={model_config.in_channels} but the dataset gives "
+                             f"{dataset.in_channels}-channel inputs (use_flow={dataset.use_flow})")
+        if dataset.shape[0] != dataset.shape[1]:
+            raise ValueError(f"AffineNet takes square centre crops; the dataset's images are {dataset.shape}")
     if model_config.input_size != dataset.size:
         raise ValueError(f"model_config.input_size={model_config.input_size} but the dataset's images are "
                          f"{dataset.size}x{dataset.size}")
