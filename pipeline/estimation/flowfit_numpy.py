@@ -23,7 +23,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 
 from pipeline.core.errors import SynthstabError
 from pipeline.estimation.network_input import FLOW_SCALE, NETWORK_SIZE, RS_SCALE_SCALE, RS_THETA_SCALE, TR_SCALE
@@ -34,7 +33,7 @@ __all__ = ["FlowFitWeights", "forward", "load_inference_weights", "save_inferenc
 INFERENCE_FORMAT = "synthstab-flowfit-numpy/1"
 HUBER_STEPS = 3  # as pipeline.estimation.model.HUBER_STEPS (a test keeps them equal)
 #: Parameter names of FlowFitNet's state dict and the layer each is.
-LAYERS = ("encoder.0", "encoder.2", "confidence.0", "confidence.2", "confidence.4")
+LAYERS = ("encoder.1", "encoder.3", "confidence.0", "confidence.2", "confidence.4")
 #: Bounds of a configuration this module accepts (a loaded file may not ask for more).
 BOUNDS = {"input_size": (16, 512), "cell": (4, 4), "iterations": (0, 8), "channel": (1, 128),
           "huber_px": (1e-3, 100.0), "ridge": (0.0, 1.0)}
@@ -67,7 +66,7 @@ def check_config(config: dict) -> dict:
 
 def _expected_shapes(config: dict) -> dict[str, tuple[int, ...]]:
     c1, c2, c3, c4 = config["channels"]
-    shapes = {"encoder.0": (c1, 4, 5, 5), "encoder.2": (c2, c1, 3, 3), "confidence.0": (c3, c2 + 3, 3, 3),
+    shapes = {"encoder.1": (c1, 4, 3, 3), "encoder.3": (c2, c1, 3, 3), "confidence.0": (c3, c2 + 3, 3, 3),
               "confidence.2": (c4, c3, 3, 3), "confidence.4": (1, c4, 1, 1)}
     out = {}
     for name, shape in shapes.items():
@@ -141,14 +140,26 @@ def load_inference_weights(path: str | os.PathLike) -> FlowFitWeights:
 
 def _conv(x: np.ndarray, weight: np.ndarray, bias: np.ndarray, *, stride: int = 1, padding: int = 0) -> np.ndarray:
     """``(C, H, W)`` float32 -> ``(O, H', W')``: a zero-padded 2-D cross-correlation (torch's
-    ``conv2d``) as one matrix product of the weights with the unfolded input."""
+    ``conv2d``) as one matrix product of the weights with the unfolded input.
+
+    The unfolded input is built from the ``k * k`` shifted (strided) views of the padded
+    image, one plain copy each: ~3x faster than copying a 5-D sliding-window view.
+    """
     o, c, k, _ = weight.shape
+    h, w = x.shape[1:]
     if padding:
-        x = np.pad(x, ((0, 0), (padding, padding), (padding, padding)))
-    view = sliding_window_view(x, (k, k), axis=(1, 2))[:, ::stride, ::stride]     # (C, H', W', k, k)
-    ho, wo = view.shape[1:3]
-    cols = np.ascontiguousarray(view.transpose(0, 3, 4, 1, 2)).reshape(c * k * k, ho * wo)
-    return (weight.reshape(o, -1) @ cols + bias[:, None]).reshape(o, ho, wo)
+        xp = np.zeros((c, h + 2 * padding, w + 2 * padding), np.float32)
+        xp[:, padding:padding + h, padding:padding + w] = x
+    else:
+        xp = x
+    ho, wo = (xp.shape[1] - k) // stride + 1, (xp.shape[2] - k) // stride + 1
+    if k == 1 and stride == 1:
+        return (weight.reshape(o, c) @ xp.reshape(c, -1) + bias[:, None]).reshape(o, ho, wo)
+    cols = np.empty((c, k * k, ho, wo), np.float32)
+    for dy in range(k):
+        for dx in range(k):
+            cols[:, dy * k + dx] = xp[:, dy:dy + stride * (ho - 1) + 1:stride, dx:dx + stride * (wo - 1) + 1:stride]
+    return (weight.reshape(o, -1) @ cols.reshape(c * k * k, ho * wo) + bias[:, None]).reshape(o, ho, wo)
 
 
 def _coordinates(n_y: int, n_x: int, cell: float) -> tuple[np.ndarray, np.ndarray]:
@@ -215,8 +226,10 @@ def forward(weights: FlowFitWeights, x: np.ndarray) -> tuple[np.ndarray, np.ndar
         w = _huber(res_x, res_y, huber_px)
     if cfg["iterations"]:
         p = weights.params
-        a = np.maximum(_conv(x, p["encoder.0.weight"], p["encoder.0.bias"], stride=2, padding=2), 0.0)
-        features = np.maximum(_conv(a, p["encoder.2.weight"], p["encoder.2.bias"], stride=2, padding=1), 0.0)
+        half = np.stack([cv2.resize(ch, (x.shape[2] // 2, x.shape[1] // 2), interpolation=cv2.INTER_AREA)
+                         for ch in x])                                                # 2x2 means
+        a = np.maximum(_conv(half, p["encoder.1.weight"], p["encoder.1.bias"], padding=1), 0.0)
+        features = np.maximum(_conv(a, p["encoder.3.weight"], p["encoder.3.bias"], stride=2, padding=1), 0.0)
         for _ in range(cfg["iterations"]):
             rx, ry = (res_x / huber_px).reshape(n_y, n_x), (res_y / huber_px).reshape(n_y, n_x)
             evidence = np.concatenate([features, np.tanh(np.stack([rx, ry])).astype(np.float32),

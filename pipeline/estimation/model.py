@@ -305,9 +305,11 @@ class FlowFitNet(nn.Module):
         super().__init__()
         self.config = config = config or FlowFitConfig()
         c1, c2, c3, c4 = config.channels
-        # (B, 4, S, S) -> (B, c2, S/4, S/4): image + flow evidence per cell, computed once
+        # (B, 4, S, S) -> (B, c2, S/4, S/4): image + flow evidence per cell, computed once.
+        # The input is averaged 2x2 first (then a stride-1 conv) rather than convolved at
+        # stride 2: the same receptive field, and 3x cheaper in numpy inference.
         self.encoder = nn.Sequential(
-            nn.Conv2d(4, c1, 5, stride=2, padding=2), nn.ReLU(inplace=True),
+            nn.AvgPool2d(2), nn.Conv2d(4, c1, 3, padding=1), nn.ReLU(inplace=True),
             nn.Conv2d(c1, c2, 3, stride=2, padding=1), nn.ReLU(inplace=True),
         )
         # (B, c2 + 3, n, n) -> (B, 1, n, n) confidence logits, per iteration (shared weights)

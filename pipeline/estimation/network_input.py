@@ -184,7 +184,7 @@ def declutter(gray: np.ndarray) -> np.ndarray:
 #: FlowFitNet (the default learned estimator) sees the full frame at this shorter side, and
 #: the flow of :func:`fit_flow` between decluttered images.
 FLOWFIT_SIZE = 128
-FLOWFIT_FLOW = "dis-fast"
+FLOWFIT_FLOW = "dis-ultrafast"
 
 
 def fit_flow(gray_i: np.ndarray, gray_j: np.ndarray, *, decluttered: bool = False) -> np.ndarray:

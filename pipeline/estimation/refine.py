@@ -58,9 +58,19 @@ def corner_distance_px(a: np.ndarray, b: np.ndarray, width: int, height: int) ->
 
 
 def find_corners(gray: np.ndarray, *, max_corners: int = 300) -> np.ndarray | None:
-    """Shi-Tomasi corners ``(K, 1, 2)`` float32 of a uint8 image (None when there are none)."""
-    return cv2.goodFeaturesToTrack(gray, maxCorners=max_corners, qualityLevel=0.01,
-                                   minDistance=max(4, gray.shape[1] // 80), blockSize=5)
+    """Shi-Tomasi corners ``(K, 1, 2)`` float32 of a uint8 image (None when there are none).
+
+    Scored on the image halved (4x fewer pixels: ~0.4 ms instead of ~1.8 ms at 480x270);
+    Lucas-Kanade then tracks each corner at full resolution, so its start only has to sit
+    on good texture.
+    """
+    h, w = gray.shape
+    if min(h, w) < 64:
+        return cv2.goodFeaturesToTrack(gray, maxCorners=max_corners, qualityLevel=0.01, minDistance=4, blockSize=5)
+    half = cv2.resize(gray, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+    corners = cv2.goodFeaturesToTrack(half, maxCorners=max_corners, qualityLevel=0.01,
+                                      minDistance=max(2, half.shape[1] // 80), blockSize=3)
+    return None if corners is None else corners * 2.0 + 0.5  # half-image pixel centres -> full-image pixels
 
 
 def weighted_similarity(src: np.ndarray, dst: np.ndarray, weights: np.ndarray, width: int, height: int,

@@ -73,12 +73,12 @@ def test_hostile_weights_are_one_line_errors(tmp_path):
     for needle, kw in cases.items():
         with pytest.raises(SynthstabError, match=needle):
             fnp.load_inference_weights(write(f"{needle}.npz", **kw))
-    bad = good.params["encoder.0.weight"].copy()
+    bad = good.params["encoder.1.weight"].copy()
     bad[0, 0, 0, 0] = np.nan
     with pytest.raises(SynthstabError, match="non-finite"):
-        fnp.load_inference_weights(write("nan.npz", **{"encoder.0.weight": bad}))
+        fnp.load_inference_weights(write("nan.npz", **{"encoder.1.weight": bad}))
     with pytest.raises(SynthstabError, match="float32 of shape"):
-        fnp.load_inference_weights(write("shape.npz", **{"encoder.0.weight": bad[:1]}))
+        fnp.load_inference_weights(write("shape.npz", **{"encoder.1.weight": bad[:1]}))
     obj = tmp_path / "pickle.npz"
     np.savez(obj, meta=np.array([{"a": 1}], dtype=object))
     with pytest.raises(SynthstabError):
