@@ -26,6 +26,7 @@ LAYERS = {
 }
 #: External libraries that exactly one place may import (the module that owns them).
 OWNERS = {
+    "threadpoolctl": {"pipeline.core.threads"},
     "pyrender": {"pipeline.silver.render"},
     "av": {"pipeline.core.video_io"},
     "rerun": {"pipeline.reporting.recording"},

@@ -16,6 +16,7 @@ a multi-gigabyte allocation.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 from dataclasses import dataclass, field
@@ -162,13 +163,16 @@ def _conv(x: np.ndarray, weight: np.ndarray, bias: np.ndarray, *, stride: int = 
     return (weight.reshape(o, -1) @ cols.reshape(c * k * k, ho * wo) + bias[:, None]).reshape(o, ho, wo)
 
 
+@functools.lru_cache(maxsize=8)
 def _coordinates(n_y: int, n_x: int, cell: float) -> tuple[np.ndarray, np.ndarray]:
     h, w = n_y * cell, n_x * cell
     half = min(h, w) / 2
     ys = ((np.arange(n_y) + 0.5) * cell - 0.5 - (h - 1) / 2) / half
     xs = ((np.arange(n_x) + 0.5) * cell - 0.5 - (w - 1) / 2) / half
     py, px = np.meshgrid(ys, xs, indexing="ij")
-    return px.reshape(-1), py.reshape(-1)
+    px, py = px.reshape(-1), py.reshape(-1)
+    px.flags.writeable = py.flags.writeable = False  # cached: shared between calls
+    return px, py
 
 
 def _fit(fx: np.ndarray, fy: np.ndarray, w: np.ndarray, px: np.ndarray, py: np.ndarray,

@@ -216,15 +216,18 @@ def make_input(gray_i: np.ndarray, gray_j: np.ndarray, flow: np.ndarray | None) 
     gray_i, gray_j = np.asarray(gray_i), np.asarray(gray_j)
     if gray_i.ndim != 2 or gray_i.shape != gray_j.shape:
         raise ValueError(f"expected two (H, W) network images, got {gray_i.shape} and {gray_j.shape}")
-    chans = [gray_i.astype(np.float32) / 255.0, gray_j.astype(np.float32) / 255.0]
     if flow is not None:
         flow = np.asarray(flow)
         if flow.shape != (2,) + gray_i.shape:
             raise ValueError(f"flow must have shape (2, {gray_i.shape[0]}, {gray_i.shape[1]}), got {flow.shape}")
-        f = flow.astype(np.float32) / np.float32(FLOW_SCALE)
-        chans += [np.nan_to_num(f[0], nan=0.0, posinf=0.0, neginf=0.0),
-                  np.nan_to_num(f[1], nan=0.0, posinf=0.0, neginf=0.0)]
-    return np.stack(chans)
+    # written into one buffer (no per-channel temporaries: this runs once per pair)
+    out = np.empty((2 if flow is None else 4,) + gray_i.shape, np.float32)
+    np.divide(gray_i, np.float32(255.0), out=out[0], dtype=np.float32)
+    np.divide(gray_j, np.float32(255.0), out=out[1], dtype=np.float32)
+    if flow is not None:
+        np.divide(flow, np.float32(FLOW_SCALE), out=out[2:], dtype=np.float32, casting="unsafe")
+        np.nan_to_num(out[2:], copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+    return out
 
 
 def params_to_targets(params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

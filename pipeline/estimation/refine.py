@@ -21,8 +21,11 @@ import numpy as np
 
 from pipeline.core import motion
 
-#: Lucas-Kanade window and pyramid depth: the start is already within a pixel or two.
-LK_WINDOW, LK_LEVELS = (15, 15), 1
+#: Lucas-Kanade window and pyramid depth: the start is already within a pixel or two, and
+#: a 9x9 window was as precise as 15x15 on the affine benchmark at a third of the cost.
+LK_WINDOW, LK_LEVELS = (9, 9), 1
+#: Fewer agreeing tracks than this fraction gate again around the refined motion.
+REGATE_BELOW = 0.7
 
 
 @dataclass(frozen=True)
@@ -145,6 +148,16 @@ def refine_with_tracks(prev_gray: np.ndarray, curr_gray: np.ndarray, corners: np
         return Refinement(coarse, False, int(tracked.sum()), n_near, float("nan"))
     src, dst = pts[near], moved[near]
     params, residual = weighted_similarity(src, dst, prior + 1e-3, w, h)
+    if confidence is None and n_near < REGATE_BELOW * tracked.sum():
+        # Few tracks agreed: gate again around the refined motion. A coarse estimate a few
+        # pixels off keeps only the tracks on its side of the truth (measured: 40 % of them
+        # on a dark, noisy 480x360 pair, 0.7 px error); the refined one admits the rest.
+        m = motion.params_to_matrix(params, w, h)
+        near2 = tracked & (np.hypot(*(moved - (pts @ m[:, :2].T + m[:, 2])).T) < gate_px)
+        if near2.sum() > n_near:
+            src, dst = pts[near2], moved[near2]
+            prior = np.ones(len(src))
+            params, residual = weighted_similarity(src, dst, prior + 1e-3, w, h)
     keep = residual < max(1.0, 3.0 * float(np.median(residual)))  # drop what the Huber fit still leans on
     if min_tracks <= keep.sum() < len(keep):
         src, dst, prior = src[keep], dst[keep], prior[keep]

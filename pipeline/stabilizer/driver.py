@@ -35,6 +35,7 @@ from pipeline.core import motion, video_io
 from pipeline.core.atomic import atomic_write_text
 from pipeline.core.errors import SynthstabError
 from pipeline.core.prefetch import prefetch
+from pipeline.core.threads import single_threaded_blas
 from pipeline.estimation.factory import DEFAULT_METHOD, make_estimator
 from pipeline.estimation.protocol import MotionTrack, estimate_motion
 from pipeline.stabilizer import warp
@@ -162,6 +163,11 @@ def run_stabilization(job: StabilizationJob, *, progress: Progress | None = None
 
     ``progress`` is a factory ``progress(stage, total) -> update(i)``, for progress bars.
     """
+    with single_threaded_blas():  # see pipeline.core.threads: the stages are the parallelism
+        return _run_stabilization(job, progress)
+
+
+def _run_stabilization(job: StabilizationJob, progress: Progress | None) -> StabilizationResult:
     input_path, info, estimator = job.input_path, job.info, job.estimator
     total = info.frame_count if info.frame_count > 0 else 0
     timings: dict[str, float] = {}
