@@ -47,7 +47,7 @@ train: setup
 ship-weights: setup
 	$(PY) -m pipeline.estimation.checkpoints ship default $(MODELS)
 
-# Every evaluated method on the held-out synthetic videos, Table 4, and the report
+# Every evaluated method on the held-out synthetic videos, the affine accuracy (Table 5) and the report
 # (after `make synthetic`, or at least scripts/materialize_synthetic.sh adverse_test).
 evaluate: setup
 	./scripts/materialize_evaluation.sh
@@ -55,9 +55,10 @@ evaluate: setup
 ui: setup
 	$(DAGSTER) dev -m pipeline.definitions -h 127.0.0.1 -p 3000
 
-# The report (Tables 1, 3, 4, datasets, trajectory plots) from whatever the other assets left
-# under SYNTHSTAB_DATA: notebooks/report.py run by papermill -> data/reports/report.html.
-# `make report AFFINE=1` first recomputes Table 4 (affine_accuracy; minutes on a CPU).
+# The report (paper Tables 1-5 beside ours, the shake-vs-crop curve, trajectory plots) from
+# whatever the other assets left under SYNTHSTAB_DATA: notebooks/report.py run by papermill
+# -> data/reports/report.html.
+# `make report AFFINE=1` first recomputes Table 5 (affine_accuracy; minutes on a CPU).
 report: setup
 	$(DAGSTER) asset materialize -m pipeline.definitions --select $(if $(AFFINE),affine_accuracy$(comma))report
 

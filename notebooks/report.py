@@ -40,6 +40,7 @@ stabilized_root = _defaults["stabilized_root"]
 real_index_path = _defaults["real_index_path"]
 output_dir = _defaults["output_dir"]
 synthetic_scores_path = _defaults["synthetic_scores_path"]
+crop_curve_path = _defaults["crop_curve_path"]
 
 # %%
 import sys  # noqa: E402
@@ -52,7 +53,7 @@ from pipeline.reporting import reports  # noqa: E402
 
 print(f"kernel: {sys.executable}")
 tables = reports.report_tables(scores_path, affine_path, synthetic_root, real_index_path,
-                               synthetic_scores_path or None)
+                               synthetic_scores_path or None, crop_curve_path or None)
 atomic_write_json(Path(output_dir) / reports.REPORT_TABLES, tables)  # strict JSON: NaN is null
 conditions = tables["table2_conditions"]
 collection = tables["collection"]
@@ -189,6 +190,29 @@ paper_block(tables["synthetic_datasets_paper"], ["dataset", "videos", "avg_frame
 # %%
 display(Markdown(f"**No data here.** {tables['table3_note']}"))
 paper_block(tables["table3_paper"], ["method", *reports.PAPER_METRICS, "source"], "paper Table 3")
+
+# %% [markdown]
+# ## Residual shake against crop — one clip, vid.stab's point on it
+#
+# Our stabilizer at several fixed crop ratios (the line), at `--crop auto` (the star) and
+# FFmpeg's vid.stab (the square), every output scored against the same source with the same
+# metric: lower is steadier, further right keeps more of the frame. The shaded band is the bar:
+# some point of ours at least as steady as vid.stab, cropping at most 0.02 more than it.
+
+# %%
+curve = tables["crop_curve"]
+if curve is None:
+    why = tables["crop_curve_error"] or f"no curve at `{crop_curve_path}`"
+    display(Markdown(f"*{why}: `{reports.FILL_COMMANDS['crop_curve']}`.*"))
+else:
+    frames = f", first {curve['frames']} frames" if curve.get("frames") else ""
+    display(Markdown(f"### {curve['clip']} ({curve['motion']}{frames})"))
+    display(Image(data=reports.crop_curve_png(curve)))
+    display(HTML(reports.html_table(curve["rows"], reports.CROP_CURVE_COLUMNS, headers=reports.CROP_CURVE_HEADERS)))
+    verdict = curve.get("passes_below")
+    display(Markdown("*No vid.stab point (ffmpeg without vid.stab, or `--no-vidstab`).*" if verdict is None else
+                     f"*Steadier than vid.stab at a cropping within {curve.get('margin', 0.02)} of its own: "
+                     f"**{'yes' if verdict else 'no'}**.*"))
 
 # %% [markdown]
 # ## Trajectories and frames

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import os
 import signal
 import sys
@@ -20,9 +19,6 @@ from pathlib import Path
 from pipeline.core.errors import SynthstabError
 
 VIDEO_SUFFIXES = (".mp4", ".mkv", ".mov", ".avi")
-#: Smallest ``--crop`` / ``--min-crop`` ratio: below it the window is under a tenth of each
-#: side (a 10x upscale of a few pixels), not a stabilized video.
-MIN_CROP_RATIO = 0.1
 
 
 def _progress_factory(enabled: bool):
@@ -68,23 +64,17 @@ def _check_writable_file(path: Path, option: str = "") -> None:
         raise SynthstabError(f"cannot write {what}: it exists and is not a regular file")
 
 
-def _check_crop_ratio(option: str, value: float) -> None:
-    if not (math.isfinite(value) and MIN_CROP_RATIO <= value <= 1.0):
-        raise SynthstabError(f"{option} must be a ratio in [{MIN_CROP_RATIO}, 1], got {value}")
-
-
 def _check_options(args: argparse.Namespace) -> None:
     """Numeric options argparse cannot range-check (NaN would pass a plain comparison)."""
+    # the crop bounds are the library's own (plan.check_crop_ratio), named as options here
+    from pipeline.stabilizer.plan import check_crop_ratio, parse_crop
+
     min_crop = getattr(args, "min_crop", None)
     if min_crop is not None:
-        _check_crop_ratio("--min-crop", min_crop)
+        check_crop_ratio(min_crop, "--min-crop")
     crop = getattr(args, "crop", None)
-    if crop is not None and str(crop).strip().lower() != "auto":
-        try:
-            ratio = float(crop)
-        except ValueError:
-            raise SynthstabError(f"--crop must be 'auto' or a ratio in [{MIN_CROP_RATIO}, 1], got {crop!r}") from None
-        _check_crop_ratio("--crop", ratio)
+    if crop is not None:
+        parse_crop(crop, "--crop")
     crf = getattr(args, "crf", None)
     if crf is not None and not 0 <= crf <= 51:
         raise SynthstabError(f"--crf must be in 0..51 (x264), got {crf}")
@@ -249,18 +239,26 @@ def cmd_crop_curve(args: argparse.Namespace) -> int:
 
     from pipeline.core import video_io
     from pipeline.evaluation import crop_curve
+    from pipeline.stabilizer.plan import check_crop_ratio
 
     src = Path(args.input)
     video_io.probe_video(src)
-    if args.plot:
-        _check_writable_file(Path(args.plot))
+    for option, path in (("--plot", args.plot), ("--json", args.json)):
+        if path:  # before minutes of work, not after
+            _check_writable_file(Path(path), option)
+    for crop in args.crops:
+        check_crop_ratio(crop, "--crops")
     with tempfile.TemporaryDirectory(prefix="synthstab-crop-curve-") as work:
         source = src
         if args.max_frames:
             source = Path(work) / "input.mp4"
             video_io.trim_video(src, source, max_frames=args.max_frames)
+        frames = video_io.probe_video(source).frame_count or None  # 0: the container does not say
         rows = crop_curve.crop_curve(source, work, crops=args.crops, motion_method=args.motion,
                                      include_vidstab=not args.no_vidstab)
+    if args.json:
+        crop_curve.write_json(args.json, rows, clip=src.name, motion=args.motion, frames=frames)
+        print(f"json: {args.json}", file=sys.stderr)
     print(crop_curve.format_rows(rows))
     verdict = crop_curve.passes_below(rows)
     if verdict is not None:
@@ -311,7 +309,8 @@ def _dash_hint(argv: list[str]) -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     from pipeline.core import catalogue
-    from pipeline.stabilizer.plan import DEFAULT_MIN_CROP
+    from pipeline.evaluation.metrics import DEFAULT_MAX_SIDE
+    from pipeline.stabilizer.plan import DEFAULT_MIN_CROP, MIN_CROP_RATIO
 
     ESTIMATORS, SMOOTHERS = catalogue.ESTIMATORS, catalogue.SMOOTHERS
     DEFAULT_METHOD, DEFAULT_SMOOTHING = catalogue.DEFAULT_ESTIMATOR, catalogue.DEFAULT_SMOOTHER
@@ -327,7 +326,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--weights", metavar="DIR", help="folder with the checkpoints of the learned estimators "
                    "(f_fit.pt for 'learned', f_tr.pt + f_rs.pt for 'learned-paper', ...; default: assets/models)")
     p.add_argument("--smoothing", default=DEFAULT_SMOOTHING, choices=sorted(SMOOTHERS), help="trajectory smoother")
-    p.add_argument("--crop", default="auto", help="'auto' (largest border-free window) or a ratio in (0, 1]")
+    p.add_argument("--crop", default="auto",
+                   help=f"'auto' (the knee of the clip's shake-vs-crop curve) or a ratio in [{MIN_CROP_RATIO}, 1]")
     p.add_argument("--min-crop", type=float, default=DEFAULT_MIN_CROP, help="smallest ratio 'auto' may pick")
     p.add_argument("--transforms", metavar="FILE", help="write per-frame motion and trajectories as CSV")
     p.add_argument("--rrd", metavar="FILE", help="write a Rerun recording (trajectories, envelopes, frames); "
@@ -340,7 +340,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("original")
     p.add_argument("stabilized")
     p.add_argument("--json", action="store_true", help="print JSON")
-    p.add_argument("--max-side", type=int, default=480, help="frames are scored at this longer side")
+    # the metric's own analysis size, so the CLI and library scores cannot drift apart
+    p.add_argument("--max-side", type=int, default=DEFAULT_MAX_SIDE,
+                   help=f"frames are scored at this longer side (default: {DEFAULT_MAX_SIDE})")
     p.set_defaults(func=cmd_score)
 
     p = sub.add_parser("sample", help="render the embedded synthetic shaky sample clip")
@@ -376,7 +378,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--markdown", action="store_true", help="print a Markdown table")
     p.set_defaults(func=cmd_memory_benchmark)
 
-    p = sub.add_parser("affine-benchmark", help="affine-estimation accuracy per condition (paper Table 4)")
+    p = sub.add_parser("affine-benchmark", help="affine-estimation accuracy per condition (paper Table 5)")
     p.add_argument("--synthetic", default=None, help="folder of rendered synthetic videos "
                    "(default: <storage>/synthetic/<profile>)")
     p.add_argument("--videos", default=None, help="folder of real clips (default: ../shared/videos/real)")
@@ -386,7 +388,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default: assets/models)")
     p.add_argument("--pairs-per-clip", type=int, default=6)
     p.add_argument("--json-out", metavar="FILE", default=None,
-                   help="also write the errors as JSON (the report's Table 4 reads data/metrics/affine_accuracy.json)")
+                   help="also write the errors as JSON (the report's affine accuracy, paper Table 5, reads "
+                        "data/metrics/affine_accuracy.json)")
     p.set_defaults(func=cmd_affine_benchmark)
 
     p = sub.add_parser("render-benchmark", help="Silver rendering speed per condition and size")
@@ -419,6 +422,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--motion", default=DEFAULT_METHOD, choices=sorted(ESTIMATORS))
     p.add_argument("--max-frames", type=int, default=150, help="use the first frames only (0: all)")
     p.add_argument("--plot", metavar="PNG", default=None, help="write the curve as a PNG")
+    p.add_argument("--json", metavar="FILE", default=None,
+                   help="also write the points as strict JSON (the report plots data/metrics/crop_curve.json)")
     p.add_argument("--no-vidstab", action="store_true")
     p.set_defaults(func=cmd_crop_curve)
 

@@ -2,8 +2,9 @@
 # The evaluation and the report on the active profile (SYNTHSTAB_PROFILE, default: default):
 # every evaluated method on each held-out synthetic video (synthetic_stabilized, needs the
 # adverse_test videos: scripts/materialize_synthetic.sh adverse_test), the synthetic metric
-# tables, Table 4 (affine_accuracy; AFFINE=0 keeps the last one, e.g. from
-# `synthstab affine-benchmark --json-out data/metrics/affine_accuracy.json`), then the report HTML.
+# tables, the affine accuracy of paper Table 5 (affine_accuracy; AFFINE=0 keeps the last one,
+# e.g. from `synthstab affine-benchmark --json-out data/metrics/affine_accuracy.json`), then the
+# report HTML.
 # Real clips are evaluated by scripts/materialize_real.sh (make demo / SYNTHSTAB_REAL_VIDEOS).
 set -euo pipefail
 source "$(dirname "$0")/_env.sh"

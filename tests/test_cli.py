@@ -95,3 +95,23 @@ def test_score_errors(shaky_video, tmp_path):
     path, _ = shaky_video
     code, _, err = run_cli("score", path, tmp_path / "missing.mp4")
     assert_one_line_error(code, err, "missing.mp4")
+
+
+def test_score_max_side_defaults_to_the_metrics_own_analysis_size(capsys):
+    # Was a literal 480 in the CLI, free to drift from metrics.DEFAULT_MAX_SIDE.
+    from pipeline.cli import build_parser
+    from pipeline.evaluation import metrics
+
+    args = build_parser().parse_args(["score", "a.mp4", "b.mp4"])
+    assert args.max_side == metrics.DEFAULT_MAX_SIDE
+    with pytest.raises(SystemExit):
+        main(["score", "--help"])
+    assert f"(default: {metrics.DEFAULT_MAX_SIDE})" in " ".join(capsys.readouterr().out.split())
+
+
+def test_crop_curve_refuses_bad_crops_and_side_outputs_before_any_work(shaky_video, tmp_path, capsys):
+    path, _ = shaky_video
+    assert main(["crop-curve", str(path), "--crops", "0.9", "0.01", "--no-vidstab"]) == 2
+    assert_one_line_error(2, capsys.readouterr().err, "--crops must be a ratio in [0.1, 1]")
+    assert main(["crop-curve", str(path), "--json", str(tmp_path), "--no-vidstab"]) == 2
+    assert_one_line_error(2, capsys.readouterr().err, "--json")

@@ -95,7 +95,7 @@ class Method:
     motion, smoothing : estimator and smoother names (empty for external baselines).
     kind : :data:`STABILIZER`, :data:`FFMPEG_VIDSTAB` or :data:`PYTHON_VIDSTAB`.
     label : the row's name in the report (the paper's ablation wording where it is one).
-    ablation : a row of the ablation table (the paper's Table 3 and our own variants), shown
+    ablation : a row of the ablation table (the paper's Table 4 and our own variants), shown
         first, in catalogue order (:func:`ablation_order`).
     """
 
@@ -151,7 +151,7 @@ ESTIMATORS: dict[str, Estimator] = _index([
               ("f_tr_noflow", "f_rs_noflow"), label="no optical flow"),
     Estimator("learned-vsac65", "learned", "ablation: the paper's networks trained on VSNC35 + VSAC65",
               ("f_tr_vsac65", "f_rs_vsac65"), label="more data (VSNC35 + VSAC65)"),
-    *(Estimator(f"{f}-{r}", "feature", f"{f.upper()} features + {r.upper()} similarity (paper Table 4 baseline)",
+    *(Estimator(f"{f}-{r}", "feature", f"{f.upper()} features + {r.upper()} similarity (paper Table 5 baseline)",
                 label=f"{f.upper()} affine ({r.upper()})") for f in _FEATURES for r in _ROBUST),
 ])
 

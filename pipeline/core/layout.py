@@ -37,7 +37,7 @@ SHARED_REAL_VIDEOS = REPO_ROOT.parent / "shared" / "videos" / "real"
 
 #: Metric tables written under ``metrics/``.
 METRIC_TABLES = ("real_scores", "real_summary", "synthetic_scores", "synthetic_summary", "affine_accuracy",
-                 "yardstick")
+                 "yardstick", "crop_curve")
 #: Flow-cache folders of a synthetic video: the paper's centre crop and FlowFitNet's full frame.
 CROP_CACHE, FULL_FRAME_CACHE = "flow_cache", "flow_cache_full"
 

@@ -3,20 +3,35 @@
 from __future__ import annotations
 
 import math
+import numbers
 from collections import defaultdict
+
+import numpy as np
 
 METRIC_KEYS = ("stability", "residual_shake_px", "distortion", "cropping", "stability_chained",
                "residual_shake_chained_px")
+#: The text of a missing value in every table (an en dash), never "None", "nan" or "NonexNone".
+MISSING = "–"
+
+
+def format_cell(value, digits: int = 3) -> str:
+    """A table cell's text: None (strict JSON's null) and non-finite numbers are :data:`MISSING`,
+    booleans yes / no, integers as they are, other reals with ``digits`` decimals (NumPy
+    scalars included: a ``float32`` NaN is missing too, not "nan")."""
+    if value is None:
+        return MISSING
+    if isinstance(value, (bool, np.bool_)):
+        return "yes" if value else "no"
+    if isinstance(value, numbers.Integral):
+        return str(int(value))
+    if isinstance(value, numbers.Real):
+        number = float(value)
+        return f"{number:.{digits}f}" if math.isfinite(number) else MISSING
+    return str(value)
 
 
 def _cell(value) -> str:
-    if value is None:  # a null of strict JSON
-        return "–"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, float):
-        return "–" if not math.isfinite(value) else f"{value:.3f}"
-    return str(value)
+    return format_cell(value)
 
 
 def markdown_table(rows: list[dict], columns: list[str]) -> str:

@@ -3,7 +3,7 @@ similarity per pair, in :mod:`pipeline.core.motion`'s convention.
 
 - :mod:`~pipeline.estimation.protocol`: the estimator protocol, :class:`PairMotion`,
   :class:`MotionTrack`, :func:`estimate_motion` (a whole video) and gap bridging;
-- :mod:`~pipeline.estimation.classical`: KLT and ORB/SIFT x RANSAC/MAGSAC/LMEDS (Table 4);
+- :mod:`~pipeline.estimation.classical`: KLT and ORB/SIFT x RANSAC/MAGSAC/LMEDS (paper Table 5);
 - :mod:`~pipeline.estimation.dense_flow`: DIS / Farneback optical flow;
 - :mod:`~pipeline.estimation.network_input`: the networks' input and targets;
 - :mod:`~pipeline.estimation.model`: AffineNet (the paper's f_tr / f_rs) and FlowFitNet;

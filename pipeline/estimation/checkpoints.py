@@ -3,17 +3,19 @@
 A checkpoint is a ``torch.save`` dict of tensors and plain Python values only (format
 :data:`CHECKPOINT_FORMAT`), so it loads with ``torch.load(..., weights_only=True)``: a
 pickle that would run code is refused. Every failure (missing, empty, truncated, foreign,
-non-finite weights, a configuration this version cannot build) is one
-:class:`~pipeline.core.errors.SynthstabError` line. Written atomically
-(:func:`save_checkpoint`); :func:`export_weights` drops the optimizer state for shipping.
+non-finite weights, a configuration this version cannot build, or one beyond the sizes it
+would build: :func:`check_model_config`) is one :class:`~pipeline.core.errors.SynthstabError`
+line. Written atomically (:func:`save_checkpoint`); :func:`export_weights` drops the optimizer
+state for shipping.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import warnings
-from dataclasses import fields
+from dataclasses import asdict, fields
 from pathlib import Path
 from typing import Any
 
@@ -55,6 +57,76 @@ def _config_from(cls, values: dict[str, Any]):
     if unknown:
         raise ValueError(f"unknown {cls.__name__} fields {sorted(unknown)}")
     return cls(**values)
+
+
+#: Bounds of every :class:`~pipeline.estimation.model.ModelConfig` field a checkpoint may
+#: carry: ``field -> (lo, hi)``, for a tuple field the bound of each element. ``weights_only``
+#: stops code, not size: the network is built from its configuration before any weight is
+#: read, so a file asking for a 65536-pixel input or 10**6 channels would allocate gigabytes.
+#: Generous around what we train (256 px, 16..128 channels, 5x5 / 3x3 kernels, a 4x4 pool,
+#: 256 / 64 hidden); the largest network they allow has ~35 M parameters.
+AFFINE_BOUNDS: dict[str, tuple[float, float]] = {
+    "in_channels": (2, 4), "input_size": (16, 512), "conv_channels": (1, 256), "kernel_sizes": (1, 9),
+    "pool_size": (1, 8), "dropout": (0.0, 0.99), "hidden": (1, 1024), "out_features": (1, 4)}
+AFFINE_DEFAULTS = plain_values(asdict(ModelConfig()))
+
+
+def _short(value: Any) -> str:
+    """``repr(value)`` for an error line: at most 60 characters (a 5000-digit int included)."""
+    try:
+        text = repr(value)
+    except ValueError:  # int -> str refuses more than sys.get_int_max_str_digits() digits
+        return "an integer of thousands of digits"
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _is_int_in(value: Any, lo: float, hi: float) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi
+
+
+def _check_affine_config(values: dict[str, Any]) -> None:
+    """ValueError naming the first AffineNet configuration field outside :data:`AFFINE_BOUNDS`."""
+    for key, (lo, hi) in AFFINE_BOUNDS.items():
+        value = values[key]
+        if key == "dropout":
+            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+                    and lo <= value <= hi):
+                raise ValueError(f"{key} must be a number in [{lo}, {hi}], got {_short(value)}")
+        elif isinstance(AFFINE_DEFAULTS[key], list):
+            if not (isinstance(value, list) and len(value) == len(AFFINE_DEFAULTS[key])
+                    and all(_is_int_in(v, lo, hi) for v in value)):
+                raise ValueError(f"{key} must be {len(AFFINE_DEFAULTS[key])} integers in [{lo}, {hi}], "
+                                 f"got {_short(value)}")
+        elif not _is_int_in(value, lo, hi):
+            raise ValueError(f"{key} must be an integer in [{lo}, {hi}], got {_short(value)}")
+
+
+def check_model_config(head: str, values: Any) -> dict[str, Any]:
+    """A checkpoint's ``model_config``, dataclass defaults filled in, if every field is within
+    bounds, else ValueError naming the field; checked before anything is allocated.
+
+    FlowFitNet (head ``"fit"``) uses :func:`pipeline.estimation.flowfit_numpy.check_config`'s
+    bounds (the numpy runtime's, so a checkpoint and its ``.npz`` export accept the same
+    sizes); AffineNet :data:`AFFINE_BOUNDS`.
+    """
+    from pipeline.estimation.flowfit_numpy import check_config
+
+    cls = FlowFitConfig if head == "fit" else ModelConfig
+    if not isinstance(values, dict):
+        raise ValueError(f"model_config must be a dict of {cls.__name__} fields, got {type(values).__name__}")
+    unknown = set(values) - {f.name for f in fields(cls)}
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} fields {_short(sorted(map(str, unknown)))}")
+    merged = {**plain_values(asdict(cls())), **plain_values(values)}
+    for key, value in merged.items():  # an int too long to print would break the messages below
+        for v in value if isinstance(value, list) else [value]:
+            if isinstance(v, int) and v.bit_length() > 62:
+                raise ValueError(f"{key} is out of range ({_short(v)})")
+    if head == "fit":
+        check_config(merged)
+    else:
+        _check_affine_config(merged)
+    return merged
 
 
 def save_checkpoint(obj: dict[str, Any], path: Path) -> None:
@@ -117,9 +189,13 @@ def build_model(head: str, config: ModelConfig | FlowFitConfig) -> nn.Module:
 
 
 def _model_from(ckpt: dict[str, Any], path: Path) -> nn.Module:
+    head = ckpt.get("head")
     try:
-        head = ckpt.get("head")
-        config = _config_from(FlowFitConfig if head == "fit" else ModelConfig, ckpt["model_config"])
+        values = check_model_config(head, ckpt.get("model_config"))
+    except ValueError as exc:  # before any allocation: a hostile size would take GBs or hang
+        raise SynthstabError(f"model checkpoint {path} has a bad model_config: {exc}") from None
+    try:
+        config = _config_from(FlowFitConfig if head == "fit" else ModelConfig, values)
         model = build_model(head, config)
         model.load_state_dict(ckpt["model"])
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:

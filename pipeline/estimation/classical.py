@@ -1,4 +1,4 @@
-"""The classical pair-motion estimators: KLT, and the paper's Table 4 baselines.
+"""The classical pair-motion estimators: KLT, and the paper's affine-accuracy baselines (its Table 5).
 
 ORB or SIFT features with RANSAC, MAGSAC or LMEDS: the robust method selects inliers; the
 reported motion is the least-squares similarity over those inliers
@@ -117,8 +117,8 @@ class _Tracks:
 class FlowTrackEstimator:
     """Shi-Tomasi corners tracked with pyramidal Lucas-Kanade + RANSAC similarity (KLT).
 
-    Not a Table-4 method; the classical tracker most stabilizers (vid.stab included) use,
-    and the fastest estimator here.
+    Not a method of the paper's affine-accuracy table (its Table 5); the classical tracker
+    most stabilizers (vid.stab included) use, and the fastest estimator here.
     """
 
     name = "klt"

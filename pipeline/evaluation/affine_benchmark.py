@@ -1,4 +1,4 @@
-"""Affine-estimation accuracy (the paper's Table 4, on our data): mean corner error in pixels.
+"""Affine-estimation accuracy (the paper's Table 5, on our data): mean corner error in pixels.
 
 Two test beds, both with an exactly known motion per pair:
 
@@ -22,7 +22,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pipeline.core import motion
+from pipeline.core import motion, tables
 from pipeline.estimation.factory import make_estimator
 
 
@@ -121,7 +121,8 @@ def format_table(errors: dict[str, dict[str, list[float]]], *, markdown: bool = 
     for m, per in errors.items():
         means = [float(np.mean(per[c])) if per.get(c) else float("nan") for c in conditions]
         allv = [v for c in conditions for v in per.get(c, [])]
-        rows.append([m, *[f"{v:.2f}" for v in means], f"{np.mean(allv):.2f}"])
+        rows.append([m, *[tables.format_cell(v, 2) for v in means],
+                     tables.format_cell(float(np.mean(allv)) if allv else None, 2)])
     if markdown:
         return "\n".join(["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|",
                           *("| " + " | ".join(r) + " |" for r in rows)])

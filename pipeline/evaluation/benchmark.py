@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.core import clips, video_io
+from pipeline.core import clips, tables, video_io
 from pipeline.evaluation import baselines, metrics
 from pipeline.stabilizer.driver import stabilize_video
 
@@ -138,7 +138,7 @@ def _fmt(value) -> str:
     if isinstance(value, bool):
         return "yes" if value else "no"
     if isinstance(value, float):
-        return "nan" if not np.isfinite(value) else (f"{value:.1f}" if abs(value) >= 10 else f"{value:.3f}")
+        return tables.MISSING if not np.isfinite(value) else (f"{value:.1f}" if abs(value) >= 10 else f"{value:.3f}")
     return str(value)
 
 

@@ -10,6 +10,9 @@ no global state, no display) and :func:`save_plot` writes it as a PNG.
 
 A clip passes the stabilization bar when some point of our curve is at least as steady as
 vid.stab at a cropping ratio no more than 0.02 below vid.stab's (:func:`passes_below`).
+
+``synthstab crop-curve CLIP --json FILE`` keeps the points as strict JSON (:func:`write_json`);
+the report plots the curve from ``metrics/crop_curve.json`` (:func:`read_json`) when it is there.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.core import video_io
+from pipeline.core import tables, video_io
 from pipeline.estimation.factory import DEFAULT_METHOD, make_estimator
 from pipeline.estimation.protocol import estimate_motion
 from pipeline.evaluation import baselines, metrics
@@ -29,6 +32,10 @@ from pipeline.stabilizer.cuts import AppearanceMeter
 from pipeline.stabilizer.plan import DEFAULT_MIN_CROP, DEFAULT_SMOOTHING, plan_stabilization
 
 DEFAULT_CROPS = (1.0, 0.97, 0.94, 0.91, 0.88, 0.85, 0.82, 0.79)
+#: Format tag of :func:`write_json`'s file.
+JSON_FORMAT = "synthstab-crop-curve/1"
+#: Number fields of a point (strict JSON writes a NaN as null; :func:`read_json` reads it back as NaN).
+NUMBER_FIELDS = ("crop_used", "shake_px", "cropping", "stability")
 #: How far below vid.stab's cropping ratio a point may be and still count (the bar).
 CROP_MARGIN = 0.02
 
@@ -143,9 +150,49 @@ def save_plot(fig, path: str | os.PathLike) -> Path:
 def format_rows(rows: Sequence[dict]) -> str:
     """Markdown table of the curve's points."""
     lines = ["| method | crop asked | crop used | residual shake px | cropping | valid |", "|---|---|---|---|---|---|"]
+    cell = tables.format_cell  # a score that could not be computed is "–", never "nan"
     for r in rows:
         asked = r["crop"] if isinstance(r["crop"], str) else ("" if not np.isfinite(r["crop"]) else f"{r['crop']:.2f}")
         used = "" if not np.isfinite(r["crop_used"]) else f"{r['crop_used']:.2f}"
-        lines.append(f"| {r['method']} | {asked} | {used} | {r['shake_px']:.3f} | {r['cropping']:.3f} | "
-                     f"{'yes' if r['valid'] else 'no'} |")
+        lines.append(f"| {r['method']} | {asked} | {used} | {cell(r['shake_px'])} | {cell(r['cropping'])} | "
+                     f"{cell(bool(r['valid']))} |")
     return "\n".join(lines)
+
+
+def write_json(path: str | os.PathLike, rows: Sequence[dict], *, clip: str, motion: str,
+               frames: int | None = None) -> Path:
+    """The curve as strict JSON (NaN is null), atomically: ``format``, ``clip``, ``motion``,
+    ``frames`` (those scored), ``margin`` (:data:`CROP_MARGIN`), ``passes_below``
+    (:func:`passes_below`) and ``rows`` (:func:`crop_curve`'s points). The report reads it."""
+    from pipeline.core.atomic import atomic_write_json
+
+    data = {"format": JSON_FORMAT, "clip": str(clip), "motion": str(motion), "frames": frames,
+            "margin": CROP_MARGIN, "passes_below": passes_below(rows), "rows": [dict(r) for r in rows]}
+    return atomic_write_json(path, data)
+
+
+def read_json(path: str | os.PathLike) -> dict:
+    """A file of :func:`write_json`, its nulls back as NaN (so :func:`plot_crop_curve` and
+    :func:`passes_below` take its rows as they are). ValueError for any other file."""
+    import json
+
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ValueError(f"cannot read the crop curve '{path}': {err}") from None
+    if not isinstance(data, dict) or data.get("format") != JSON_FORMAT or not isinstance(data.get("rows"), list):
+        raise ValueError(f"'{path}' is not a crop curve (format {JSON_FORMAT}; synthstab crop-curve --json)")
+    rows = []
+    for r in data["rows"]:
+        if not isinstance(r, dict) or r.get("method") not in ("ours", "vidstab"):
+            raise ValueError(f"'{path}' has a point that is neither ours nor vid.stab's: {str(r)[:80]}")
+        row = dict(r)
+        for key in NUMBER_FIELDS:
+            value = row.get(key)
+            row[key] = float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else float("nan")
+        crop = row.get("crop")
+        row["crop"] = crop if crop == "auto" else (float(crop) if isinstance(crop, (int, float)) else float("nan"))
+        row["valid"] = bool(row.get("valid"))
+        rows.append(row)
+    return {**data, "rows": rows}

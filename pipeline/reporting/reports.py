@@ -13,6 +13,8 @@ Inputs (all files other assets write):
   ``synthetic_metric_tables`` asset, next to the real ones), with ``path_error_px`` (the
   camera-path error against the true motion, :mod:`pipeline.evaluation.runner`);
 - affine accuracy (``metrics/affine_accuracy.json``, :func:`pipeline.evaluation.affine_benchmark.run`);
+- one clip's shake-vs-crop curve with vid.stab's point (``metrics/crop_curve.json``, written by
+  ``synthstab crop-curve CLIP --json``: :func:`pipeline.evaluation.crop_curve.write_json`);
 - a synthetic data root (``synthetic/<profile>/<key>/recipe.json``, ``frames.mp4``, ...);
 - the stabilized folder (``stabilized/<clip>/<method>.transforms.csv`` and ``.mp4``) and
   the real clip index (``real_videos/index.json``).
@@ -278,6 +280,16 @@ def _count_text(counts: Mapping[str, int]) -> str:
     return ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
 
 
+def _size_text(rows: Iterable[Mapping]) -> str:
+    """The distinct ``WxH`` of ``rows``; a row without a size (a clip that could not be read:
+    its index row has ``width: null``) is "–", never "NonexNone"."""
+    def one(r: Mapping) -> str:
+        w, h = r.get("width"), r.get("height")
+        return f"{w}x{h}" if isinstance(w, int) and isinstance(h, int) and w > 0 and h > 0 else tables.MISSING
+
+    return ", ".join(ordered_unique(one(r) for r in rows)) or tables.MISSING
+
+
 SAMPLE_LABEL = "synthetic sample clips"
 REAL_LABEL = "real clips"
 
@@ -351,25 +363,24 @@ def dataset_statistics(synthetic_root: str | os.PathLike | None,
         conditions: dict[str, int] = defaultdict(int)
         for _, r in members:
             conditions[_condition_of(r)] += 1
-        sizes = ordered_unique(f"{r.get('width')}x{r.get('height')}" for _, r in members)
         rows.append({"dataset": DATASET_LABELS.get(name, name), "kind": "silver", "videos": len(members),
                      "rendered": sum(SyntheticVideo(d).frames.is_file() for d, _ in members),
                      "with_gt": sum(SyntheticVideo(d).gt_motion.is_file() for d, _ in members),
                      "avg_frames": sum(frames) / len(frames), "total_frames": sum(frames),
-                     "conditions": _count_text(conditions), "size": ", ".join(sizes)})
+                     "conditions": _count_text(conditions), "size": _size_text(r for _, r in members)})
     if real_index is not None and Path(real_index).is_file():
         clips = json.loads(Path(real_index).read_text())
         if clips:
-            frames = [int(c.get("frames") or 0) for c in clips]
+            # a clip that could not be read has no frame count: left out of the means, not a 0
+            frames = [int(c["frames"]) for c in clips if isinstance(c.get("frames"), int) and c["frames"] > 0]
             conditions = defaultdict(int)
             for c in clips:
                 conditions[str(c.get("condition", "normal"))] += 1
             rows.append({"dataset": clip_collection(real_index)["label"], "kind": "clips", "videos": len(clips),
                          "rendered": len(clips),
                          "with_gt": 0,
-                         "avg_frames": sum(frames) / len(frames), "total_frames": sum(frames),
-                         "conditions": _count_text(conditions),
-                         "size": ", ".join(ordered_unique(f"{c.get('width')}x{c.get('height')}" for c in clips))})
+                         "avg_frames": sum(frames) / len(frames) if frames else None, "total_frames": sum(frames),
+                         "conditions": _count_text(conditions), "size": _size_text(clips)})
     return rows
 
 
@@ -558,13 +569,8 @@ def clip_views(rows: Sequence[Mapping], stabilized_root: str | os.PathLike,
 
 
 def _fmt(value, digits: int = 3) -> str:
-    if value is None:  # a null of strict JSON: no value
-        return "–"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, float):
-        return "–" if not math.isfinite(value) else f"{value:.{digits}f}"
-    return str(value)
+    """A table cell's text (:func:`pipeline.core.tables.format_cell`: None and NaN are "–")."""
+    return tables.format_cell(value, digits)
 
 
 def html_table(rows: Sequence[Mapping], columns: Sequence[str], *, headers: Mapping[str, str] | None = None,
@@ -602,12 +608,43 @@ def synthetic_scores_beside(scores_path: str | os.PathLike | None) -> Path | Non
     return Path(scores_path).with_name(Layout(Path()).metrics("synthetic_scores").name) if scores_path else None
 
 
+def crop_curve_beside(scores_path: str | os.PathLike | None) -> Path | None:
+    """``crop_curve.json`` next to the real metric rows (the storage layout's ``metrics/``)."""
+    return Path(scores_path).with_name(Layout(Path()).metrics("crop_curve").name) if scores_path else None
+
+
+def load_crop_curve(path: str | os.PathLike | None) -> dict | None:
+    """The shake-vs-crop curve of :func:`pipeline.evaluation.crop_curve.write_json` (None when
+    there is no such file; ValueError for a file that is not one)."""
+    if not path or not Path(path).is_file():
+        return None
+    from pipeline.evaluation import crop_curve  # lazy: the estimators behind it are not needed for a table
+
+    return crop_curve.read_json(path)
+
+
+#: Columns of the crop curve's table in the report.
+CROP_CURVE_COLUMNS = ["method", "crop", "crop_used", "shake_px", "cropping", "stability", "valid"]
+CROP_CURVE_HEADERS = {"crop": "crop asked", "crop_used": "crop used", "shake_px": "Residual shake px ↓",
+                      "cropping": "Cropping ↑", "stability": "Stability ↑"}
+
+
+def crop_curve_png(curve: Mapping, *, dpi: int = 90) -> bytes:
+    """The curve of :func:`load_crop_curve` as a PNG (:func:`pipeline.evaluation.crop_curve.plot_crop_curve`:
+    our fixed crops as a line, ``auto`` and vid.stab as marked points)."""
+    from pipeline.evaluation import crop_curve
+
+    title = f"{curve.get('clip', '')} — residual shake vs crop ({curve.get('motion', '')})"
+    return figure_png(crop_curve.plot_crop_curve(curve["rows"], title=title), dpi=dpi)
+
+
 def notebook_parameters(layout: Layout, profile: str) -> dict[str, str]:
     """The report notebook's parameters (absolute paths) for a storage layout and Silver profile."""
     return {"scores_path": str(layout.metrics("real_scores")), "affine_path": str(layout.metrics("affine_accuracy")),
             "synthetic_root": str(layout.synthetic_root(profile)), "stabilized_root": str(layout.stabilized_root),
             "real_index_path": str(layout.real_index), "output_dir": str(layout.reports),
-            "synthetic_scores_path": str(layout.metrics("synthetic_scores"))}
+            "synthetic_scores_path": str(layout.metrics("synthetic_scores")),
+            "crop_curve_path": str(layout.metrics("crop_curve"))}
 
 
 #: The command that fills each table of the report when its input is missing.
@@ -620,6 +657,8 @@ FILL_COMMANDS = {
     "table1": "make synthetic (the Silver datasets; the real clips come from the real_videos asset)",
     "synthetic": "make synthetic, then make evaluate",
     "table3": "none: the Selfie Video dataset is not part of this project's data",
+    "crop_curve": "synthstab crop-curve CLIP.mp4 --json data/metrics/crop_curve.json (one clip at fixed crops, "
+                  "--crop auto and vid.stab; minutes on a CPU), then make report",
 }
 SELFIE_NOTE = ("The paper's Table 3 scores the Selfie Video dataset (Yu et al. 2018). This project has no "
                "selfie footage, so there are no numbers of ours; the paper's values are shown for reference.")
@@ -649,6 +688,8 @@ def empty_tables(tables_dict: Mapping) -> list[dict]:
         add("table1", "Table 1 (datasets), synthetic rows", "no Silver dataset on disk")
     if not tables_dict.get("synthetic_table2"):
         add("synthetic", "Held-out synthetic set", "no metrics/synthetic_scores.json")
+    if not tables_dict.get("crop_curve"):
+        add("crop_curve", "Shake-vs-crop curve", tables_dict.get("crop_curve_error") or "no metrics/crop_curve.json")
     add("table3", "Table 3 (Selfie Video)", "no selfie data")
     return out
 
@@ -656,11 +697,13 @@ def empty_tables(tables_dict: Mapping) -> list[dict]:
 def report_tables(scores_path: str | os.PathLike | None, affine_path: str | os.PathLike | None = None,
                   synthetic_root: str | os.PathLike | None = None,
                   real_index: str | os.PathLike | None = None,
-                  synthetic_scores_path: str | os.PathLike | None = None) -> dict:
+                  synthetic_scores_path: str | os.PathLike | None = None,
+                  crop_curve_path: str | os.PathLike | None = None) -> dict:
     """Every table of the report, machine-readable, numbered as in the paper (inputs that are
     missing give ``None``). Write it with ``atomic_write_json`` (strict JSON: NaN is null).
 
-    ``synthetic_scores_path`` defaults to :func:`synthetic_scores_beside` ``(scores_path)``.
+    ``synthetic_scores_path`` defaults to :func:`synthetic_scores_beside` ``(scores_path)``,
+    ``crop_curve_path`` to :func:`crop_curve_beside` ``(scores_path)``.
 
     Returns
     -------
@@ -678,12 +721,19 @@ def report_tables(scores_path: str | os.PathLike | None, affine_path: str | os.P
     - ``table3``: ``None`` (no selfie data), ``table3_note``, ``table3_paper``;
     - ``synthetic_conditions``, ``synthetic_table2`` (camera-path error included) and
       ``synthetic_table4`` for the held-out synthetic set;
+    - ``crop_curve``: one clip's shake-vs-crop curve (:func:`load_crop_curve`) or ``None``, and
+      ``crop_curve_error`` (why a file that is there could not be read, else ``None``);
     - ``empty``: :func:`empty_tables`.
     """
     rows = load_scores(scores_path) if scores_path and Path(scores_path).is_file() else None
     affine = load_affine(affine_path) if affine_path and Path(affine_path).is_file() else None
     synthetic_path = Path(synthetic_scores_path) if synthetic_scores_path else synthetic_scores_beside(scores_path)
     synthetic = load_scores(synthetic_path) if synthetic_path and synthetic_path.is_file() else None
+    curve, curve_error = None, None
+    try:  # a broken curve file empties its section; the rest of the report still renders
+        curve = load_crop_curve(crop_curve_path or crop_curve_beside(scores_path))
+    except ValueError as err:
+        curve_error = str(err)
     out = {
         "collection": clip_collection(real_index),
         "methods": methods_in(rows) if rows else [],
@@ -704,6 +754,8 @@ def report_tables(scores_path: str | os.PathLike | None, affine_path: str | os.P
         "synthetic_conditions": conditions_in(synthetic) if synthetic else [],
         "synthetic_table2": table2(synthetic, tuple(SYNTHETIC_METRICS), conditions_in(synthetic)) if synthetic else None,
         "synthetic_table4": ablation_table(synthetic, tuple(SYNTHETIC_METRICS)) if synthetic else None,
+        "crop_curve": curve,
+        "crop_curve_error": curve_error,
     }
     out["empty"] = empty_tables(out)
     return out

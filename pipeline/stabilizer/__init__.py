@@ -18,12 +18,14 @@ from pipeline.stabilizer.driver import (
 from pipeline.stabilizer.plan import (
                                         DEFAULT_MIN_CROP,
                                         DEFAULT_SMOOTHING,
+                                        MIN_CROP_RATIO,
                                         StabilizationPlan,
+                                        check_crop_ratio,
                                         find_cuts,
                                         parse_crop,
                                         plan_stabilization,
 )
 
 __all__ = ["StabilizationJob", "StabilizationResult", "prepare_stabilization", "run_stabilization", "stabilize_video",
-           "write_transforms_csv", "DEFAULT_MIN_CROP", "DEFAULT_SMOOTHING", "StabilizationPlan", "find_cuts",
-           "parse_crop", "plan_stabilization"]
+           "write_transforms_csv", "DEFAULT_MIN_CROP", "DEFAULT_SMOOTHING", "MIN_CROP_RATIO", "StabilizationPlan",
+           "check_crop_ratio", "find_cuts", "parse_crop", "plan_stabilization"]

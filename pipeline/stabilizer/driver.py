@@ -44,6 +44,7 @@ from pipeline.stabilizer.plan import (
     DEFAULT_MIN_CROP,
     DEFAULT_SMOOTHING,
     StabilizationPlan,
+    check_crop_ratio,
     parse_crop,
     plan_stabilization,
 )
@@ -135,7 +136,7 @@ def prepare_stabilization(input_path: str | os.PathLike, output_path: str | os.P
     motion_method : an estimator of :data:`pipeline.core.catalogue.ESTIMATORS` (ignored when
         ``estimator`` is given); ``weights`` : its checkpoint folder, for learned ones.
     smoothing : a smoother of :data:`pipeline.stabilizer.smoothing.SMOOTHERS`.
-    crop : ``"auto"`` or a ratio in (0, 1].
+    crop : ``"auto"`` or a ratio in [0.1, 1] (:data:`pipeline.stabilizer.plan.MIN_CROP_RATIO`); ``min_crop`` likewise.
 
     Raises
     ------
@@ -147,6 +148,7 @@ def prepare_stabilization(input_path: str | os.PathLike, output_path: str | os.P
     if video_io.same_file(input_path, output_path):
         raise SynthstabError(f"output '{output_path}' is the input file; choose another path")
     crop = parse_crop(crop)
+    min_crop = check_crop_ratio(min_crop, "min_crop")
     if smoothing not in SMOOTHERS:
         raise SynthstabError(f"unknown smoothing {smoothing!r}; choose one of {', '.join(SMOOTHERS)}")
     if estimator is None:

@@ -12,6 +12,7 @@ envelopes), so recordings and reports read them instead of recomputing.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,9 +29,12 @@ DEFAULT_SMOOTHING = catalogue.DEFAULT_SMOOTHER
 #: clip's residual-shake curve (:func:`pipeline.stabilizer.planner.choose_crop`): mild clips
 #: stop at a few percent; this bound only caps what strong shake may take.
 DEFAULT_MIN_CROP = 0.8
+#: Smallest crop ratio, fixed or ``auto``'s ``min_crop``: below it the window is under a
+#: tenth of each side (a 10x upscale of a few pixels), not a stabilized video.
+MIN_CROP_RATIO = 0.1
 
-__all__ = ["DEFAULT_MIN_CROP", "DEFAULT_SMOOTHING", "StabilizationPlan", "find_cuts", "parse_crop",
-           "plan_stabilization", "shots", "smooth_segments", "smooth_segments_details"]
+__all__ = ["DEFAULT_MIN_CROP", "DEFAULT_SMOOTHING", "MIN_CROP_RATIO", "StabilizationPlan", "check_crop_ratio",
+           "find_cuts", "parse_crop", "plan_stabilization", "shots", "smooth_segments", "smooth_segments_details"]
 
 
 def shots(cuts: np.ndarray, n_frames: int) -> list[tuple[int, int]]:
@@ -102,17 +106,27 @@ class StabilizationPlan:
     repaired_frames: int = 0
 
 
-def parse_crop(value: str | float) -> str | float:
-    """``"auto"`` or a ratio in (0, 1]."""
+def check_crop_ratio(value: float, name: str = "min_crop") -> float:
+    """``value`` as a float if it is a crop ratio in [:data:`MIN_CROP_RATIO`, 1], else one
+    :class:`SynthstabError` line naming ``name`` (NaN, infinities and non-numbers included)."""
+    try:
+        ratio = float(value)
+    except (TypeError, ValueError, OverflowError):
+        ratio = math.nan
+    if not (math.isfinite(ratio) and MIN_CROP_RATIO <= ratio <= 1.0):
+        raise SynthstabError(f"{name} must be a ratio in [{MIN_CROP_RATIO}, 1], got {value!r}")
+    return ratio
+
+
+def parse_crop(value: str | float, name: str = "crop") -> str | float:
+    """``"auto"`` or a ratio in [:data:`MIN_CROP_RATIO`, 1] (:func:`check_crop_ratio`); the
+    CLI enforces the same bound through this function, so library calls get it too."""
     if isinstance(value, str) and value.strip().lower() == "auto":
         return "auto"
     try:
-        ratio = float(value)
-    except (TypeError, ValueError):
-        raise SynthstabError(f"--crop must be 'auto' or a ratio in (0, 1], got {value!r}") from None
-    if not 0.0 < ratio <= 1.0:
-        raise SynthstabError(f"--crop must be in (0, 1], got {ratio}")
-    return ratio
+        return check_crop_ratio(value, name)
+    except SynthstabError:
+        raise SynthstabError(f"{name} must be 'auto' or a ratio in [{MIN_CROP_RATIO}, 1], got {value!r}") from None
 
 
 def _shot_params(track: MotionTrack, cuts: np.ndarray) -> np.ndarray:
@@ -189,6 +203,8 @@ def plan_stabilization(track: MotionTrack, *, smoothing: str = DEFAULT_SMOOTHING
     """
     if smoothing not in SMOOTHERS:
         raise SynthstabError(f"unknown smoothing {smoothing!r}; choose one of {', '.join(SMOOTHERS)}")
+    crop = parse_crop(crop)  # library callers get the CLI's bounds (a 1e-300 crop is a grey video)
+    min_crop = check_crop_ratio(min_crop, "min_crop")
     w, h = track.width, track.height
     n_pairs = len(track.params)
     sim = np.zeros(0) if similarity is None else np.asarray(similarity, dtype=np.float64).reshape(-1)

@@ -329,8 +329,125 @@ def test_empty_report_names_every_empty_table_and_its_command(tmp_path):
     assert tables["collection"]["label"] == "synthetic sample clips"
     empty = {e["table"]: e["command"] for e in tables["empty"]}
     assert set(empty) == {"Table 2 (metrics by condition)", "Table 4 (ablations)", "Table 5 (affine accuracy)",
-                          "Table 1 (datasets), synthetic rows", "Held-out synthetic set", "Table 3 (Selfie Video)"}
+                          "Table 1 (datasets), synthetic rows", "Held-out synthetic set", "Table 3 (Selfie Video)",
+                          "Shake-vs-crop curve"}
     assert "make report AFFINE=1" in empty["Table 5 (affine accuracy)"]
+    assert "synthstab crop-curve" in empty["Shake-vs-crop curve"] and "--json" in empty["Shake-vs-crop curve"]
     assert "make demo" in empty["Table 2 (metrics by condition)"]
     assert [r["kind"] for r in tables["table1"]] == ["clips"]
     assert "Empty tables" in reports.preview_markdown(tables)
+
+
+# ---------------------------------------------------------------- missing values render as "–"
+
+
+@pytest.mark.parametrize("value, text", [
+    (None, "–"), (float("nan"), "–"), (float("inf"), "–"), (np.float32("nan"), "–"), (np.float64(0.5), "0.500"),
+    (0.25, "0.250"), (3, "3"), (np.int64(7), "7"), (True, "yes"), (np.bool_(False), "no"), ("klt", "klt"),
+])
+def test_missing_values_are_an_en_dash_in_every_table(value, text):
+    from pipeline.core import tables
+
+    assert tables.format_cell(value) == text and reports._fmt(value) == text
+    assert f"| {text} |" in tables.markdown_table([{"v": value}], ["v"])
+    assert f"<td>{text}</td>" in reports.html_table([{"v": value}], ["v"])
+
+
+def test_size_of_an_unreadable_clip_is_a_dash_not_none_x_none(tmp_path):
+    # The real_videos index lists a clip that could not be read with width / height / frames null.
+    index = tmp_path / "index.json"
+    index.write_text(json.dumps([{"key": "x", "condition": "rain", "frames": 100, "width": 320, "height": 180},
+                                 {"key": "bad", "condition": "fog", "frames": None, "width": None, "height": None,
+                                  "error": "cannot read"}]))
+    row = reports.dataset_statistics(None, index)[0]
+    assert row["size"] == "320x180, –" and row["videos"] == 2
+    assert row["total_frames"] == 100 and row["avg_frames"] == 100  # the unreadable clip is no 0-frame clip
+    index.write_text(json.dumps([{"key": "bad", "condition": "fog", "frames": None, "width": None, "height": None}]))
+    row = reports.dataset_statistics(None, index)[0]
+    assert row["size"] == "–" and row["avg_frames"] is None
+    html = reports.html_table([row], ["dataset", "avg_frames", "size"])
+    assert "None" not in html and "<td>–</td>" in html
+
+
+# ---------------------------------------------------------------- the shake-vs-crop curve
+
+
+NAN = float("nan")
+
+
+def _point(method, crop, used, shake, cropping, stability):
+    return {"method": method, "crop": crop, "crop_used": used, "shake_px": shake, "cropping": cropping,
+            "stability": stability, "valid": True}
+
+
+# handmade points as crop_curve.crop_curve returns them (no clip is stabilized here)
+CURVE_ROWS = [_point("ours", 1.0, 1.0, 3.0, 0.99, 0.7), _point("ours", 0.9, 0.9, 1.0, 0.9, 0.9),
+              _point("ours", "auto", 0.93, 1.4, 0.93, 0.85), _point("vidstab", NAN, NAN, 1.2, 0.91, NAN)]
+
+
+def _write_curve(path):
+    from pipeline.evaluation import crop_curve
+
+    return crop_curve.write_json(path, CURVE_ROWS, clip="04.mp4", motion="learned", frames=150)
+
+
+def test_crop_curve_json_is_strict_and_reads_back(tmp_path):
+    from pipeline.evaluation import crop_curve
+
+    path = _write_curve(tmp_path / "crop_curve.json")
+    raw = strict_loads(path.read_text())
+    assert raw["rows"][3]["crop"] is None and raw["passes_below"] is True and raw["frames"] == 150
+    back = crop_curve.read_json(path)
+    assert back["clip"] == "04.mp4" and back["rows"][2]["crop"] == "auto"
+    assert math.isnan(back["rows"][3]["crop"]) and math.isnan(back["rows"][3]["stability"])
+    assert crop_curve.passes_below(back["rows"]) is True
+    assert "| vidstab |  |  | 1.200 | 0.910 | yes |" in crop_curve.format_rows(back["rows"])
+    (tmp_path / "other.json").write_text(json.dumps({"rows": []}))
+    with pytest.raises(ValueError, match="not a crop curve"):
+        crop_curve.read_json(tmp_path / "other.json")
+
+
+def test_report_tables_carry_the_crop_curve_beside_the_scores(tmp_path):
+    scores = tmp_path / "metrics" / "real_scores.json"
+    scores.parent.mkdir()
+    scores.write_text(json.dumps(ROWS))
+    tables = reports.report_tables(scores)
+    assert tables["crop_curve"] is None and any(e["table"] == "Shake-vs-crop curve" for e in tables["empty"])
+    _write_curve(reports.crop_curve_beside(scores))  # metrics/crop_curve.json, where the layout puts it
+    tables = reports.report_tables(scores)
+    assert tables["crop_curve"]["clip"] == "04.mp4" and len(tables["crop_curve"]["rows"]) == 4
+    assert not any(e["table"] == "Shake-vs-crop curve" for e in tables["empty"])
+    strict_dump_and_load(tables, tmp_path / reports.REPORT_TABLES)  # NaN points are null in the report JSON
+    assert reports.crop_curve_png(tables["crop_curve"])[:8] == b"\x89PNG\r\n\x1a\n"
+    html = reports.html_table(tables["crop_curve"]["rows"], reports.CROP_CURVE_COLUMNS)
+    assert "auto" in html and "<td>–</td>" in html and "nan" not in html.lower()
+    # a broken file empties the section and says why; the report still renders
+    broken = tmp_path / "broken.json"
+    broken.write_text("{")
+    tables = reports.report_tables(scores, crop_curve_path=broken)
+    assert tables["crop_curve"] is None and "cannot read the crop curve" in tables["crop_curve_error"]
+    assert any("cannot read" in e["why"] for e in tables["empty"] if e["table"] == "Shake-vs-crop curve")
+
+
+def test_notebook_parameters_name_the_crop_curve(tmp_path):
+    from pipeline.core.layout import Layout
+
+    params = reports.notebook_parameters(Layout(tmp_path), "tiny")
+    assert params["crop_curve_path"] == str(tmp_path / "metrics" / "crop_curve.json")
+
+
+@pytest.mark.slow
+def test_report_plots_the_crop_curve_when_there_and_names_its_command_when_not(tmp_path):
+    from pipeline.core.layout import REPORT_NOTEBOOK, Layout
+
+    layout = Layout(tmp_path / "data")
+    params = {k: str(v) for k, v in reports.notebook_parameters(layout, "tiny").items()}
+    _, html = reports.run_notebook(REPORT_NOTEBOOK, tmp_path / "without", params)
+    text = html.read_text()
+    assert "Residual shake against crop" in text and "synthstab crop-curve CLIP.mp4 --json" in text
+    _write_curve(layout.metrics("crop_curve"))
+    _, html = reports.run_notebook(REPORT_NOTEBOOK, tmp_path / "with", params)
+    text = html.read_text()
+    section = text[text.index("Residual shake against crop"):text.index("Trajectories and frames")]
+    assert "04.mp4" in section and "data:image/png;base64" in section and "vidstab" in section
+    assert "Steadier than vid.stab" in section

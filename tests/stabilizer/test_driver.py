@@ -7,9 +7,9 @@ import pytest
 from pipeline.core import motion, video_io
 from pipeline.core.errors import SynthstabError
 from pipeline.estimation.factory import CLASSICAL_METHODS, make_estimator
-from pipeline.estimation.protocol import bridge_failures, estimate_motion
+from pipeline.estimation.protocol import MotionTrack, bridge_failures, estimate_motion
 from pipeline.stabilizer.driver import stabilize_video, write_transforms_csv
-from pipeline.stabilizer.plan import parse_crop, plan_stabilization
+from pipeline.stabilizer.plan import MIN_CROP_RATIO, check_crop_ratio, parse_crop, plan_stabilization
 
 
 @pytest.mark.parametrize("method", CLASSICAL_METHODS)
@@ -57,10 +57,28 @@ def test_short_clips_work(shaky_clip, tmp_path):
 
 
 def test_parse_crop():
-    assert parse_crop("auto") == "auto" and parse_crop("0.9") == 0.9
-    for bad in ("0", "1.5", "big"):
-        with pytest.raises(SynthstabError):
+    assert parse_crop("auto") == "auto" and parse_crop("0.9") == 0.9 and parse_crop(" AUTO ") == "auto"
+    assert parse_crop(MIN_CROP_RATIO) == MIN_CROP_RATIO and parse_crop(1) == 1.0
+    for bad in ("0", "1.5", "big", "nan", "inf", "0.05", "1e-300", 0.0999, -0.5, None, [0.9]):
+        with pytest.raises(SynthstabError) as info:
             parse_crop(bad)
+        message = str(info.value)  # one line, the CLI's bound, the value given
+        assert "\n" not in message and "[0.1, 1]" in message and message.startswith("crop must be"), message
+
+
+def test_library_calls_get_the_clis_crop_bounds():
+    # Was: only the CLI refused --crop 1e-300 (a flat grey video); the library took it.
+    n = 12
+    track = MotionTrack(params=np.tile(motion.IDENTITY, (n - 1, 1)), ok=np.ones(n - 1, bool),
+                        n_inliers=np.full(n - 1, 100), width=160, height=90)
+    assert plan_stabilization(track, crop=0.9).crop == pytest.approx(0.9)
+    for kwargs, name in (({"crop": 1e-300}, "crop"), ({"crop": "0.01"}, "crop"), ({"min_crop": 0.05}, "min_crop"),
+                         ({"min_crop": float("nan")}, "min_crop"), ({"min_crop": 1.5}, "min_crop")):
+        with pytest.raises(SynthstabError, match=rf"^{name} must be .*\[0\.1, 1\]"):
+            plan_stabilization(track, **kwargs)
+    with pytest.raises(SynthstabError, match="min_crop"):
+        check_crop_ratio(0.0)
+    assert check_crop_ratio("0.5", "--min-crop") == 0.5
 
 
 def test_stabilize_video_end_to_end(shaky_video, tmp_path):
