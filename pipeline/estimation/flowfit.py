@@ -6,7 +6,7 @@ Per frame (``prepare``, run one frame ahead in the decoder's thread):
   ``max_side``): the frame itself, and the frame decluttered (every bright structure
   narrower than ~4 % of the frame opened away: rain and snow,
   :func:`pipeline.estimation.network_input.declutter`); Shi-Tomasi corners of the frame;
-- the network image: the same frame at FlowFitNet's input size (shorter side 128), and its
+- the network image: the same frame at FlowFitNet's input size (shorter side 96), and its
   decluttered version, on which the flow is computed.
 
 Per pair (``estimate``):
@@ -66,6 +66,14 @@ AGREE_PX = 0.5
 #: that the recent comparisons trust is tracked first (the other costs a second
 #: Lucas-Kanade pass, ~1.2 ms, only when it is compared).
 WARMUP, CHECK_EVERY, MEMORY = 6, 8, 8
+#: The decluttered frame is tracked first once this fraction of the recent comparisons
+#: disagreed: falling snow drags the frame's tracks on some pairs only (measured: 3 of 8
+#: comparisons on a coherent-snow clip, 2 px errors on the unchecked pairs in between),
+#: and tracking the decluttered frame costs clean frames a few hundredths of a pixel.
+PARTICLE_FRACTION = 0.25
+#: When the two fits disagree, the decluttered one wins unless its standard error is more
+#: than LOOSER times the frame's.
+LOOSER = 3.0
 
 
 @dataclass
@@ -178,7 +186,7 @@ class FlowFitEstimator:
             self._checks.clear()
             self._pairs = 0
         self._last = curr
-        particles = sum(self._checks) * 2 > len(self._checks) > 0
+        particles = sum(self._checks) > 0 and sum(self._checks) >= PARTICLE_FRACTION * len(self._checks)
         frame = lambda: refine_with_tracks(prev.track, curr.track, prev.corners, coarse)  # noqa: E731
         clear = lambda: refine_with_tracks(prev.clear, curr.clear, prev.clear_corners(), coarse)  # noqa: E731
         ref = clear() if particles else frame()
@@ -195,7 +203,9 @@ class FlowFitEstimator:
         self._checks.append(disagree)
         # They agree (noise, e.g. at night): keep the tighter fit. They disagree (coherent
         # snow drags the frame's tracks, which still agree among themselves): trust the
-        # decluttered frame.
+        # decluttered frame, unless its fit is far looser than the frame's (a dark frame:
+        # the opening leaves too little structure to track; measured 10x the frame's
+        # standard error there, at most 1.2x in coherent snow).
         if disagree:
-            return cleared
+            return framed if cleared.standard_error > LOOSER * framed.standard_error else cleared
         return cleared if cleared.standard_error < framed.standard_error else framed

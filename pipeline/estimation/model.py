@@ -181,15 +181,16 @@ class FlowFitConfig:
     Attributes
     ----------
     input_size : the *shorter* side ``S`` of the ``[v_i; v_{i+1}; flow]`` input
-        (:data:`~pipeline.estimation.network_input.FLOWFIT_SIZE`, 128: the coarse motion only
-        has to be right to a pixel or two, tracks refine it; tests use smaller). The input is the full frame (``network_input.to_network_gray(...,
+        (:data:`~pipeline.estimation.network_input.FLOWFIT_SIZE`, 96: the coarse motion only
+        has to be right to a pixel or two, tracks refine it; measured against 128, as precise
+        after refinement and 15 % faster end to end; tests use smaller). The input is the full frame (``network_input.to_network_gray(...,
         full_frame=True)``): ``(B, 4, S, W)`` or ``(B, 4, H, S)``, sides multiples of ``cell``.
     cell : the fit uses one flow sample (the mean) per ``cell x cell`` block, weighted by one
         confidence each.
     channels : widths of the shared image/flow encoder (two stride-2 convs, S -> S / 4) and
         of the per-iteration confidence head (two 3x3 convs on encoder + residual features);
-        (8, 16, 16, 16) with one iteration runs in ~2.6 ms per pair on one CPU thread at
-        228x128, against ~5.4 ms for (16, 32, 32, 32) with two.
+        (8, 16, 16, 16) with one iteration runs in ~1 ms per pair on one CPU thread at
+        172x96 (numpy inference).
     iterations : learned reweighting steps after the Huber initialisation (0: the Huber
         fit alone, no learned part — the ``flowfit-huber`` baseline).
     huber_px : Huber threshold (network pixels) of the initial fit and of the prior weights.

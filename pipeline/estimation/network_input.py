@@ -183,7 +183,7 @@ def declutter(gray: np.ndarray) -> np.ndarray:
 
 #: FlowFitNet (the default learned estimator) sees the full frame at this shorter side, and
 #: the flow of :func:`fit_flow` between decluttered images.
-FLOWFIT_SIZE = 128
+FLOWFIT_SIZE = 96
 FLOWFIT_FLOW = "dis-ultrafast"
 
 

@@ -1,7 +1,7 @@
 """Full-resolution refinement of a coarse pair motion by guided sparse tracks.
 
 The learned coarse estimate (FlowFitNet at a low resolution) is robust — its learned
-confidences ignore rain, snow and moving objects — but a 128-pixel image bounds its
+confidences ignore rain, snow and moving objects — but a 96-pixel image bounds its
 precision. Corners tracked at the tracking resolution (Lucas-Kanade, started at the
 position the coarse motion predicts) are precise but, alone, follow whatever moves
 coherently (falling snow). Together: the coarse motion predicts each corner's position,

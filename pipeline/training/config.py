@@ -94,7 +94,7 @@ PROFILES: dict[str, dict[str, TrainConfig]] = {
     "tiny": {head: TrainConfig(epochs=2, batch_size=4, lr=1e-3, max_pairs=16, val_fraction=0.25, device="cpu")
              for head in ("tr", "rs", "all", "fit")},
 }
-#: FlowFitNet (head ``"fit"``, beyond the paper) has ~6k parameters at 128 px and starts
+#: FlowFitNet (head ``"fit"``, beyond the paper) has ~6.5k parameters (96 px input) and starts
 #: as a Huber fit; an epoch of the default data (~1,030 training pairs) takes ~3 s on one
 #: CPU core, so it gets 40 epochs (lr drop for the last quarter; ~2 min). Mirrored pairs
 #: double the data; the corner loss is the benchmark's error.

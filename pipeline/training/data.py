@@ -6,7 +6,7 @@ pair motions ``params (N-1, 4)`` (:mod:`pipeline.core.motion`). :func:`build_flo
 :func:`video_pairs_from_frames` compute them from frames; :func:`save_video_pairs` /
 :func:`load_video_pairs` store them as one folder of ``.npy`` files per video (the flow
 cache; loaded memory-mapped). A full-frame cache (``flowfit=True``, for FlowFitNet) holds
-``(N, H, W)`` images (shorter side ``FLOWFIT_SIZE``, 128) and ``(N-1, 2, H, W)`` flows
+``(N, H, W)`` images (shorter side ``FLOWFIT_SIZE``, 96) and ``(N-1, 2, H, W)`` flows
 between their decluttered versions. The
 ``flow_cache_synthetic`` asset writes both kinds for every synthetic video
 (:meth:`pipeline.core.layout.SyntheticVideo.flow_cache`). Pairs whose motion is not finite

@@ -9,7 +9,8 @@ from pipeline.core import motion
 from pipeline.estimation.checkpoints import load_model
 from pipeline.estimation.learned import LearnedEstimator
 from pipeline.estimation.model import FlowFitConfig, FlowFitNet, similarity_to_targets, weighted_similarity_fit
-from pipeline.estimation.network_input import FLOW_SCALE, flow_image, make_input, params_to_targets, targets_to_params
+from pipeline.estimation.network_input import (FLOW_SCALE, FLOWFIT_SIZE, flow_image, make_input, params_to_targets,
+                                               targets_to_params)
 from pipeline.evaluation.affine_benchmark import corner_error_px
 from pipeline.evaluation.sample import make_shaky_frames
 from pipeline.training.config import PROFILES
@@ -158,7 +159,7 @@ def test_flowfit_huber_recovers_a_known_warp_on_the_full_frame():
     clip = make_shaky_frames(width=320, height=180, n_frames=4, seed=1, shake_px=4.0)
     est = make_estimator("flowfit-huber")
     a = est.prepare(clip.frames[0])
-    assert a.net.shape == (128, 228)  # the whole 16:9 frame, shorter side FLOWFIT_SIZE
+    assert a.net.shape == (FLOWFIT_SIZE, 172)  # the whole 16:9 frame, shorter side FLOWFIT_SIZE (96)
     errs = [corner_error_px(est.estimate(est.prepare(clip.frames[i]), est.prepare(clip.frames[i + 1])).params[None],
                             clip.pair_params[i][None], 320, 180)[0] for i in range(3)]
     assert max(errs) < 0.3, errs
