@@ -26,7 +26,7 @@ import dagster as dg
 from pipeline.core.errors import SynthstabError
 from pipeline.defs.common.resources import StorageRoot
 from pipeline.defs.evaluation.assets import build_evaluation_assets
-from pipeline.defs.learning.assets import build_learning_assets
+from pipeline.defs.learning.assets import build_learning_assets, build_learning_checks
 from pipeline.defs.real.assets import build_real_assets
 from pipeline.defs.reports.assets import build_report_assets
 from pipeline.defs.synthetic.assets import build_synthetic_assets
@@ -79,12 +79,13 @@ def make_executor(name: str | None = None, *, scheduler: str | None = None,
 
 def build_definitions(*, video_folder: str | Path | None = None, storage_root: str | Path | None = None,
                       profile: str | None = None, executor: str | None = None) -> dg.Definitions:
-    """All assets and resources; arguments override the environment (used by tests)."""
+    """All assets, checks and resources; arguments override the environment (used by tests)."""
     synthetic_profile = datasets.PROFILES[profile] if profile else None
     return dg.Definitions(
-        assets=[*build_real_assets(video_folder), *build_synthetic_assets(synthetic_profile),
+        assets=[*build_real_assets(video_folder, synthetic_profile), *build_synthetic_assets(synthetic_profile),
                 *build_learning_assets(synthetic_profile), *build_evaluation_assets(synthetic_profile),
                 *build_report_assets(video_folder, synthetic_profile)],
+        asset_checks=build_learning_checks(synthetic_profile),
         resources={"storage": StorageRoot(root=str(storage_root) if storage_root else "")},
         executor=make_executor(executor),
     )

@@ -72,8 +72,9 @@ WARMUP, CHECK_EVERY, MEMORY = 6, 8, 8
 #: and tracking the decluttered frame costs clean frames a few hundredths of a pixel.
 PARTICLE_FRACTION = 0.25
 #: When the two fits disagree, the decluttered one wins unless its standard error is more
-#: than LOOSER times the frame's.
-LOOSER = 3.0
+#: than LOOSER times the frame's and the frame's fit is not much farther from the coarse
+#: motion (at most twice the decluttered fit's distance plus STRAY_PX tracking pixels).
+LOOSER, STRAY_PX = 5.0, 1.0
 
 
 @dataclass
@@ -203,9 +204,13 @@ class FlowFitEstimator:
         self._checks.append(disagree)
         # They agree (noise, e.g. at night): keep the tighter fit. They disagree (coherent
         # snow drags the frame's tracks, which still agree among themselves): trust the
-        # decluttered frame, unless its fit is far looser than the frame's (a dark frame:
-        # the opening leaves too little structure to track; measured 10x the frame's
-        # standard error there, at most 1.2x in coherent snow).
+        # decluttered frame, unless its fit is far looser than the frame's while the frame's
+        # is no farther from the coarse motion (a dark frame: the opening leaves too little
+        # structure to track; measured 9-11x the frame's standard error there, up to 3.5x in
+        # coherent snow, where the dragged frame fit also strays from the coarse motion).
         if disagree:
-            return framed if cleared.standard_error > LOOSER * framed.standard_error else cleared
+            looser = cleared.standard_error > LOOSER * framed.standard_error
+            strays = (corner_distance_px(framed.params, coarse, w, h)
+                      > 2.0 * corner_distance_px(cleared.params, coarse, w, h) + STRAY_PX)
+            return framed if looser and not strays else cleared
         return cleared if cleared.standard_error < framed.standard_error else framed

@@ -20,11 +20,16 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.core import clips, tables, video_io
+from pipeline.core.catalogue import DEFAULT_ESTIMATOR
 from pipeline.evaluation import baselines, metrics
 from pipeline.stabilizer.driver import stabilize_video
 
-DEFAULT_METHODS = ("klt", "orb-ransac")
+DEFAULT_METHODS = (DEFAULT_ESTIMATOR, "klt")  # the default, and the classical tracker beside it
 COLUMNS = ("fps", "stability", "shake_px", "distortion", "cropping", "valid")
+#: The row of each clip that scores the input itself (its residual shake is the bar).
+INPUT = "input"
+#: A stabilized clip must keep at least this distortion score.
+MIN_DISTORTION = 0.95
 
 
 @contextmanager
@@ -73,7 +78,12 @@ def benchmark_clip(clip: clips.Clip, methods, out_dir: Path, *, include_vidstab:
         source = out_dir / f"{clip.key}.input.mp4"
         video_io.trim_video(clip.path, source, max_frames=max_frames)
     n_frames = video_io.count_frames(source)
-    rows = []
+    # The input scored as its own output: the shake a stabilizer must never exceed.
+    try:
+        rows = [_row(clip, INPUT, n_frames, float("nan"), _score(source, source))]
+    except Exception as err:
+        print(f"  {clip.key} input: cannot score: {err}", file=sys.stderr)
+        rows = [_row(clip, INPUT, n_frames, float("nan"), None)]
     for method in methods:
         out = out_dir / f"{clip.key}.{method}.mp4"
         t0 = time.perf_counter()
@@ -109,7 +119,7 @@ def format_table(rows: list[dict], *, markdown: bool = False) -> str:
     if "vidstab" in methods:
         base = {r["clip"]: r for r in rows if r["method"] == "vidstab"}
         for m in methods:
-            if m == "vidstab":
+            if m in ("vidstab", INPUT):
                 continue
             ratios = {c: [] for c in COLUMNS if c != "valid"}
             for r in rows:
@@ -118,6 +128,16 @@ def format_table(rows: list[dict], *, markdown: bool = False) -> str:
                         b = base[r["clip"]][c]
                         ratios[c].append(r[c] / b if b else float("nan"))
             table.append(["RATIO", "ours/vidstab", m, *(_fmt(_mean(ratios[c])) if c in ratios else "" for c in COLUMNS)])
+    inputs = {r["clip"]: r for r in rows if r["method"] == INPUT}
+    for m in methods:
+        if m == INPUT:
+            continue
+        sel = [r for r in rows if r["method"] == m]
+        shakier = [r["clip"] for r in sel if r["clip"] in inputs
+                   and not r["shake_px"] <= inputs[r["clip"]]["shake_px"]]  # NaN (failed) counts as shakier
+        warped = [r["clip"] for r in sel if not r["distortion"] >= MIN_DISTORTION]
+        table.append(["CHECK", "all", m, "", "", f"{len(shakier)} shakier than input",
+                      f"{len(warped)} below {MIN_DISTORTION}", "", ""])
     if markdown:
         lines.append("| " + " | ".join(head) + " |")
         lines.append("|" + "|".join("---" for _ in head) + "|")

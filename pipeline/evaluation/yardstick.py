@@ -90,7 +90,7 @@ from pipeline.evaluation.sample import textured_canvas
 CONDITIONS = ("clean", "fog", "rain", "snow", "night")
 VIDSTAB = "vid.stab"
 INPUT = "input"
-DEFAULT_METHODS = ("klt", "learned", VIDSTAB)
+DEFAULT_METHODS = ("learned", "klt", VIDSTAB)
 DEFAULT_SIZE = (480, 270)
 DEFAULT_FRAMES = 120
 DEFAULT_FPS = 30.0

@@ -24,3 +24,19 @@ def test_synthetic_benchmark_reports_every_method_and_the_ratio(tmp_path, capsys
 def test_bad_sizes_are_one_line_errors():
     with pytest.raises(SynthstabError, match="640x360"):
         run_synthetic_benchmark(sizes=["big"], include_vidstab=False)
+
+
+def test_table_checks_every_method_against_the_input_and_the_distortion_floor():
+    from pipeline.evaluation.benchmark import INPUT, format_table
+
+    def row(clip, method, shake, distortion):
+        return {"clip": clip, "condition": "normal", "method": method, "fps": 30.0, "stability": 0.9,
+                "shake_px": shake, "distortion": distortion, "cropping": 0.9, "valid": True}
+
+    rows = [row("a", INPUT, 3.0, 1.0), row("a", "learned", 1.0, 0.99), row("a", "klt", 4.0, 0.90),
+            row("b", INPUT, 2.0, 1.0), row("b", "learned", 1.5, 0.97), row("b", "klt", float("nan"), float("nan"))]
+    text = format_table(rows)
+    checks = {line.split()[2]: line for line in text.splitlines() if line.startswith("CHECK")}
+    assert "0 shakier than input" in checks["learned"] and "0 below 0.95" in checks["learned"]
+    # klt: shakier on a, failed on b (a failure counts against it)
+    assert "2 shakier than input" in checks["klt"] and "2 below 0.95" in checks["klt"]

@@ -14,6 +14,12 @@ def video_partitions(profile: datasets.Profile) -> dg.StaticPartitionsDefinition
     return dg.StaticPartitionsDefinition(datasets.all_keys(profile))
 
 
+def partitions_of(names, profile: datasets.Profile) -> dg.SpecificPartitionsPartitionMapping:
+    """A dependency on the partitions of the datasets ``names`` only (e.g. a network on its
+    training videos, never the held-out ones)."""
+    return dg.SpecificPartitionsPartitionMapping([k for d in names for k in datasets.dataset_keys(d, profile)])
+
+
 def load_recipe(storage: StorageRoot, profile: datasets.Profile, key: str) -> SceneRecipe:
     """The stored recipe of one synthetic video, or a clear failure if it was never made."""
     path = storage.layout().synthetic_video(profile.name, key).recipe

@@ -12,9 +12,11 @@ import dagster as dg
 from pipeline.core import tables
 from pipeline.core.atomic import atomic_write_json
 from pipeline.core.errors import SynthstabError
-from pipeline.defs.common.methods import run_and_score, runnable_methods
+from pipeline.defs.common.checks import output_check_results, output_check_specs
+from pipeline.defs.common.methods import method_estimators, run_and_score, runnable_methods, used_weights
 from pipeline.defs.common.resources import StorageRoot, ensure_folder
 from pipeline.defs.common.synthetic import load_recipe
+from pipeline.defs.common.weights import ModelWeights, choose_weights, weights_deps, weights_metadata
 from pipeline.evaluation import runner
 from pipeline.silver import datasets
 from pipeline.stabilizer.plan import DEFAULT_SMOOTHING
@@ -32,7 +34,7 @@ class SyntheticStabilizedConfig(dg.Config):
 
     methods: list[str] | None = None   # method names or bare estimator names; None = all available
     smoothing: str = DEFAULT_SMOOTHING    # smoother for bare estimator names
-    weights: str = ""                     # folder of the learned checkpoints (default: assets/models)
+    weights: ModelWeights = ModelWeights()  # trained (storage root) else shipped; see ModelWeights
 
 
 def build_evaluation_assets(profile: datasets.Profile | None = None):
@@ -42,9 +44,11 @@ def build_evaluation_assets(profile: datasets.Profile | None = None):
     partitions = dg.StaticPartitionsDefinition(keys or ["none"])
 
     @dg.asset(group_name="evaluation", partitions_def=partitions,
-              deps=[dg.AssetDep("gt_motion", partition_mapping=dg.IdentityPartitionMapping())],
+              deps=[dg.AssetDep("gt_motion", partition_mapping=dg.IdentityPartitionMapping()), *weights_deps()],
+              check_specs=output_check_specs("synthetic_stabilized"),
               description="One held-out synthetic video stabilized by every evaluated method; metric scores "
-                          "and the camera-path error against the true motion.")
+                          "and the camera-path error against the true motion. Learned methods use the "
+                          "trained checkpoints when finished, else the shipped weights.")
     def synthetic_stabilized(context: dg.AssetExecutionContext, config: SyntheticStabilizedConfig,
                              storage: StorageRoot) -> dg.MaterializeResult:
         key = context.partition_key
@@ -60,15 +64,17 @@ def build_evaluation_assets(profile: datasets.Profile | None = None):
             true_params = runner.load_true_motion(gt_path)
         except SynthstabError as err:
             raise dg.Failure(str(err)) from None
-        specs, skipped = runnable_methods(context, config.methods, smoothing=config.smoothing, weights=config.weights)
+        weights = choose_weights(context, config.weights, storage, profile.name,
+                                 method_estimators(config.methods, smoothing=config.smoothing))
+        specs, skipped = runnable_methods(context, config.methods, smoothing=config.smoothing, weights=weights)
         out = storage.layout().synthetic_evaluation(profile.name, key)
         out_dir = ensure_folder(out.folder)
-        rows = run_and_score(context, key, condition, specs, source, out_dir, weights=config.weights,
-                             true_params=true_params)
+        rows, outputs = run_and_score(context, key, condition, specs, source, out_dir, weights=weights,
+                                      true_params=true_params)
         path = atomic_write_json(out.scores, rows)
-        return dg.MaterializeResult(metadata={
+        return dg.MaterializeResult(check_results=output_check_results(source, outputs, specs), metadata={
             "video": key, "condition": condition, "methods": len(rows), "path": dg.MetadataValue.path(str(path)),
-            "skipped": dg.MetadataValue.json(skipped),
+            "skipped": dg.MetadataValue.json(skipped), **weights_metadata(used_weights(specs, weights)),
             "scores": dg.MetadataValue.md(tables.markdown_table(rows, SCORE_COLUMNS)),
         })
 

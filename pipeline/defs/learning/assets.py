@@ -1,9 +1,13 @@
 """The learned motion estimators: flow caches of the synthetic videos, then one asset per
 checkpoint of :data:`pipeline.core.catalogue.CHECKPOINTS` (the paper's f_tr and f_rs, its
-ablations, and FlowFitNet).
+ablations, and FlowFitNet), each with its checks (finite weights, configuration, validation
+error against the model card), and ``shipped_weights`` (``assets/models``, external).
 
 Checkpoints are written under the storage root (``models/<profile>/``) and resume from
-their last epoch; ``make ship-weights`` copies the default profile's into ``assets/models``.
+their last epoch. Each depends on the flow caches of its own training datasets only (never
+the held-out ``adverse_test`` videos). The stabilization and evaluation assets read them
+from there once finished (else the shipped weights; ``make ship-weights`` copies the
+default profile's into ``assets/models``).
 """
 
 import time
@@ -13,10 +17,13 @@ import numpy as np
 
 from pipeline import training
 from pipeline.core import catalogue
+from pipeline.defs.common.checks import checkpoint_check
 from pipeline.defs.common.resources import StorageRoot, png_md
-from pipeline.defs.common.synthetic import load_recipe, video_partitions
+from pipeline.defs.common.synthetic import load_recipe, partitions_of, video_partitions
+from pipeline.defs.common.weights import shipped_weights_asset
 from pipeline.estimation.checkpoints import export_inference
 from pipeline.estimation.model import ModelConfig
+from pipeline.evaluation.weight_sources import sha256_prefix
 from pipeline.silver import datasets, generate
 from pipeline.silver.exact_flow import exact_network_flow
 
@@ -79,18 +86,34 @@ def build_learning_assets(profile: datasets.Profile | None = None):
         png = training.plot_history(result.history, title=spec.name)
         last = result.history[-1] if result.history else {}
         return dg.MaterializeResult(metadata={
-            "checkpoint": dg.MetadataValue.path(str(ckpt)),
-            **({"inference_weights": dg.MetadataValue.path(str(exported))} if exported else {}), "head": spec.head, "datasets": ", ".join(spec.datasets),
+            "checkpoint": dg.MetadataValue.path(str(ckpt)), "sha256": sha256_prefix(ckpt),
+            **({"inference_weights": dg.MetadataValue.path(str(exported)), "inference_sha256": sha256_prefix(exported)}
+               if exported else {}),
+            "head": spec.head, "datasets": ", ".join(spec.datasets),
             "pairs": len(dataset), "epochs": len(result.history),
             "final_train_loss": last.get("train_loss"), "final_val_loss": last.get("val_loss"),
             "seconds": round(time.perf_counter() - t0, 1),
             "loss_curve": png_md(png, spec.name)})
 
     def model_asset(spec: catalogue.Checkpoint) -> dg.AssetsDefinition:
-        @dg.asset(name=spec.name, group_name="learning", deps=[flow_cache_synthetic], description=spec.description)
+        # the training videos' flow caches only: the held-out test set never feeds a network
+        training_caches = dg.AssetDep(flow_cache_synthetic, partition_mapping=partitions_of(spec.datasets, profile))
+
+        @dg.asset(name=spec.name, group_name="learning", deps=[training_caches], description=spec.description)
         def _model(config: TrainingConfig, storage: StorageRoot) -> dg.MaterializeResult:
             return train(spec, config, storage)
 
         return _model
 
-    return [flow_cache_synthetic, *(model_asset(spec) for spec in catalogue.CHECKPOINTS.values())]
+    return [flow_cache_synthetic, *(model_asset(spec) for spec in catalogue.CHECKPOINTS.values()),
+            shipped_weights_asset()]
+
+
+def build_learning_checks(profile: datasets.Profile | None = None) -> list[dg.AssetChecksDefinition]:
+    """The checks of every checkpoint asset (on ``models/<profile>/<name>.pt`` of the storage root)."""
+    profile = profile or datasets.active_profile()
+
+    def checkpoint_path(spec: catalogue.Checkpoint):
+        return lambda storage: storage.layout().checkpoint(profile.name, spec.name)
+
+    return [checkpoint_check(spec, checkpoint_path(spec)) for spec in catalogue.CHECKPOINTS.values()]

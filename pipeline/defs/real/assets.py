@@ -8,10 +8,13 @@ import dagster as dg
 from pipeline.core import catalogue, clips, tables, video_io
 from pipeline.core.atomic import atomic_write_json
 from pipeline.core.errors import VideoError
-from pipeline.defs.common.methods import run_and_score, runnable_methods
+from pipeline.defs.common.checks import output_check_results, output_check_specs
+from pipeline.defs.common.methods import method_estimators, run_and_score, runnable_methods, used_weights
 from pipeline.defs.common.resources import StorageRoot, ensure_folder
+from pipeline.defs.common.weights import ModelWeights, choose_weights, weights_deps, weights_metadata
 from pipeline.evaluation import runner
 from pipeline.reporting import recording
+from pipeline.silver import datasets
 from pipeline.stabilizer.plan import DEFAULT_SMOOTHING
 
 
@@ -25,7 +28,7 @@ class StabilizedVideosConfig(dg.Config):
     smoothing: str = DEFAULT_SMOOTHING
     l1_baseline: bool = True      # add Grundmann L1 (SIFT motion + L1 path) when not listed; False drops it
     vidstab: bool = True          # add FFmpeg vid.stab when not listed (and ffmpeg has it); False drops it
-    weights: str = ""             # folder of the learned checkpoints (default: assets/models)
+    weights: ModelWeights = ModelWeights()  # trained (storage root) else shipped; see ModelWeights
     max_frames: int = 0           # 0 = whole clip
     recordings: bool = True       # a Rerun .rrd per stabilized video (trajectories + frames), next to it
     recording_width: int = 320    # frames in the recordings are downscaled to this width
@@ -42,12 +45,15 @@ def requested_methods(config: StabilizedVideosConfig) -> list[str]:
     return list(dict.fromkeys(names))
 
 
-def build_real_assets(video_folder: str | Path | None = None):
+def build_real_assets(video_folder: str | Path | None = None, profile: datasets.Profile | None = None):
     """Assets over the clips of ``video_folder`` (default :func:`clips.default_video_folder`).
 
-    Partitions are the clip keys found when the definitions load.
+    Partitions are the clip keys found when the definitions load. The learned methods use
+    the checkpoints trained on ``profile``'s data (default: ``SYNTHSTAB_PROFILE``) when
+    finished, else the shipped ones (:class:`~pipeline.defs.common.weights.ModelWeights`).
     """
     folder = Path(video_folder) if video_folder else clips.default_video_folder()
+    profile = profile or datasets.active_profile()
     found = clips.list_clips(folder)
     partitions = dg.StaticPartitionsDefinition([c.key for c in found] or ["none"])
     by_key = {c.key: c for c in found}
@@ -76,9 +82,11 @@ def build_real_assets(video_folder: str | Path | None = None):
                 ["key", "condition", "width", "height", "fps", "frames", "audio", "error"])),
         })
 
-    @dg.asset(group_name="real", partitions_def=partitions, deps=[real_videos],
+    @dg.asset(group_name="real", partitions_def=partitions, deps=[real_videos, *weights_deps()],
+              check_specs=output_check_specs("stabilized_videos"),
               description="One clip stabilized by every evaluated method (ours, the paper's ablations, "
-                          "baselines), with scores.")
+                          "baselines), with scores; the learned ones with the trained checkpoints "
+                          "when finished, else the shipped weights.")
     def stabilized_videos(context: dg.AssetExecutionContext, config: StabilizedVideosConfig,
                           storage: StorageRoot) -> dg.MaterializeResult:
         key = context.partition_key
@@ -98,8 +106,10 @@ def build_real_assets(video_folder: str | Path | None = None):
                 video_io.trim_video(clip.path, source, max_frames=config.max_frames)
             except VideoError as err:
                 raise dg.Failure(f"clip {key!r} cannot be trimmed: {err}") from None
-        specs, skipped = runnable_methods(context, requested_methods(config), smoothing=config.smoothing,
-                                          weights=config.weights)
+        names = requested_methods(config)
+        weights = choose_weights(context, config.weights, storage, profile.name,
+                                 method_estimators(names, smoothing=config.smoothing))
+        specs, skipped = runnable_methods(context, names, smoothing=config.smoothing, weights=weights)
         rrds = {}
 
         def record(run) -> None:
@@ -108,14 +118,14 @@ def build_real_assets(video_folder: str | Path | None = None):
                 recording.record_stabilization(rrds[run.name], run.result, source, run.video,
                                                width=config.recording_width, info={"clip": key, "method": run.name})
 
-        rows = run_and_score(context, key, clip.condition, specs, source, out_dir, weights=config.weights,
-                             on_run=record)
+        rows, outputs = run_and_score(context, key, clip.condition, specs, source, out_dir, weights=weights,
+                                      on_run=record)
         if rows and all(r.get("error") for r in rows):  # nothing was stabilized: no scores to keep
             raise dg.Failure(f"every method failed on clip {key!r}; the first: {rows[0]['error']}")
         atomic_write_json(out.scores, rows)
-        return dg.MaterializeResult(metadata={
+        return dg.MaterializeResult(check_results=output_check_results(source, outputs, specs), metadata={
             "clip": key, "condition": clip.condition, "methods": len(rows),
-            "skipped": dg.MetadataValue.json(skipped),
+            "skipped": dg.MetadataValue.json(skipped), **weights_metadata(used_weights(specs, weights)),
             "recordings": dg.MetadataValue.json({n: str(p) for n, p in rrds.items()}),
             **({"recording": dg.MetadataValue.path(str(next(iter(rrds.values()))))} if rrds else {}),
             "scores": dg.MetadataValue.md(tables.markdown_table(

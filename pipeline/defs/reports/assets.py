@@ -8,32 +8,72 @@ from pipeline.core import catalogue, clips, tables
 from pipeline.core.errors import SynthstabError
 from pipeline.core.layout import REPORT_NOTEBOOK, Layout
 from pipeline.defs.common.resources import StorageRoot, ensure_folder
+from pipeline.defs.common.synthetic import partitions_of
+from pipeline.defs.common.weights import ModelWeights, choose_weights, weights_deps, weights_metadata
 from pipeline.estimation.factory import make_estimator
 from pipeline.evaluation import affine_benchmark
 from pipeline.reporting import reports
 from pipeline.silver import datasets
+
+TEST_DATASET = "adverse_test"
 
 
 class AffineAccuracyConfig(dg.Config):
     """Which estimators and how many pairs (defaults: every estimator that can be built)."""
 
     methods: list[str] = []        # empty = every registered estimator whose weights are present
-    weights: str = ""              # weights folder for the learned estimators (default: the shipped ones)
+    weights: ModelWeights = ModelWeights()  # trained (storage root) else shipped; see ModelWeights
     real_clips: bool = True        # also frames of the real clips moved by a known similarity
     pairs_per_clip: int = 6
     max_pairs_per_video: int = 40
 
 
-def buildable_methods(names, weights: str | None) -> tuple[list[str], dict[str, str]]:
-    """The estimators of ``names`` that can be built here, and why the others cannot."""
+def buildable_methods(names, weights) -> tuple[list[str], dict[str, str]]:
+    """The estimators of ``names`` that can be built here, and why the others cannot.
+
+    ``weights``: estimator -> :class:`~pipeline.evaluation.weight_sources.WeightsChoice` for
+    the learned ones (one absent from it loads the shipped weights).
+    """
     ok, skipped = [], {}
     for name in names:
+        choice = weights.get(name)
+        if choice is not None and choice.error:
+            skipped[name] = choice.error
+            continue
         try:
-            make_estimator(name, weights=weights)
+            make_estimator(name, weights=choice.folder if choice is not None else None)
             ok.append(name)
         except (SynthstabError, ValueError, OSError) as err:  # e.g. a learned variant not trained yet
             skipped[name] = str(err)
     return ok, skipped
+
+
+def by_weights_folder(methods, weights) -> list[tuple[str | None, list[str]]]:
+    """``methods`` grouped by the weights folder each loads (classical ones join the first
+    group), so each group is one pass of the benchmark with one folder."""
+    groups: dict[str | None, list[str]] = {}
+    for name in methods:
+        choice = weights.get(name)
+        groups.setdefault(str(choice.folder) if choice is not None else None, []).append(name)
+    if None in groups and len(groups) > 1:
+        classical = groups.pop(None)
+        first = next(iter(groups))
+        groups[first] = classical + groups[first]
+    return list(groups.items())
+
+
+def merge_accuracy(parts: list[dict], methods: list[str]) -> dict:
+    """One :func:`pipeline.evaluation.affine_benchmark.accuracy` result from those of groups
+    of ``methods`` run on the same pairs (methods in ``methods`` order)."""
+    merged: dict = {}
+    for part in parts:
+        for bed, result in part.items():
+            into = merged.setdefault(bed, {**result, "methods": {}, "conditions": []})
+            into["methods"].update(result["methods"])
+            into["conditions"] = sorted(set(into["conditions"]) | set(result["conditions"]))
+    for result in merged.values():
+        result["methods"] = {m: result["methods"][m] for m in methods if m in result["methods"]}
+    return merged
 
 
 def build_report_assets(video_folder: str | Path | None = None, profile: datasets.Profile | None = None):
@@ -45,12 +85,15 @@ def build_report_assets(video_folder: str | Path | None = None, profile: dataset
     folder = Path(video_folder) if video_folder else clips.default_video_folder()
     profile = profile or datasets.active_profile()
 
-    @dg.asset(group_name="reports", deps=["gt_motion"],
+    test_gt = dg.AssetDep("gt_motion", partition_mapping=partitions_of([TEST_DATASET], profile))
+
+    @dg.asset(group_name="reports", deps=[test_gt, *weights_deps()],
               description="Table 4: mean corner error (px) per estimator and condition, on the held-out "
-                          "synthetic set (when rendered) and on real frames moved by a known similarity.")
+                          "synthetic set (when rendered) and on real frames moved by a known similarity; "
+                          "learned estimators with the trained checkpoints when finished, else the shipped ones.")
     def affine_accuracy(context: dg.AssetExecutionContext, config: AffineAccuracyConfig,
                         storage: StorageRoot) -> dg.MaterializeResult:
-        keys = datasets.dataset_keys("adverse_test", profile)
+        keys = datasets.dataset_keys(TEST_DATASET, profile)
         videos = [storage.layout().synthetic_video(profile.name, k) for k in keys]
         synthetic = [v.folder for v in videos if v.gt_motion.is_file()]
         if not synthetic:
@@ -58,18 +101,23 @@ def build_report_assets(video_folder: str | Path | None = None, profile: dataset
         real = [c.path for c in clips.list_clips(folder)] if config.real_clips else []
         if not synthetic and not real:
             raise dg.Failure("nothing to evaluate: no rendered adverse_test videos and no real clips")
-        methods, skipped = buildable_methods(config.methods or list(catalogue.ESTIMATORS), config.weights or None)
+        names = config.methods or list(catalogue.ESTIMATORS)
+        weights = choose_weights(context, config.weights, storage, profile.name, names)
+        methods, skipped = buildable_methods(names, weights)
         for name, why in skipped.items():
             context.log.warning(f"skipping {name}: {why}")
         if not methods:
             raise dg.Failure("none of the requested estimators can be built")
-        results = affine_benchmark.accuracy(synthetic_dirs=synthetic, real_clips=real, methods=methods,
-                                            weights=config.weights or None, pairs_per_clip=config.pairs_per_clip,
-                                            max_pairs_per_video=config.max_pairs_per_video)
+        # one benchmark pass per weights folder (trained and shipped may both be in use)
+        results = merge_accuracy([affine_benchmark.accuracy(
+            synthetic_dirs=synthetic, real_clips=real, methods=group, weights=folder,
+            pairs_per_clip=config.pairs_per_clip, max_pairs_per_video=config.max_pairs_per_video)
+            for folder, group in by_weights_folder(methods, weights)], methods)
         path = affine_benchmark.write_json(storage.layout().metrics("affine_accuracy"), results)
         metadata = {"path": dg.MetadataValue.path(str(path)), "methods": len(methods),
                     "synthetic_videos": len(synthetic), "real_clips": len(real),
-                    "skipped": dg.MetadataValue.json(skipped)}
+                    "skipped": dg.MetadataValue.json(skipped),
+                    **weights_metadata({m: weights[m] for m in methods if m in weights})}
         for bed in reports.affine_tables(results):
             metadata[f"table_{bed['bed']}"] = dg.MetadataValue.md(
                 f"{bed['title']}: mean corner error, px\n\n" + tables.markdown_table(bed["rows"], bed["columns"]))
