@@ -216,7 +216,9 @@ def cmd_affine_benchmark(args: argparse.Namespace) -> int:
 def cmd_render_benchmark(args: argparse.Namespace) -> int:
     from pipeline.silver.benchmark import run
 
-    run(n_frames=args.frames)
+    if args.jobs < 1 or args.frames < 2:
+        raise SynthstabError("render-benchmark needs --jobs >= 1 and --frames >= 2")
+    run(n_frames=args.frames, jobs=args.jobs, sizes=not args.paper_only)
     return 0
 
 
@@ -394,6 +396,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("render-benchmark", help="Silver rendering speed per condition and size")
     p.add_argument("--frames", type=int, default=24, help="frames rendered per measurement")
+    p.add_argument("--jobs", type=int, default=2,
+                   help="processes side by side for the paper-profile projection (partitions in parallel)")
+    p.add_argument("--paper-only", action="store_true", help="skip the per-size table; only the paper projection")
     p.set_defaults(func=cmd_render_benchmark)
 
     from pipeline.evaluation.crop_curve import DEFAULT_CROPS

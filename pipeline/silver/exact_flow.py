@@ -48,14 +48,28 @@ def exact_static_flow(depth0: np.ndarray, pose0: np.ndarray, pose1: np.ndarray, 
     depth0 = np.asarray(depth0, dtype=np.float64)
     if depth0.ndim != 2:
         raise ValueError(f"depth must be (H, W), got {depth0.shape}")
+    h, w = depth0.shape
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
+    return exact_static_flow_at(depth0, xs, ys, pose0, pose1, K, K1)
+
+
+def exact_static_flow_at(depth: np.ndarray, xs: np.ndarray, ys: np.ndarray, pose0: np.ndarray,
+                         pose1: np.ndarray, K: np.ndarray, K1: np.ndarray | None = None) -> np.ndarray:
+    """:func:`exact_static_flow` at chosen pixels only: ``depth``, ``xs``, ``ys`` of one shape
+    (frame i's depth at pixel centres ``(xs, ys)``); returns ``(2, *shape)`` float32, the same
+    values :func:`exact_static_flow` gives at those pixels."""
+    depth0 = np.asarray(depth, dtype=np.float64)
+    xs = np.asarray(xs, dtype=np.float64)
+    ys = np.asarray(ys, dtype=np.float64)
+    if xs.shape != depth0.shape or ys.shape != depth0.shape:
+        raise ValueError(f"depth and pixel coordinates must share a shape, got {depth0.shape}, {xs.shape}, {ys.shape}")
     K = _check_intrinsics(K)
     K1 = K if K1 is None else _check_intrinsics(K1)
     pose0 = np.asarray(pose0, dtype=np.float64)
     pose1 = np.asarray(pose1, dtype=np.float64)
     if pose0.shape != (4, 4) or pose1.shape != (4, 4):
         raise ValueError(f"poses must be (4, 4), got {pose0.shape} and {pose1.shape}")
-    h, w = depth0.shape
-    ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
+    shape = depth0.shape
     valid = np.isfinite(depth0) & (depth0 > 0)
     z = np.where(valid, depth0, 1.0)
     # OpenCV camera coordinates of frame i.
@@ -64,10 +78,10 @@ def exact_static_flow(depth0: np.ndarray, pose0: np.ndarray, pose1: np.ndarray, 
     rel = GL_TO_CV @ np.linalg.inv(pose1) @ pose0 @ GL_TO_CV
     cam1 = cam0 @ rel[:3, :3].T + rel[:3, 3]
     z1 = cam1[:, 2]
-    valid &= (z1 > 0).reshape(h, w)
+    valid &= (z1 > 0).reshape(shape)
     with np.errstate(divide="ignore", invalid="ignore"):
-        u1 = (cam1[:, 0] / z1 * K1[0, 0] + K1[0, 2]).reshape(h, w)
-        v1 = (cam1[:, 1] / z1 * K1[1, 1] + K1[1, 2]).reshape(h, w)
+        u1 = (cam1[:, 0] / z1 * K1[0, 0] + K1[0, 2]).reshape(shape)
+        v1 = (cam1[:, 1] / z1 * K1[1, 1] + K1[1, 2]).reshape(shape)
     flow = np.stack([u1 - xs, v1 - ys]).astype(np.float32)
     flow[:, ~valid] = np.nan
     return flow

@@ -76,7 +76,7 @@ import trimesh
 
 from pipeline.core import motion
 from pipeline.core.errors import SynthstabError
-from pipeline.silver.exact_flow import exact_static_flow
+from pipeline.silver.exact_flow import exact_static_flow, exact_static_flow_at  # noqa: F401
 from pipeline.silver.world import pixel_rays, project
 
 SCHEMA = "synthstab-gt/1"
@@ -488,9 +488,12 @@ def exact_pair_motions(poses: np.ndarray, K: np.ndarray, width: int, height: int
     counts = np.zeros(m, np.int64)
     ys, xs = np.mgrid[0:height:grid_step, 0:width:grid_step]
     src = np.column_stack([xs.ravel(), ys.ravel()]).astype(np.float64)
+    gx, gy = xs.astype(np.float64), ys.astype(np.float64)
     for k in range(m):
-        flow = exact_static_flow(get_depth(k), poses[k], poses[k + 1], Ks[k], Ks[k + 1])
-        d = flow[:, ys, xs].reshape(2, -1).T.astype(np.float64)
+        # the exact flow at the grid pixels only (the same values as the full-frame flow there)
+        flow = exact_static_flow_at(np.asarray(get_depth(k))[ys, xs], gx, gy, poses[k], poses[k + 1], Ks[k],
+                                    Ks[k + 1])
+        d = flow.reshape(2, -1).T.astype(np.float64)
         dst = src + d
         ok = np.all(np.isfinite(dst), axis=1)
         ok &= (dst[:, 0] >= -0.5) & (dst[:, 0] < width - 0.5) & (dst[:, 1] >= -0.5) & (dst[:, 1] < height - 0.5)

@@ -287,6 +287,7 @@ def posed_dynamic_parts(world: World, t: float) -> list[MeshPart]:
         (N, 2) (zeros for parts without UVs).
     """
     groups: dict[int, tuple[Material, list[np.ndarray], list[np.ndarray], list[np.ndarray]]] = {}
+    n_vertices: dict[int, int] = {}  # vertices so far per group (a running offset, not a re-count)
     for d in world.dynamic:
         P = d.pose(t)
         local = d.articulated(t) if d.articulated is not None else [None] * len(d.parts)
@@ -296,8 +297,10 @@ def posed_dynamic_parts(world: World, t: float) -> list[MeshPart]:
             key = id(part.material)
             if key not in groups:
                 groups[key] = (part.material, [], [], [])
+                n_vertices[key] = 0
             _, vs, fs, uvs = groups[key]
-            base = sum(len(x) for x in vs)
+            base = n_vertices[key]
+            n_vertices[key] += len(v)
             vs.append(v)
             fs.append(np.asarray(part.mesh.faces) + base)
             uv = getattr(part.mesh.visual, "uv", None)

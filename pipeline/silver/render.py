@@ -47,6 +47,7 @@ ambient ~0.02; headlights as spots of ~40-80).
 from __future__ import annotations
 
 import os
+import re
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
@@ -69,6 +70,48 @@ LAMP_REFERENCE_AHEAD_M = 6.0  # lamps are ranked by distance from this far ahead
 RECEIVER_ONLY_BELOW_M = 0.25  # static parts entirely below this height cast no sun shadows
 _GL_FLOAT = 0x1406
 _GL_CLAMP_TO_BORDER = 33069  # the border of a depth texture is 1.0 = "not in shadow"
+
+
+# pyrender's PCF: the mean of 3x3 bilinearly interpolated comparisons, 36 nearest-texel
+# fetches per shaded fragment and sun, most of the sun-shadow cost on llvmpipe. The same
+# sum is a 4x4 texel block with separable weights (1 - f, 1, 1, f): four textureGather
+# calls (GLSL 4.00) fetch exactly those 16 texels (the border "far" included).
+_PYRENDER_PCF = re.compile(r"float PCF\(sampler2D depths, vec2 size, vec2 uv, float compare\)\{.*?\n\}\n", re.S)
+_GATHER_PCF = """float PCF(sampler2D depths, vec2 size, vec2 uv, float compare){
+    // = sum over x, y in -1..1 of texture2DShadowLerp(depths, size, uv + vec2(x, y) / size, compare) / 9
+    vec2 p = uv * size + 0.5;
+    vec2 f = fract(p);
+    vec2 k = floor(p);  // the centroid texel of texture2DShadowLerp (offset 0)
+    vec2 g = 1.0 - f;
+    vec4 c;
+    vec4 cmp = vec4(compare);
+    float result = 0.0;
+    // textureGather at (k + d) / size returns texels (k+d-1, k+d) in x and y as (x0 y1, x1 y1, x1 y0, x0 y0)
+    c = vec4(greaterThan(cmp, textureGather(depths, (k + vec2(0.0, 0.0)) / size, 0)));
+    result += dot(c, vec4(g.x, 1.0, g.y, g.x * g.y));
+    c = vec4(greaterThan(cmp, textureGather(depths, (k + vec2(2.0, 0.0)) / size, 0)));
+    result += dot(c, vec4(1.0, f.x, f.x * g.y, g.y));
+    c = vec4(greaterThan(cmp, textureGather(depths, (k + vec2(0.0, 2.0)) / size, 0)));
+    result += dot(c, vec4(g.x * f.y, f.y, 1.0, g.x));
+    c = vec4(greaterThan(cmp, textureGather(depths, (k + vec2(2.0, 2.0)) / size, 0)));
+    result += dot(c, vec4(f.y, f.x * f.y, f.x, 1.0));
+    return result / 9.0;
+}
+"""
+
+
+def _gather_pcf_shader(text: str) -> str:
+    """pyrender's ``mesh.frag`` with :data:`_GATHER_PCF` for its PCF (GLSL 4.00)."""
+    if "#version 330 core" not in text or not _PYRENDER_PCF.search(text):
+        raise RuntimeError("pyrender's mesh.frag changed: cannot swap in the gathered PCF")
+    return _PYRENDER_PCF.sub(lambda _: _GATHER_PCF, text.replace("#version 330 core", "#version 400 core", 1), 1)
+
+
+def _gl_major_version() -> int:
+    from OpenGL.GL import GL_VERSION, glGetString
+    raw = glGetString(GL_VERSION) or b"0"
+    m = re.match(rb"\s*(\d+)", raw)
+    return int(m.group(1)) if m else 0
 
 
 def _smoothstep(edge0: float, edge1: float, x: np.ndarray) -> np.ndarray:
@@ -114,6 +157,25 @@ def _pyr_mesh(part: MeshPart, materials: _MaterialCache) -> pyrender.Mesh:
     return pyrender.Mesh.from_trimesh(part.mesh, material=materials(part.material), smooth=smooth)
 
 
+def _shared_material_mesh(part: MeshPart, materials: _MaterialCache) -> pyrender.Mesh:
+    """``_pyr_mesh`` without pyrender's deep copy of the material: the mesh uses the cached
+    material (and its GPU texture) itself. ``Mesh.from_trimesh`` copies the material, so a
+    mesh rebuilt every frame (the merged people and cars) re-uploaded its textures and their
+    mipmaps every frame. Same vertices, normals, UVs and material as ``from_trimesh``."""
+    m = part.mesh
+    smooth = bool(m.metadata.get("smooth", False)) if m.metadata else False
+    material = materials(part.material)
+    if smooth:
+        positions, normals, indices = m.vertices.copy(), m.vertex_normals.copy(), m.faces.copy()
+    else:
+        positions = m.vertices[m.faces].reshape((3 * len(m.faces), 3))
+        normals, indices = np.repeat(m.face_normals, 3, axis=0), None
+    color_0, texcoord_0, _ = pyrender.Mesh._get_trimesh_props(m, smooth=smooth, material=material)
+    return pyrender.Mesh(primitives=[pyrender.Primitive(
+        positions=positions, normals=normals, texcoord_0=texcoord_0, color_0=color_0, indices=indices,
+        material=material, mode=pyrender.constants.GLTF.TRIANGLES)])
+
+
 def _pyr_light(light: Light):
     color = np.asarray(light.color, dtype=np.float64)
     if light.kind == "directional":
@@ -139,12 +201,14 @@ class Renderer:
                  zfar: float | None = None, shadows: bool = True, spot_shadows: bool = False,
                  exact_depth: bool = True, max_lights: int = _MAX_LIGHTS,
                  light_fade_m: tuple[float, float] = (16.0, 28.0), shadow_extent_m: float = 60.0,
-                 merge_dynamic: bool = True):
+                 merge_dynamic: bool = True, gather_shadows: bool = True, bind_lights_once: bool = True,
+                 cull_unlit_lamps: bool = True):
         self.world, self.width, self.height = world, int(width), int(height)
         self.K = np.asarray(K, dtype=np.float64)
         self.exact_depth = bool(exact_depth)
         self.light_fade_m = (float(light_fade_m[0]), float(light_fade_m[1]))
         self.max_lights = int(min(max_lights, _pyr_renderer.MAX_N_LIGHTS))
+        self.cull_unlit_lamps = bool(cull_unlit_lamps)
         self.scene = pyrender.Scene(bg_color=np.r_[np.asarray(world.background, float)[:3], 1.0],
                                     ambient_light=np.asarray(world.ambient, dtype=np.float64))
         materials = _MaterialCache()
@@ -206,6 +270,13 @@ class Renderer:
         self.shadow_extent_m = float(shadow_extent_m)
         self._r = pyrender.OffscreenRenderer(self.width, self.height)
         _LIVE.add(id(self))
+        inner = self._r._renderer
+        self.gather_shadows = bool(gather_shadows) and _gl_major_version() >= 4
+        if self.gather_shadows:
+            self._install_gather_pcf(inner)
+        self._lighting_bound: dict[int, int] | None = {} if bind_lights_once else None
+        if bind_lights_once:
+            self._install_light_binding_once(inner)
         if self._flags & pyrender.RenderFlags.SHADOWS_DIRECTIONAL:
             border = pyrender.Sampler(wrapS=_GL_CLAMP_TO_BORDER, wrapT=_GL_CLAMP_TO_BORDER)
             for _, node in self._directional:
@@ -236,6 +307,51 @@ class Renderer:
                         node.mesh.is_visible = True
 
             inner._shadow_mapping_pass = shadow_pass
+
+
+    # ------------------------------------------------------------------ pyrender hooks
+    @staticmethod
+    def _install_gather_pcf(inner) -> None:
+        """Compile ``mesh.frag`` with the gathered PCF (same shadow values, 4 fetches not 36)."""
+        cache = inner._program_cache
+        original_get = cache.get_program
+
+        def get_program(vertex_shader, fragment_shader, geometry_shader=None, defines=None):
+            program = original_get(vertex_shader, fragment_shader, geometry_shader=geometry_shader, defines=defines)
+            if (fragment_shader == "mesh.frag" and not program._in_context()
+                    and not getattr(program, "_gather_pcf", False)):
+                load = program._load
+                program._load = lambda fn, _load=load: (_gather_pcf_shader(_load(fn)) if fn.endswith("mesh.frag")
+                                                        else _load(fn))
+                program._gather_pcf = True
+            return program
+
+        cache.get_program = get_program
+
+    def _install_light_binding_once(self, inner) -> None:
+        """Bind the lights once per shader program and forward pass, not once per primitive.
+
+        pyrender's forward pass sets every light's uniforms (and the sun's shadow matrix) for
+        each primitive; uniforms persist per program, so later primitives of the same
+        program only skip the texture units the shadow maps hold (units 0..n-1, the same
+        for every program since lights are bound in scene order). Per-node light sorting
+        (more lights than pyrender's maximum) falls back to pyrender's binding."""
+        original = inner._bind_lighting
+        bound = self._lighting_bound
+
+        def bind_lighting(scene, program, node, flags):
+            key = id(program)
+            if key in bound:
+                inner._texture_alloc_idx += bound[key]
+                return
+            start = inner._texture_alloc_idx
+            original(scene, program, node, flags)
+            n_max = inner._compute_max_n_lights(flags)
+            if (len(scene.directional_light_nodes) <= n_max[0] and len(scene.spot_light_nodes) <= n_max[1]
+                    and len(scene.point_light_nodes) <= n_max[2]):
+                bound[key] = inner._texture_alloc_idx - start
+
+        inner._bind_lighting = bind_lighting
 
     # ------------------------------------------------------------------ lifecycle
     def close(self) -> None:
@@ -322,6 +438,13 @@ class Renderer:
             weight = 1.0 - _smoothstep(self.light_fade_m[0], self.light_fade_m[1], dist)
             order = np.argsort(-weight, kind="stable")[: len(pool)]
             for node, j in zip(pool, order):
+                # a lamp dimmed to zero adds exactly nothing: leave it out of the scene, so the
+                # shader does not loop over it (at night most of the pool is beyond the fade)
+                lit = bool(weight[j] > 0.0) or not self.cull_unlit_lamps
+                if lit != (node in self.scene.light_nodes):
+                    (self.scene.add_node if lit else self.scene.remove_node)(node)
+                if not lit:
+                    continue
                 lp = lamps[j]
                 node.light.color = np.asarray(lp.color, dtype=np.float64)
                 node.light.intensity = float(lp.intensity * weight[j])
@@ -338,7 +461,7 @@ class Renderer:
         for node in self._merged_nodes:
             self.scene.remove_node(node)
             self._seg_map.pop(node, None)
-        self._merged_nodes = [self.scene.add(_pyr_mesh(part, self._materials), name=part.material.name)
+        self._merged_nodes = [self.scene.add(_shared_material_mesh(part, self._materials), name=part.material.name)
                               for part in posed_dynamic_parts(self.world, t) if len(part.mesh.faces)]
         for node in self._merged_nodes:
             self._seg_map[node] = 255
@@ -347,6 +470,8 @@ class Renderer:
     def render(self, pose: np.ndarray, t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Colour (BGR uint8) and depth (float32 metres along the optical axis, 0 = sky)."""
         self._update(pose, t, lights=True)
+        if self._lighting_bound is not None:
+            self._lighting_bound.clear()  # light values changed: bind again in this pass
         rgb, depth = self._r.render(self.scene, flags=self._flags)
         if self.exact_depth:
             depth = self._exact_depth()

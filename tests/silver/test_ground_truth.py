@@ -373,3 +373,21 @@ def test_exact_flow_of_a_sideways_translation_is_constant():
         np.testing.assert_allclose(f[1], 0.0, atol=1e-4)
     sky = np.zeros((H, W), np.float32)
     assert np.all(np.isnan(exact_static_flow(sky, pose0, pose0, K0)))
+
+
+def test_exact_flow_at_grid_pixels_equals_the_full_frame_flow():
+    """exact_pair_motions evaluates the exact flow at its grid only: the same numbers."""
+    from pipeline.silver.exact_flow import exact_static_flow_at
+    mesh = static_mesh()
+    pose0 = BASE
+    pose1 = BASE @ np.linalg.inv(cam_rotation(yaw=0.01, roll=0.004))
+    pose1[:3, 3] += [0.05, 0.1, -0.02]
+    K1 = K0.copy()
+    K1[0, 0] *= 1.01
+    K1[1, 1] *= 1.01
+    depth = raycast_depth(mesh, pose0, K0)
+    full = exact_static_flow(depth, pose0, pose1, K0, K1)
+    ys, xs = np.mgrid[0:H:4, 0:W:4]
+    at = exact_static_flow_at(depth[ys, xs], xs, ys, pose0, pose1, K0, K1)
+    np.testing.assert_array_equal(at, full[:, ys, xs])
+    assert np.isnan(at).any() and np.isfinite(at).any()   # sky and geometry both present

@@ -369,3 +369,53 @@ def test_motion_blur_follows_camera_motion():
             energy[name, blur] = (np.diff(out, axis=1) ** 2).mean() + (np.diff(out, axis=0) ** 2).mean()
     assert energy["across", True] < 0.8 * energy["across", False]   # blurred along the motion
     assert energy["along", True] > 0.95 * energy["along", False]    # not across it
+
+
+# --------------------------------------------------------------------------- speed paths = pyrender's result
+
+def _max_and_fraction(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    d = np.abs(a.astype(np.int16) - b.astype(np.int16))
+    return float(d.max()), float((d > 1).mean())
+
+
+@pytest.mark.parametrize("night", [False, True])
+def test_fast_paths_render_what_pyrender_renders(night):
+    """Gathered PCF, lights bound once per program and unlit lamps left out give pyrender's
+    own images (llvmpipe itself differs run to run in a few pixels) and identical depth."""
+    from pipeline.silver.render import Renderer
+    world = tiny_world(night=night)
+    pose = look_at((0.0, -1.0, 1.6), (20.0, 2.0, 0.5))
+    slow = dict(gather_shadows=False, bind_lights_once=False, cull_unlit_lamps=False)
+    with Renderer(world, K, W, H, shadows=not night) as fast, Renderer(world, K, W, H, shadows=not night,
+                                                                         **slow) as ref:
+        assert fast.gather_shadows  # GL >= 4 (llvmpipe and GPUs)
+        for t in (0.0, 1.0):
+            bgr, depth = fast.render(pose, t)
+            bgr_ref, depth_ref = ref.render(pose, t)
+            np.testing.assert_array_equal(depth, depth_ref)
+            worst, frac = _max_and_fraction(bgr, bgr_ref)
+            assert frac < 2e-3 and np.abs(bgr.astype(float) - bgr_ref).mean() < 0.05, (worst, frac)
+        if not night:  # the scene really has sun shadows for the PCF to filter
+            with Renderer(world, K, W, H, shadows=False) as flat:
+                assert np.abs(flat.render(pose, 1.0)[0].astype(float) - bgr).mean() > 1.0
+
+
+def test_night_pool_leaves_unlit_lamps_out():
+    from pipeline.silver.render import Renderer
+    world = tiny_world(night=True)
+    with Renderer(world, K, W, H, shadows=False, light_fade_m=(4.0, 6.0)) as r:
+        r.render(look_at((-40.0, 0.0, 1.6), (-60.0, 0.0, 1.0)), 0.0)   # far from every lamp
+        assert len(r.scene.point_light_nodes) == 0
+        r.render(POSE, 0.0)
+        assert 0 < len(r.scene.point_light_nodes) <= len(r._pools["point"])
+
+
+def test_merged_dynamic_meshes_share_their_textures(renderer):
+    """The per-frame merged people/cars use the cached material: no texture upload per frame."""
+    _, r = renderer
+    r.render(POSE, 0.0)
+    textures = set(r._r._renderer._mesh_textures)
+    materials = {id(p.material) for n in r._merged_nodes for p in n.mesh.primitives}
+    r.render(POSE, 0.5)
+    assert set(r._r._renderer._mesh_textures) == textures
+    assert {id(p.material) for n in r._merged_nodes for p in n.mesh.primitives} == materials

@@ -41,7 +41,7 @@ def build_learning_assets(profile: datasets.Profile | None = None):
 
     @dg.asset(group_name="learning", partitions_def=partitions, deps=["rendered_videos", "gt_motion"],
               description="Network images + DIS optical flow (float16) of one synthetic video, with its GT motion: "
-                          "256x256 centre crops (the paper's networks) and 128-px full frames with "
+                          "256x256 centre crops (the paper's networks) and 96-px full frames with "
                           "decluttered flow (FlowFitNet).")
     def flow_cache_synthetic(context: dg.AssetExecutionContext, storage: StorageRoot) -> dg.MaterializeResult:
         key = context.partition_key
