@@ -168,6 +168,31 @@ paper_block(tables["table5_paper"], ["method", "estimator", *reports.paper_value
             "paper Table 5", digits=2)
 
 # %% [markdown]
+# ## The paper's claims
+#
+# Five claims of the paper, each beside the paper's numbers and ours (from the tables above:
+# Table 2 and Table 4 on the clips and on the held-out synthetic set, Table 5 on both of its
+# test beds). A claim is *reproduced* when every measurement we have agrees with it by the
+# rule in the notes, *refuted* when one does not (named in the verdict), and *not measured*
+# when we have none; then the verdict names the command that makes the data. The rules give
+# "reproduced" on the paper's own numbers. Our numbers come from the scale stated first:
+# at the `default` profile the paper's networks see a few percent of its data.
+
+# %%
+verdicts = tables.get("claims") or reports.claims.paper_claims(tables)
+display(Markdown(f"**Scale of our numbers.** {verdicts['scale']['text']}."))
+display(HTML(reports.html_table(reports.claims.claims_rows(verdicts), reports.claims.CLAIM_COLUMNS)))
+notes = []
+for i, c in enumerate(verdicts["claims"], 1):
+    note = f"{i}. **{c['claim']}** — rule: {c['rule']}"
+    if c["missing"]:
+        note += " Not measured here: " + "; ".join(f"{m['what']} (`{m['command']}`)" for m in c["missing"]) + "."
+    notes.append(note)
+display(Markdown("**Rules and missing measurements**\n\n" + "\n".join(notes)))
+display(Markdown("**How our measurements differ from the paper's**\n\n"
+                 + "\n".join(f"- {d}" for d in verdicts["deviations"])))
+
+# %% [markdown]
 # ## Table 1 — datasets
 #
 # Ours: the synthetic datasets found under the synthetic data root (frames from their

@@ -48,7 +48,7 @@ import numpy as np
 
 from pipeline.core import catalogue, tables
 from pipeline.core.layout import SAMPLE_VIDEOS, Layout, StabilizedFolder, SyntheticVideo
-from pipeline.reporting import paper_values
+from pipeline.reporting import claims, paper_values
 from pipeline.reporting.recording import PARAMS, trajectory_layers
 
 # Table 2 / Table 4 metrics: key -> heading (arrows as in the paper; "-> 1": closer to 1 is better).
@@ -694,6 +694,14 @@ def empty_tables(tables_dict: Mapping) -> list[dict]:
     return out
 
 
+def profile_of(synthetic_root: str | os.PathLike | None) -> str | None:
+    """The Silver profile of a synthetic data root (``synthetic/<profile>``), or ``None``."""
+    from pipeline.silver.datasets import PROFILES
+
+    name = Path(synthetic_root).name if synthetic_root else ""
+    return name if name in PROFILES else None
+
+
 def report_tables(scores_path: str | os.PathLike | None, affine_path: str | os.PathLike | None = None,
                   synthetic_root: str | os.PathLike | None = None,
                   real_index: str | os.PathLike | None = None,
@@ -723,7 +731,10 @@ def report_tables(scores_path: str | os.PathLike | None, affine_path: str | os.P
       ``synthetic_table4`` for the held-out synthetic set;
     - ``crop_curve``: one clip's shake-vs-crop curve (:func:`load_crop_curve`) or ``None``, and
       ``crop_curve_error`` (why a file that is there could not be read, else ``None``);
-    - ``empty``: :func:`empty_tables`.
+    - ``empty``: :func:`empty_tables`;
+    - ``claims``: the paper's five claims, each with its verdict on these tables
+      (:func:`pipeline.reporting.claims.paper_claims`; the scale's Silver profile is
+      :func:`claims_profile`'s).
     """
     rows = load_scores(scores_path) if scores_path and Path(scores_path).is_file() else None
     affine = load_affine(affine_path) if affine_path and Path(affine_path).is_file() else None
@@ -758,7 +769,24 @@ def report_tables(scores_path: str | os.PathLike | None, affine_path: str | os.P
         "crop_curve_error": curve_error,
     }
     out["empty"] = empty_tables(out)
+    profile, known_from = claims_profile(affine, synthetic_root)
+    out["claims"] = claims.paper_claims(out, profile=profile, profile_known_from=known_from)
     return out
+
+
+def claims_profile(affine: Mapping | None, synthetic_root: str | os.PathLike | None) -> tuple[str | None, str]:
+    """``(profile, how it is known)`` for the claims' scale: the ``profile`` the affine-accuracy
+    results record (every test bed the same), else the Silver profile of the report's synthetic
+    data root (:func:`profile_of`), else ``(None, "")``."""
+    recorded = {str(bed.get("profile")) for bed in (affine or {}).values()
+                if isinstance(bed, Mapping) and bed.get("profile")}
+    if len(recorded) == 1:
+        return recorded.pop(), "recorded in metrics/affine_accuracy.json"
+    profile = profile_of(synthetic_root)
+    if profile is None:
+        return None, ""
+    return profile, (f"from the report's synthetic data root synthetic/{profile}; the metric files do not "
+                     "record their profile")
 
 
 def preview_markdown(tables_dict: Mapping) -> str:
@@ -780,6 +808,10 @@ def preview_markdown(tables_dict: Mapping) -> str:
     if tables_dict.get("table1"):
         parts.append("**Datasets**\n\n" + tables.markdown_table(
             tables_dict["table1"], ["dataset", "videos", "avg_frames", "total_frames", "conditions"]))
+    if tables_dict.get("claims"):
+        parts.append("**The paper's claims**\n\n" + tables.markdown_table(
+            [{"claim": c["claim"], "verdict": c["verdict"]} for c in tables_dict["claims"]["claims"]],
+            ["claim", "verdict"]))
     if tables_dict.get("empty"):
         parts.append("**Empty tables**\n\n" + tables.markdown_table(tables_dict["empty"], ["table", "why", "command"]))
     return "\n\n".join(parts) or "(no inputs found)"

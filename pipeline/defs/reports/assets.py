@@ -113,6 +113,8 @@ def build_report_assets(video_folder: str | Path | None = None, profile: dataset
             synthetic_dirs=synthetic, real_clips=real, methods=group, weights=folder,
             pairs_per_clip=config.pairs_per_clip, max_pairs_per_video=config.max_pairs_per_video)
             for folder, group in by_weights_folder(methods, weights)], methods)
+        # the Silver profile of the pairs, read by the report's claims (their scale)
+        results = {bed: {**result, "profile": profile.name} for bed, result in results.items()}
         path = affine_benchmark.write_json(storage.layout().metrics("affine_accuracy"), results)
         metadata = {"path": dg.MetadataValue.path(str(path)), "methods": len(methods),
                     "synthetic_videos": len(synthetic), "real_clips": len(real),
@@ -124,7 +126,8 @@ def build_report_assets(video_folder: str | Path | None = None, profile: dataset
         return dg.MaterializeResult(metadata=metadata)
 
     @dg.asset(group_name="reports", deps=["metric_tables", affine_accuracy],
-              description="The report (Tables 1, 3, 4, dataset statistics, trajectory plots, frame strips): "
+              description="The report (Tables 1-5 beside the paper's, the paper's five claims with verdicts, "
+                          "the shake-vs-crop curve, trajectory plots, frame strips): "
                           "notebooks/report.py executed by papermill, exported to HTML.")
     def report(context: dg.AssetExecutionContext, storage: StorageRoot) -> dg.MaterializeResult:
         layout = Layout(storage.layout().root.resolve())  # the kernel needs absolute paths
@@ -142,6 +145,7 @@ def build_report_assets(video_folder: str | Path | None = None, profile: dataset
             "methods": dg.MetadataValue.json(data["methods"]), "missing_inputs": dg.MetadataValue.json(missing),
             "html_kib": round(html.stat().st_size / 1024, 1),
             "preview": dg.MetadataValue.md(reports.preview_markdown(data)),
+            "claims": dg.MetadataValue.json({c["id"]: c["verdict"] for c in data["claims"]["claims"]}),
         })
 
     return [affine_accuracy, report]
