@@ -43,6 +43,7 @@ import cv2
 import numpy as np
 
 from pipeline.core.errors import SynthstabError
+from pipeline.estimation.classical import FlowTrackEstimator
 from pipeline.estimation.flowfit_numpy import FlowFitWeights, forward, load_inference_weights
 from pipeline.estimation.network_input import (
     declutter,
@@ -71,10 +72,19 @@ WARMUP, CHECK_EVERY, MEMORY = 6, 8, 8
 #: comparisons on a coherent-snow clip, 2 px errors on the unchecked pairs in between),
 #: and tracking the decluttered frame costs clean frames a few hundredths of a pixel.
 PARTICLE_FRACTION = 0.25
-#: When the two fits disagree, the decluttered one wins unless its standard error is more
-#: than LOOSER times the frame's and the frame's fit is not much farther from the coarse
-#: motion (at most twice the decluttered fit's distance plus STRAY_PX tracking pixels).
-LOOSER, STRAY_PX = 5.0, 1.0
+#: When the two fits disagree, the decluttered one wins unless it is clearly worse and the
+#: frame's fit is not much farther from the coarse motion (at most twice the decluttered
+#: fit's distance plus STRAY_PX tracking pixels). Clearly worse: a standard error more than
+#: LOOSER times the frame's with fewer than HALF of its tracks agreeing, or more than twice
+#: that ratio. Measured on dark or noisy night pairs: 4-11x with 31-41 % agreeing; in
+#: coherent snow at most 3.5x with 52-87 % agreeing.
+LOOSER, HALF, STRAY_PX = 3.0, 0.5, 1.0
+#: A wide-search motion within this distance (tracking pixels, at the frame corners) of a
+#: trusted coarse motion is accepted.
+WIDE_REACH_PX = 3.0
+#: A refinement that fewer than this fraction of the tracks agree with, of a coarse motion
+#: the network does not trust, is checked against the wide search too.
+FEW_AGREE = 0.4
 
 
 @dataclass
@@ -125,6 +135,7 @@ class FlowFitEstimator:
         self.min_confidence = float(min_confidence)
         self.name = "learned"
         self.last_refinement = None
+        self._klt = FlowTrackEstimator(max_side=self.max_side)  # the wide search of lost pairs
         self._checks: deque[bool] = deque(maxlen=MEMORY)  # recent comparisons: did the frame's tracks disagree?
         self._pairs, self._last = 0, None
 
@@ -175,11 +186,28 @@ class FlowFitEstimator:
             return PairMotion(params=coarse, ok=True)
         ref = self._refine(prev, curr, coarse)
         self.last_refinement = ref
-        if ref.ok:
+        if ref.ok and not (trust < self.min_confidence and ref.n_agreeing < FEW_AGREE * ref.n_tracks):
             return PairMotion(params=ref.params, ok=True, n_matches=ref.n_tracks, n_inliers=ref.n_agreeing)
+        # Too few tracks agreed with the coarse motion (a dark, nearly textureless frame: a
+        # dozen corners, and a coarse flow that saw nothing). A wide search with no
+        # prediction (pyramidal KLT + RANSAC) is tried; it is believed when the network
+        # does not trust its own estimate, or when it lands near it.
+        wide = self._wide_search(prev, curr)
+        if ref.ok:  # a few tracks agreed with an estimate the network does not trust
+            if wide.ok and wide.n_inliers / max(wide.n_matches, 1) > ref.n_agreeing / max(ref.n_tracks, 1):
+                return wide  # the more self-consistent of the two
+            return PairMotion(params=ref.params, ok=True, n_matches=ref.n_tracks, n_inliers=ref.n_agreeing)
+        if wide.ok:
+            h, w = prev.track.shape
+            if trust < self.min_confidence or corner_distance_px(wide.params, coarse, w, h) <= WIDE_REACH_PX:
+                return wide
         if trust < self.min_confidence:
             return failed_pair(f"confidence {trust:.3f}, {ref.n_agreeing} agreeing tracks", ref.n_tracks)
         return PairMotion(params=coarse, ok=True, n_matches=ref.n_tracks, n_inliers=ref.n_agreeing)
+
+    def _wide_search(self, prev: FlowFitFrame, curr: FlowFitFrame) -> PairMotion:
+        """KLT on the tracking images (its own corners; only for pairs the refinement lost)."""
+        return self._klt.estimate(self._klt.prepare(prev.track), self._klt.prepare(curr.track))
 
     def _refine(self, prev: FlowFitFrame, curr: FlowFitFrame, coarse: np.ndarray):
         """Track the image the recent comparisons trust; compare with the other when due."""
@@ -204,12 +232,13 @@ class FlowFitEstimator:
         self._checks.append(disagree)
         # They agree (noise, e.g. at night): keep the tighter fit. They disagree (coherent
         # snow drags the frame's tracks, which still agree among themselves): trust the
-        # decluttered frame, unless its fit is far looser than the frame's while the frame's
-        # is no farther from the coarse motion (a dark frame: the opening leaves too little
-        # structure to track; measured 9-11x the frame's standard error there, up to 3.5x in
-        # coherent snow, where the dragged frame fit also strays from the coarse motion).
+        # decluttered frame, unless its fit is clearly worse while the frame's is no farther
+        # from the coarse motion (a dark frame: the opening leaves too little structure to
+        # track; in snow the dragged frame fit also strays from the coarse motion).
         if disagree:
-            looser = cleared.standard_error > LOOSER * framed.standard_error
+            ratio = cleared.standard_error / max(framed.standard_error, 1e-9)
+            few = cleared.n_agreeing < HALF * cleared.n_tracks
+            looser = ratio > LOOSER and (few or ratio > 2 * LOOSER)
             strays = (corner_distance_px(framed.params, coarse, w, h)
                       > 2.0 * corner_distance_px(cleared.params, coarse, w, h) + STRAY_PX)
             return framed if looser and not strays else cleared
