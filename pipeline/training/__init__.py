@@ -9,7 +9,7 @@
 Checkpoints (format, loading, export) belong to inference: :mod:`pipeline.estimation.checkpoints`.
 """
 
-from pipeline.training.config import PROFILES, TrainConfig
+from pipeline.training.config import PROFILES, TrainConfig, schedule_name
 from pipeline.training.data import (
     PairDataset,
     VideoPairs,
@@ -22,6 +22,6 @@ from pipeline.training.data import (
 from pipeline.training.loop import TrainResult, corner_loss, train_head
 from pipeline.training.plots import plot_history
 
-__all__ = ["PROFILES", "TrainConfig", "PairDataset", "VideoPairs", "build_flow_cache", "load_video_pairs",
+__all__ = ["PROFILES", "TrainConfig", "schedule_name", "PairDataset", "VideoPairs", "build_flow_cache", "load_video_pairs",
            "save_video_pairs", "split_indices", "video_pairs_from_frames", "TrainResult", "corner_loss", "train_head",
            "plot_history"]

@@ -9,6 +9,7 @@ normalised targets of :mod:`pipeline.estimation.network_input`.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 # --------------------------------------------------------------------------- configuration
@@ -104,3 +105,33 @@ for _name, _epochs in (("paper", 60), ("default", 40)):
                                          loss="corner")
 
 
+
+#: ``"paper-cpu"``: the paper-profile data on this project's 2-core CPU in about 1.8 h for all
+#: eight checkpoints (measured per step: ~0.7 s for a batch of 40 through AffineNet on one
+#: thread; FlowFitNet ~3 ms per pair). How it differs from the paper's schedule: f_tr and
+#: the single network 3 epochs instead of 65 (~1,050 steps instead of ~23k), f_rs its 2
+#: epochs; lr 1e-3 dropping to 1e-4 for the last epoch instead of 1e-4 -> 1e-5, because at
+#: ~1k steps 1e-4 has barely started (see ``"default"``); the "more data" ablation
+#: (VSNC35 + VSAC65, ~2.9x the pairs) is capped at the same number of pairs as VSNC35 so
+#: that it gets the same number of steps, not the same epochs; FlowFitNet 10 epochs.
+#: Every epoch is a checkpoint, so an interrupted run resumes (``make train`` again).
+_PAPER_VSNC35_PAIRS = 35 * 399
+PROFILES["paper-cpu"] = {
+    "tr": TrainConfig(epochs=3, batch_size=40, lr=1e-3, lr_drop_epoch=2, lr_after_drop=1e-4,
+                      max_pairs=_PAPER_VSNC35_PAIRS, val_fraction=0.05),
+    "rs": TrainConfig(epochs=2, batch_size=40, lr=1e-3, lr_drop_epoch=1, lr_after_drop=1e-4,
+                      max_pairs=_PAPER_VSNC35_PAIRS, val_fraction=0.05),
+    "all": TrainConfig(epochs=3, batch_size=40, lr=1e-3, lr_drop_epoch=2, lr_after_drop=1e-4,
+                       max_pairs=_PAPER_VSNC35_PAIRS, val_fraction=0.05),
+    "fit": TrainConfig(epochs=10, batch_size=16, lr=3e-4, lr_drop_epoch=8, lr_after_drop=3e-5, max_pairs=None,
+                       val_fraction=0.1, hflip=True, loss="corner"),
+}
+
+
+def schedule_name(profile: str) -> str:
+    """The training schedule of a data profile: ``SYNTHSTAB_SCHEDULE`` when set (e.g.
+    ``paper-cpu`` for the paper-profile data on a CPU), else the profile's own name."""
+    name = os.environ.get("SYNTHSTAB_SCHEDULE", "").strip() or profile
+    if name not in PROFILES:
+        raise ValueError(f"unknown training schedule {name!r}; choose one of {', '.join(PROFILES)}")
+    return name

@@ -38,7 +38,7 @@ def test_profiles_follow_the_paper():
     assert (tr.epochs, tr.batch_size, tr.lr, tr.betas, tr.eps) == (65, 40, 1e-4, (0.9, 0.999), 1e-8)
     assert tr.lr_at(9) == 1e-4 and tr.lr_at(10) == 1e-5
     assert rs.epochs == 2 and rs.lr_at(1) == 1e-4
-    assert set(PROFILES) == {"paper", "default", "tiny"}
+    assert set(PROFILES) == {"paper", "paper-cpu", "default", "tiny"}
     assert all(set(p) == {"tr", "rs", "all", "fit"} for p in PROFILES.values())
 
 

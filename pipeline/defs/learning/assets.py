@@ -72,7 +72,11 @@ def build_learning_assets(profile: datasets.Profile | None = None):
         if missing:
             raise dg.Failure(f"flow caches missing for {', '.join(missing)}: materialize flow_cache_synthetic first")
         dataset = training.PairDataset(dirs, use_flow=spec.use_flow)
-        train_cfg = training.PROFILES[profile.name][spec.head]
+        try:  # SYNTHSTAB_SCHEDULE picks another schedule for this data (e.g. paper-cpu)
+            schedule = training.schedule_name(profile.name)
+        except ValueError as err:
+            raise dg.Failure(str(err)) from None
+        train_cfg = training.PROFILES[schedule][spec.head]
         ckpt = storage.layout().checkpoint(profile.name, spec.name)
         model_config = None if spec.head == "fit" else ModelConfig(
             in_channels=4 if spec.use_flow else 2, out_features=4 if spec.head == "all" else 2)
@@ -90,7 +94,7 @@ def build_learning_assets(profile: datasets.Profile | None = None):
             **({"inference_weights": dg.MetadataValue.path(str(exported)), "inference_sha256": sha256_prefix(exported)}
                if exported else {}),
             "head": spec.head, "datasets": ", ".join(spec.datasets),
-            "pairs": len(dataset), "epochs": len(result.history),
+            "pairs": len(dataset), "epochs": len(result.history), "schedule": schedule,
             "final_train_loss": last.get("train_loss"), "final_val_loss": last.get("val_loss"),
             "seconds": round(time.perf_counter() - t0, 1),
             "loss_curve": png_md(png, spec.name)})
