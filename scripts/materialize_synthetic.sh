@@ -7,11 +7,21 @@ set -euo pipefail
 source "$(dirname "$0")/_env.sh"
 JOBS=${JOBS:-2}
 datasets=("$@")
-keys=$("$PY" -c "
-import sys
+# Resumable: a video whose two flow caches are already written is skipped (FORCE=1 redoes all).
+keys=$(FORCE=${FORCE:-0} "$PY" -c "
+import os, sys
+from pipeline.core.layout import Layout, default_storage_root
 from pipeline.silver import datasets as d
 names = sys.argv[1:] or list(d.DATASET_CONDITIONS)
-print(' '.join(k for n in names for k in d.dataset_keys(n)))" "${datasets[@]}")
+profile = d.active_profile()
+layout = Layout(default_storage_root())
+def done(key):
+    v = layout.synthetic_video(profile.name, key)
+    return all((v.flow_cache(full_frame=f) / 'params.npy').is_file() for f in (False, True))
+keys = [k for n in names for k in d.dataset_keys(n)]
+todo = keys if os.environ['FORCE'] == '1' else [k for k in keys if not done(k)]
+print(f'{len(keys) - len(todo)} of {len(keys)} videos already done', file=sys.stderr)
+print(' '.join(todo))" "${datasets[@]}")
 echo "$keys" | tr ' ' '\n' | xargs -P "$JOBS" -I{} "${dagster[@]}" \
   --select scene_recipes,rendered_videos,gt_xml,gt_motion,flow_cache_synthetic --partition {} >/dev/null
 "${dagster[@]}" --select synthetic_contact_sheets >/dev/null
