@@ -20,9 +20,14 @@ Per pair (``estimate``):
    (the most precise in clean, hazy and dark frames); when too few of its tracks agree or
    their fit is loose (particles dragging them, or just noise), the decluttered frame is
    tracked too (its own corners: scene, not flakes); if both fits agree the tighter one
-   wins, if they disagree the decluttered one does — in falling snow the only usable one;
-3. a per-pair confidence: when too little of the frame is trusted (the network's mean
-   confidence collapses, or its fit leaves large residuals) and no tracks agree, the pair
+   wins, if they disagree the decluttered one does — in falling snow the only usable one —
+   unless it is clearly the worse fit (dark frames). Once a quarter of the recent
+   comparisons disagreed, the decluttered frame is tracked first (particles mode);
+3. a wide search when the guided tracks are lost (a dark, nearly textureless pair whose
+   coarse flow saw nothing): KLT on the tracking images with no prediction, believed when
+   the network does not trust its own estimate or when it lands near it;
+4. a per-pair confidence: when too little of the frame is trusted (the network's mean
+   confidence collapses) and neither the guided tracks nor the wide search hold, the pair
    is reported as failed, so the stabilizer bridges it instead of following a wrong
    motion.
 

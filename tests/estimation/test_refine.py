@@ -95,3 +95,18 @@ def test_default_estimator_recovers_known_motion(haze):
     states = [est.prepare(f) for f in clip.frames]
     errs = [corner_error_px(est.estimate(a, b).params, t) for a, b, t in zip(states, states[1:], clip.pair_params)]
     assert max(errs) < 0.15, errs
+
+
+def test_a_pair_the_guided_tracks_lose_is_recovered_by_the_wide_search(monkeypatch):
+    """Lost guided tracks (as on a dark, nearly textureless pair) fall back to KLT on the
+    tracking images instead of returning the coarse motion or failing."""
+    import pipeline.estimation.flowfit as flowfit
+    from pipeline.estimation.refine import Refinement
+
+    clip = make_shaky_frames(width=W, height=H, n_frames=3, seed=4, shake_px=6.0)
+    est = make_estimator("learned")
+    states = [est.prepare(f) for f in clip.frames]
+    lost = lambda prev, curr, corners, coarse, **kw: Refinement(np.asarray(coarse, float), False, 40, 3, float("nan"))  # noqa: E731
+    monkeypatch.setattr(flowfit, "refine_with_tracks", lost)
+    got = est.estimate(states[0], states[1])
+    assert got.ok and corner_error_px(got.params, clip.pair_params[0]) < 0.3
