@@ -30,6 +30,9 @@ COLUMNS = ("fps", "stability", "shake_px", "distortion", "cropping", "valid")
 INPUT = "input"
 #: A stabilized clip must keep at least this distortion score.
 MIN_DISTORTION = 0.95
+#: Against vid.stab a clip passes when its shake is no higher at a cropping ratio at most
+#: this much below vid.stab's.
+CROP_SLACK = 0.02
 
 
 @contextmanager
@@ -129,6 +132,7 @@ def format_table(rows: list[dict], *, markdown: bool = False) -> str:
                         ratios[c].append(r[c] / b if b else float("nan"))
             table.append(["RATIO", "ours/vidstab", m, *(_fmt(_mean(ratios[c])) if c in ratios else "" for c in COLUMNS)])
     inputs = {r["clip"]: r for r in rows if r["method"] == INPUT}
+    base = {r["clip"]: r for r in rows if r["method"] == "vidstab"}
     for m in methods:
         if m == INPUT:
             continue
@@ -138,6 +142,12 @@ def format_table(rows: list[dict], *, markdown: bool = False) -> str:
         warped = [r["clip"] for r in sel if not r["distortion"] >= MIN_DISTORTION]
         table.append(["CHECK", "all", m, "", "", f"{len(shakier)} shakier than input",
                       f"{len(warped)} below {MIN_DISTORTION}", "", ""])
+        if m != "vidstab" and base:
+            # the planner's bar: no shakier than vid.stab at a crop no more than 0.02 tighter
+            behind = [r["clip"] for r in sel if r["clip"] in base
+                      and not (r["shake_px"] <= base[r["clip"]]["shake_px"]
+                               and r["cropping"] >= base[r["clip"]]["cropping"] - CROP_SLACK)]
+            table.append(["CHECK", "vs vidstab", m, "", "", f"{len(behind)} behind vid.stab", "", "", ""])
     if markdown:
         lines.append("| " + " | ".join(head) + " |")
         lines.append("|" + "|".join("---" for _ in head) + "|")

@@ -40,3 +40,17 @@ def test_table_checks_every_method_against_the_input_and_the_distortion_floor():
     assert "0 shakier than input" in checks["learned"] and "0 below 0.95" in checks["learned"]
     # klt: shakier on a, failed on b (a failure counts against it)
     assert "2 shakier than input" in checks["klt"] and "2 below 0.95" in checks["klt"]
+
+
+def test_table_counts_clips_behind_vidstab():
+    from pipeline.evaluation.benchmark import format_table
+
+    def row(clip, method, shake, cropping):
+        return {"clip": clip, "condition": "normal", "method": method, "fps": 30.0, "stability": 0.9,
+                "shake_px": shake, "distortion": 1.0, "cropping": cropping, "valid": True}
+
+    rows = [row("a", "learned", 1.0, 0.90), row("a", "vidstab", 1.2, 0.91),   # steadier, crop within 0.02
+            row("b", "learned", 1.0, 0.80), row("b", "vidstab", 1.2, 0.90),   # steadier but crops more
+            row("c", "learned", 2.0, 0.95), row("c", "vidstab", 1.5, 0.90)]   # shakier
+    line = [l for l in format_table(rows).splitlines() if "vs vidstab" in l and "CHECK" in l][0]
+    assert "2 behind vid.stab" in line
