@@ -131,9 +131,13 @@ def refine_with_tracks(prev_gray: np.ndarray, curr_gray: np.ndarray, corners: np
     if corners is None or len(corners) < min_tracks:
         return Refinement(coarse, False, 0 if corners is None else len(corners), 0, float("nan"))
     h, w = prev_gray.shape
-    m = motion.params_to_matrix(coarse, w, h)
     pts = corners.reshape(-1, 2).astype(np.float64)
-    predicted = pts @ m[:, :2].T + m[:, 2]
+
+    def landing(params: np.ndarray) -> np.ndarray:  # where ``params`` moves the corners
+        m = motion.params_to_matrix(params, w, h)
+        return pts @ m[:, :2].T + m[:, 2]
+
+    predicted = landing(coarse)
     start = predicted.astype(np.float32).reshape(-1, 1, 2)
     moved, status, _ = cv2.calcOpticalFlowPyrLK(prev_gray, curr_gray, corners, start.copy(), winSize=LK_WINDOW,
                                                 maxLevel=LK_LEVELS, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
@@ -152,8 +156,7 @@ def refine_with_tracks(prev_gray: np.ndarray, curr_gray: np.ndarray, corners: np
         # Few tracks agreed: gate again around the refined motion. A coarse estimate a few
         # pixels off keeps only the tracks on its side of the truth (measured: 40 % of them
         # on a dark, noisy 480x360 pair, 0.7 px error); the refined one admits the rest.
-        m = motion.params_to_matrix(params, w, h)
-        near2 = tracked & (np.hypot(*(moved - (pts @ m[:, :2].T + m[:, 2])).T) < gate_px)
+        near2 = tracked & (np.hypot(*(moved - landing(params)).T) < gate_px)
         if near2.sum() > n_near:
             src, dst = pts[near2], moved[near2]
             prior = np.ones(len(src))

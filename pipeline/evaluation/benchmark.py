@@ -119,8 +119,9 @@ def format_table(rows: list[dict], *, markdown: bool = False) -> str:
     for m in methods:
         sel = [r for r in rows if r["method"] == m]
         table.append(["MEAN", "all", m, *(_fmt(_mean([r[c] for r in sel])) for c in COLUMNS)])
-    if "vidstab" in methods:
-        base = {r["clip"]: r for r in rows if r["method"] == "vidstab"}
+    base = {r["clip"]: r for r in rows if r["method"] == "vidstab"}  # vid.stab's row of each clip
+    inputs = {r["clip"]: r for r in rows if r["method"] == INPUT}
+    if base:
         for m in methods:
             if m in ("vidstab", INPUT):
                 continue
@@ -131,8 +132,6 @@ def format_table(rows: list[dict], *, markdown: bool = False) -> str:
                         b = base[r["clip"]][c]
                         ratios[c].append(r[c] / b if b else float("nan"))
             table.append(["RATIO", "ours/vidstab", m, *(_fmt(_mean(ratios[c])) if c in ratios else "" for c in COLUMNS)])
-    inputs = {r["clip"]: r for r in rows if r["method"] == INPUT}
-    base = {r["clip"]: r for r in rows if r["method"] == "vidstab"}
     for m in methods:
         if m == INPUT:
             continue
