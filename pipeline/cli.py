@@ -94,7 +94,7 @@ def cmd_stabilize(args: argparse.Namespace) -> int:
     # probes the input once, parses the crop, refuses output == input, builds the estimator
     job = stabilizer.prepare_stabilization(src, dst, motion_method=args.motion, weights=args.weights,
                                            smoothing=args.smoothing, crop=args.crop, min_crop=args.min_crop,
-                                           crf=args.crf)
+                                           crf=args.crf, stabilize_zoom=args.stabilize_zoom)
     _check_output(dst)
     if args.transforms:
         transforms = Path(args.transforms)
@@ -331,6 +331,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--crop", default="auto",
                    help=f"'auto' (the knee of the clip's shake-vs-crop curve) or a ratio in [{MIN_CROP_RATIO}, 1]")
     p.add_argument("--min-crop", type=float, default=DEFAULT_MIN_CROP, help="smallest ratio 'auto' may pick")
+    p.add_argument("--stabilize-zoom", action="store_true",
+                   help="smooth the zoom too (default: only translation and roll; a pair's zoom on real "
+                   "footage is mostly parallax)")
     p.add_argument("--transforms", metavar="FILE", help="write per-frame motion and trajectories as CSV")
     p.add_argument("--rrd", metavar="FILE", help="write a Rerun recording (trajectories, envelopes, frames); "
                    "open it with .venv/bin/rerun FILE")

@@ -23,10 +23,15 @@ Per pair (``estimate``):
    wins, if they disagree the decluttered one does — in falling snow the only usable one —
    unless it is clearly the worse fit (dark frames). Once a quarter of the recent
    comparisons disagreed, the decluttered frame is tracked first (particles mode);
-3. a wide search when the guided tracks are lost (a dark, nearly textureless pair whose
+3. layer continuity: where the scene has two depth layers moving apart (parallax past a
+   car park, a forward walk), the coarse motion may pick either from one pair to the
+   next, and each switch is a jump the stabilizer would cancel as shake. When the
+   refined motion strays from the previous pair's, the corners are also tracked from the
+   previous pair's motion; if that finds a distinct, well-supported layer, it is kept;
+4. a wide search when the guided tracks are lost (a dark, nearly textureless pair whose
    coarse flow saw nothing): KLT on the tracking images with no prediction, believed when
    the network does not trust its own estimate or when it lands near it;
-4. a per-pair confidence: when too little of the frame is trusted (the network's mean
+5. a per-pair confidence: when too little of the frame is trusted (the network's mean
    confidence collapses) and neither the guided tracks nor the wide search hold, the pair
    is reported as failed, so the stabilizer bridges it instead of following a wrong
    motion.
@@ -87,6 +92,13 @@ LOOSER, HALF, STRAY_PX = 3.0, 0.5, 1.0
 #: A wide-search motion within this distance (tracking pixels, at the frame corners) of a
 #: trusted coarse motion is accepted.
 WIDE_REACH_PX = 3.0
+#: Layer continuity: a refined motion farther than LAYER_PX (tracking pixels, at the frame
+#: corners) from the previous pair's is checked by tracking from the previous pair's motion;
+#: a layer found there that is LAYER_PX away from the refined one and has at least
+#: LAYER_SUPPORT of its agreeing tracks is the one the clip was on, and is kept. Hand shake
+#: moves far from the previous pair's motion too, but then tracks started there land
+#: elsewhere and support nothing.
+LAYER_PX, LAYER_SUPPORT = 3.0, 0.5
 #: A refinement that fewer than this fraction of the tracks agree with, of a coarse motion
 #: the network does not trust, is checked against the wide search too.
 FEW_AGREE = 0.4
@@ -143,6 +155,8 @@ class FlowFitEstimator:
         self._klt = FlowTrackEstimator(max_side=self.max_side)  # the wide search of lost pairs
         self._checks: deque[bool] = deque(maxlen=MEMORY)  # recent comparisons: did the frame's tracks disagree?
         self._pairs, self._last = 0, None
+        self._previous: np.ndarray | None = None  # the last pair motion of this sequence
+        self._images: tuple | None = None  # what the last refinement tracked
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, **options) -> "FlowFitEstimator":
@@ -181,6 +195,17 @@ class FlowFitEstimator:
         return targets_to_params(out[:2], out[2:]), weights
 
     def estimate(self, prev: FlowFitFrame, curr: FlowFitFrame) -> PairMotion:
+        if prev is not self._last:  # not the continuation of the last pair: a new sequence
+            self._checks.clear()
+            self._pairs, self._previous, self._images = 0, None, None
+        self._last = curr
+        result = self._estimate(prev, curr)
+        if result.ok and self._previous is not None and self._images is not None:
+            result = self._same_layer(result, self._images, self._previous)
+        self._previous = result.params if result.ok else None
+        return result
+
+    def _estimate(self, prev: FlowFitFrame, curr: FlowFitFrame) -> PairMotion:
         coarse, conf = self.coarse(prev, curr)
         if not np.all(np.isfinite(coarse)) or coarse[3] <= 0:
             return failed_pair("network output not finite")
@@ -189,7 +214,7 @@ class FlowFitEstimator:
             if trust < self.min_confidence:
                 return failed_pair(f"confidence {trust:.3f}")
             return PairMotion(params=coarse, ok=True)
-        ref = self._refine(prev, curr, coarse)
+        ref, self._images = self._refine(prev, curr, coarse)
         self.last_refinement = ref
         if ref.ok and not (trust < self.min_confidence and ref.n_agreeing < FEW_AGREE * ref.n_tracks):
             return PairMotion(params=ref.params, ok=True, n_matches=ref.n_tracks, n_inliers=ref.n_agreeing)
@@ -214,24 +239,43 @@ class FlowFitEstimator:
         """KLT on the tracking images (its own corners; only for pairs the refinement lost)."""
         return self._klt.estimate(self._klt.prepare(prev.track), self._klt.prepare(curr.track))
 
+    @staticmethod
+    def _same_layer(result: PairMotion, images: tuple, previous: np.ndarray) -> PairMotion:
+        """``result``, or the layer the previous pair was on when ``result`` switched layers.
+
+        ``images``: the ``(prev, curr, corners)`` the refinement tracked.
+        """
+        prev_img, curr_img, corners = images
+        h, w = prev_img.shape
+        if corner_distance_px(result.params, previous, w, h) <= LAYER_PX:
+            return result
+        kept = refine_with_tracks(prev_img, curr_img, corners, previous)
+        if (kept.ok and kept.n_agreeing >= LAYER_SUPPORT * result.n_inliers
+                and corner_distance_px(kept.params, result.params, w, h) > LAYER_PX):
+            return PairMotion(params=kept.params, ok=True, n_matches=kept.n_tracks, n_inliers=kept.n_agreeing)
+        return result
+
     def _refine(self, prev: FlowFitFrame, curr: FlowFitFrame, coarse: np.ndarray):
-        """Track the image the recent comparisons trust; compare with the other when due."""
-        if prev is not self._last:  # not the continuation of the last pair: a new sequence
-            self._checks.clear()
-            self._pairs = 0
-        self._last = curr
+        """Track the image the recent comparisons trust; compare with the other when due.
+
+        Returns the refinement and the ``(prev image, curr image, corners)`` it tracked.
+        """
         particles = sum(self._checks) > 0 and sum(self._checks) >= PARTICLE_FRACTION * len(self._checks)
-        frame = lambda: refine_with_tracks(prev.track, curr.track, prev.corners, coarse)  # noqa: E731
-        clear = lambda: refine_with_tracks(prev.clear, curr.clear, prev.clear_corners(), coarse)  # noqa: E731
-        ref = clear() if particles else frame()
+
+        def track(images):
+            return refine_with_tracks(*images, coarse), images
+
+        frame = lambda: track((prev.track, curr.track, prev.corners))  # noqa: E731
+        clear = lambda: track((prev.clear, curr.clear, prev.clear_corners()))  # noqa: E731  (corners when needed)
+        ref, images = clear() if particles else frame()
         due = self._pairs < WARMUP or self._pairs % CHECK_EVERY == 0
         self._pairs += 1
         if not (due or not ref.ok or ref.n_agreeing < ACCEPT_AGREEMENT * ref.n_tracks):
-            return ref
+            return ref, images
         other = frame() if particles else clear()
-        framed, cleared = (other, ref) if particles else (ref, other)
+        (framed, on_frame), (cleared, on_clear) = (other, (ref, images)) if particles else ((ref, images), other)
         if not (framed.ok and cleared.ok):
-            return framed if framed.ok else cleared
+            return (framed, on_frame) if framed.ok else (cleared, on_clear)
         h, w = prev.track.shape
         disagree = corner_distance_px(framed.params, cleared.params, w, h) > AGREE_PX
         self._checks.append(disagree)
@@ -246,5 +290,5 @@ class FlowFitEstimator:
             looser = ratio > LOOSER and (few or ratio > 2 * LOOSER)
             strays = (corner_distance_px(framed.params, coarse, w, h)
                       > 2.0 * corner_distance_px(cleared.params, coarse, w, h) + STRAY_PX)
-            return framed if looser and not strays else cleared
-        return cleared if cleared.standard_error < framed.standard_error else framed
+            return (framed, on_frame) if looser and not strays else (cleared, on_clear)
+        return (cleared, on_clear) if cleared.standard_error < framed.standard_error else (framed, on_frame)

@@ -28,6 +28,13 @@ DEFAULT_METHODS = (DEFAULT_ESTIMATOR, "klt")  # the default, and the classical t
 COLUMNS = ("fps", "stability", "shake_px", "distortion", "cropping", "valid")
 #: The row of each clip that scores the input itself (its residual shake is the bar).
 INPUT = "input"
+#: The row that scores the input re-encoded as every output is (x264 at the outputs' crf): a
+#: stabilizer that does nothing. How far it lands from the input row is the metric's own
+#: noise on that clip (dense fog at 1080p: 31.6 vs 23.5 px), so the check reports the clips
+#: shakier than the input and, of those, the ones beyond that noise.
+REENCODED = "re-encoded"
+#: The crf of our outputs (``stabilize_video``'s default) and so of the re-encoded row.
+OUTPUT_CRF = 18
 #: A stabilized clip must keep at least this distortion score.
 MIN_DISTORTION = 0.95
 #: Against vid.stab a clip passes when its shake is no higher at a cropping ratio at most
@@ -81,12 +88,18 @@ def benchmark_clip(clip: clips.Clip, methods, out_dir: Path, *, include_vidstab:
         source = out_dir / f"{clip.key}.input.mp4"
         video_io.trim_video(clip.path, source, max_frames=max_frames)
     n_frames = video_io.count_frames(source)
-    # The input scored as its own output: the shake a stabilizer must never exceed.
-    try:
-        rows = [_row(clip, INPUT, n_frames, float("nan"), _score(source, source))]
-    except Exception as err:
-        print(f"  {clip.key} input: cannot score: {err}", file=sys.stderr)
-        rows = [_row(clip, INPUT, n_frames, float("nan"), None)]
+    # The input scored as its own output: the shake a stabilizer must never exceed; and the
+    # input through the outputs' encoder (a stabilizer that does nothing).
+    reencoded = out_dir / f"{clip.key}.{REENCODED}.mp4"
+    rows = []
+    for name, video in ((INPUT, source), (REENCODED, reencoded)):
+        try:
+            if video is reencoded:
+                video_io.trim_video(source, reencoded, max_frames=n_frames, crf=OUTPUT_CRF)
+            rows.append(_row(clip, name, n_frames, float("nan"), _score(source, video)))
+        except Exception as err:
+            print(f"  {clip.key} {name}: cannot score: {err}", file=sys.stderr)
+            rows.append(_row(clip, name, n_frames, float("nan"), None))
     for method in methods:
         out = out_dir / f"{clip.key}.{method}.mp4"
         t0 = time.perf_counter()
@@ -121,9 +134,11 @@ def format_table(rows: list[dict], *, markdown: bool = False) -> str:
         table.append(["MEAN", "all", m, *(_fmt(_mean([r[c] for r in sel])) for c in COLUMNS)])
     base = {r["clip"]: r for r in rows if r["method"] == "vidstab"}  # vid.stab's row of each clip
     inputs = {r["clip"]: r for r in rows if r["method"] == INPUT}
+    noise = {r["clip"]: abs(r["shake_px"] - inputs[r["clip"]]["shake_px"]) for r in rows
+             if r["method"] == REENCODED and r["clip"] in inputs and np.isfinite(r["shake_px"])}
     if base:
         for m in methods:
-            if m in ("vidstab", INPUT):
+            if m in ("vidstab", INPUT, REENCODED):
                 continue
             ratios = {c: [] for c in COLUMNS if c != "valid"}
             for r in rows:
@@ -133,20 +148,24 @@ def format_table(rows: list[dict], *, markdown: bool = False) -> str:
                         ratios[c].append(r[c] / b if b else float("nan"))
             table.append(["RATIO", "ours/vidstab", m, *(_fmt(_mean(ratios[c])) if c in ratios else "" for c in COLUMNS)])
     for m in methods:
-        if m == INPUT:
+        if m in (INPUT, REENCODED):
             continue
         sel = [r for r in rows if r["method"] == m]
-        shakier = [r["clip"] for r in sel if r["clip"] in inputs
+        shakier = [r for r in sel if r["clip"] in inputs
                    and not r["shake_px"] <= inputs[r["clip"]]["shake_px"]]  # NaN (failed) counts as shakier
-        warped = [r["clip"] for r in sel if not r["distortion"] >= MIN_DISTORTION]
-        table.append(["CHECK", "all", m, "", "", f"{len(shakier)} shakier than input",
-                      f"{len(warped)} below {MIN_DISTORTION}", "", ""])
+        beyond = [r for r in shakier
+                  if not r["shake_px"] <= inputs[r["clip"]]["shake_px"] + noise.get(r["clip"], 0.0)]
+        warped = [r for r in sel if not r["distortion"] >= MIN_DISTORTION]
+        table.append(["CHECK", "all", m, "", "",
+                      f"{len(shakier)} shakier than input{_keys(shakier)}, {len(beyond)} beyond re-encode noise"
+                      f"{_keys(beyond)}", f"{len(warped)} below {MIN_DISTORTION}{_keys(warped)}", "", ""])
         if m != "vidstab" and base:
             # the planner's bar: no shakier than vid.stab at a crop no more than 0.02 tighter
-            behind = [r["clip"] for r in sel if r["clip"] in base
+            behind = [r for r in sel if r["clip"] in base
                       and not (r["shake_px"] <= base[r["clip"]]["shake_px"]
                                and r["cropping"] >= base[r["clip"]]["cropping"] - CROP_SLACK)]
-            table.append(["CHECK", "vs vidstab", m, "", "", f"{len(behind)} behind vid.stab", "", "", ""])
+            table.append(["CHECK", "vs vidstab", m, "", "", f"{len(behind)} behind vid.stab{_keys(behind)}",
+                          "", "", ""])
     if markdown:
         lines.append("| " + " | ".join(head) + " |")
         lines.append("|" + "|".join("---" for _ in head) + "|")
@@ -156,6 +175,11 @@ def format_table(rows: list[dict], *, markdown: bool = False) -> str:
         lines.append("  ".join(h.ljust(w) for h, w in zip(head, widths)))
         lines += ["  ".join(str(x).ljust(w) for x, w in zip(row, widths)) for row in table]
     return "\n".join(lines)
+
+
+def _keys(rows: list[dict]) -> str:
+    """`` (13, 19)``: the clips' numbers (their keys' first field), or nothing for none."""
+    return f" ({', '.join(r['clip'].split('_')[0] for r in rows)})" if rows else ""
 
 
 def _mean(values) -> float:

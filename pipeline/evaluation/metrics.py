@@ -204,8 +204,14 @@ def _two_nearest(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     return nearest, np.maximum(first + norms, 0.0), np.maximum(second + norms, 0.0)
 
 
+#: ``M_i`` model selection: a similarity fitted to the same matches that keeps at least this
+#: share of the homography's RANSAC inliers is the fit (:func:`fit_homography`).
+SIMILARITY_SHARE = 0.9
+
+
 def fit_homography(
-    feat_a: FrameFeatures, feat_b: FrameFeatures, *, ratio: float = 0.7, ransac_px: float = 5.0, min_matches: int = 10
+    feat_a: FrameFeatures, feat_b: FrameFeatures, *, ratio: float = 0.7, ransac_px: float = 5.0, min_matches: int = 10,
+    prefer_similarity: bool = False,
 ) -> np.ndarray | None:
     """Homography from frame a to frame b: kNN matching, Lowe ratio test, RANSAC.
 
@@ -219,6 +225,15 @@ def fit_homography(
         RANSAC reprojection threshold in pixels of the features' coordinates.
     min_matches : int
         More than this many ratio-test matches, and RANSAC inliers, are required.
+    prefer_similarity : bool
+        Model selection (for ``M_i``): a 4-DoF similarity fitted by RANSAC to the same
+        matches that keeps at least :data:`SIMILARITY_SHARE` of the homography's inliers is
+        returned instead. Where matches are few and clustered (a dark road lit in one
+        corner) the homography's extra degrees of freedom extrapolate: on a night dashcam
+        clip warped by a near-identity similarity, 39 of 149 homographies read a distortion
+        below 0.95 (scale 1.25 along one axis) while the similarity kept as many inliers or
+        more. A warp that really shears or bends the frame moves matches away from any
+        similarity, keeps the homography, and is measured.
 
     Returns
     -------
@@ -251,6 +266,13 @@ def fit_homography(
         return None
     if not plausible_homography(hom, feat_a.width, feat_a.height):
         return None
+    if prefer_similarity:
+        sim, sim_mask = cv2.estimateAffinePartial2D(src, dst, method=cv2.RANSAC, ransacReprojThreshold=ransac_px,
+                                                    maxIters=2000, confidence=0.995, refineIters=10)
+        if sim is not None and sim_mask is not None and int(sim_mask.sum()) >= SIMILARITY_SHARE * int(mask.sum()):
+            sim_h = np.vstack([sim, [0.0, 0.0, 1.0]])
+            if np.all(np.isfinite(sim_h)) and plausible_homography(sim_h, feat_a.width, feat_a.height):
+                return sim_h
     return hom
 
 
@@ -696,7 +718,7 @@ def fit_many_homographies(
     def fit_frame(feat_in: FrameFeatures, feats_out: list[FrameFeatures], feats_prev: list[FrameFeatures | None]):
         out = []
         for feat_out, feat_prev in zip(feats_out, feats_prev):
-            m = fit_homography(feat_in, feat_out)
+            m = fit_homography(feat_in, feat_out, prefer_similarity=True)  # M_i: see fit_homography
             h = fit_homography(feat_prev, feat_out) if feat_prev is not None else None
             out.append((m, h, feat_prev is not None))
         return out

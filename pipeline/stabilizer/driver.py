@@ -43,6 +43,7 @@ from pipeline.stabilizer.cuts import AppearanceMeter
 from pipeline.stabilizer.plan import (
     DEFAULT_MIN_CROP,
     DEFAULT_SMOOTHING,
+    STABILIZE_ZOOM,
     StabilizationPlan,
     check_crop_ratio,
     parse_crop,
@@ -66,6 +67,7 @@ class StabilizationJob:
     crop: str | float = "auto"
     min_crop: float = DEFAULT_MIN_CROP
     crf: int = 18
+    stabilize_zoom: bool = STABILIZE_ZOOM
 
 
 @dataclass
@@ -126,7 +128,7 @@ def prepare_stabilization(input_path: str | os.PathLike, output_path: str | os.P
                           motion_method: str = DEFAULT_METHOD, weights: str | os.PathLike | None = None,
                           smoothing: str = DEFAULT_SMOOTHING, crop: str | float = "auto",
                           min_crop: float = DEFAULT_MIN_CROP, smoothing_options: dict | None = None,
-                          estimator=None, crf: int = 18) -> StabilizationJob:
+                          estimator=None, crf: int = 18, stabilize_zoom: bool = STABILIZE_ZOOM) -> StabilizationJob:
     """Check a request before any work and build its estimator.
 
     Parameters
@@ -137,6 +139,7 @@ def prepare_stabilization(input_path: str | os.PathLike, output_path: str | os.P
         ``estimator`` is given); ``weights`` : its checkpoint folder, for learned ones.
     smoothing : a smoother of :data:`pipeline.stabilizer.smoothing.SMOOTHERS`.
     crop : ``"auto"`` or a ratio in [0.1, 1] (:data:`pipeline.stabilizer.plan.MIN_CROP_RATIO`); ``min_crop`` likewise.
+    stabilize_zoom : smooth the zoom too (:data:`pipeline.stabilizer.plan.STABILIZE_ZOOM`).
 
     Raises
     ------
@@ -157,7 +160,7 @@ def prepare_stabilization(input_path: str | os.PathLike, output_path: str | os.P
         except ValueError as err:
             raise SynthstabError(str(err)) from None
     return StabilizationJob(input_path, output_path, info, estimator, smoothing, dict(smoothing_options or {}),
-                            crop, min_crop, crf)
+                            crop, min_crop, crf, bool(stabilize_zoom))
 
 
 def run_stabilization(job: StabilizationJob, *, progress: Progress | None = None) -> StabilizationResult:
@@ -190,7 +193,8 @@ def _run_stabilization(job: StabilizationJob, progress: Progress | None) -> Stab
     t0 = time.perf_counter()
     similarity = appearance.similarity[:max(track.n_frames - 1, 0)]
     plan = plan_stabilization(track, smoothing=job.smoothing, crop=job.crop, min_crop=job.min_crop,
-                              smoothing_options=job.smoothing_options, similarity=similarity)
+                              smoothing_options=job.smoothing_options, similarity=similarity,
+                              stabilize_zoom=job.stabilize_zoom)
     timings["plan"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -223,7 +227,7 @@ def stabilize_video(input_path: str | os.PathLike, output_path: str | os.PathLik
                     motion_method: str = DEFAULT_METHOD, weights: str | os.PathLike | None = None,
                     smoothing: str = DEFAULT_SMOOTHING, crop: str | float = "auto", min_crop: float = DEFAULT_MIN_CROP,
                     smoothing_options: dict | None = None, estimator=None, crf: int = 18,
-                    progress: Progress | None = None) -> StabilizationResult:
+                    stabilize_zoom: bool = STABILIZE_ZOOM, progress: Progress | None = None) -> StabilizationResult:
     """Stabilize a video file into ``output_path`` (H.264, audio copied, same fps and size).
 
     :func:`prepare_stabilization` (checks, estimator) then :func:`run_stabilization`; the
@@ -235,5 +239,6 @@ def stabilize_video(input_path: str | os.PathLike, output_path: str | os.PathLik
     """
     job = prepare_stabilization(input_path, output_path, motion_method=motion_method, weights=weights,
                                 smoothing=smoothing, crop=crop, min_crop=min_crop,
-                                smoothing_options=smoothing_options, estimator=estimator, crf=crf)
+                                smoothing_options=smoothing_options, estimator=estimator, crf=crf,
+                                stabilize_zoom=stabilize_zoom)
     return run_stabilization(job, progress=progress)

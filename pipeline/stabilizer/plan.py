@@ -29,11 +29,18 @@ DEFAULT_SMOOTHING = catalogue.DEFAULT_SMOOTHER
 #: clip's residual-shake curve (:func:`pipeline.stabilizer.planner.choose_crop`): mild clips
 #: stop at a few percent; this bound only caps what strong shake may take.
 DEFAULT_MIN_CROP = 0.8
+#: Whether the target path smooths the log scale too. Off by default: hand shake is
+#: rotation and translation, while a pair's scale on real footage is mostly the parallax of
+#: the depth mix the tracks happen to sit on (a forward walk, a drive: near road and far
+#: hills expand at different rates), so "correcting" it adds jitter. Measured on the real
+#: clips (first 150 frames): a misty forward walk 2.05 -> 1.57 px (input 1.54), a night
+#: dashcam 5.94 -> 5.36 px, the others within 0.2 px.
+STABILIZE_ZOOM = False
 #: Smallest crop ratio, fixed or ``auto``'s ``min_crop``: below it the window is under a
 #: tenth of each side (a 10x upscale of a few pixels), not a stabilized video.
 MIN_CROP_RATIO = 0.1
 
-__all__ = ["DEFAULT_MIN_CROP", "DEFAULT_SMOOTHING", "MIN_CROP_RATIO", "StabilizationPlan", "check_crop_ratio",
+__all__ = ["DEFAULT_MIN_CROP", "DEFAULT_SMOOTHING", "MIN_CROP_RATIO", "STABILIZE_ZOOM", "StabilizationPlan", "check_crop_ratio",
            "find_cuts", "parse_crop", "plan_stabilization", "shots", "smooth_segments", "smooth_segments_details"]
 
 
@@ -184,7 +191,8 @@ def _target_layers(raw: np.ndarray, cuts: np.ndarray, smoothing: str, options: d
 
 def plan_stabilization(track: MotionTrack, *, smoothing: str = DEFAULT_SMOOTHING, crop: str | float = "auto",
                        min_crop: float = DEFAULT_MIN_CROP, smoothing_options: dict | None = None,
-                       cuts: np.ndarray | None = None, similarity: np.ndarray | None = None) -> StabilizationPlan:
+                       cuts: np.ndarray | None = None, similarity: np.ndarray | None = None,
+                       stabilize_zoom: bool = STABILIZE_ZOOM) -> StabilizationPlan:
     """Plan the output camera path of ``track`` inside the crop window, shot by shot.
 
     The smoother (``smoothing``, with ``smoothing_options``) makes the target path of each
@@ -200,6 +208,9 @@ def plan_stabilization(track: MotionTrack, *, smoothing: str = DEFAULT_SMOOTHING
         ``similarity`` when given, else none (a motion track alone cannot tell a cut from shake).
     similarity : (N-1,) appearance similarity of consecutive frames
         (:class:`pipeline.stabilizer.cuts.AppearanceMeter`), recorded in the plan.
+    stabilize_zoom : smooth the log-scale path too (default :data:`STABILIZE_ZOOM`: the
+        output keeps the camera's zoom, and only translation and roll are stabilized; the
+        L1 planner always optimises all four).
     """
     if smoothing not in SMOOTHERS:
         raise SynthstabError(f"unknown smoothing {smoothing!r}; choose one of {', '.join(SMOOTHERS)}")
@@ -223,6 +234,8 @@ def plan_stabilization(track: MotionTrack, *, smoothing: str = DEFAULT_SMOOTHING
     else:
         layers = _target_layers(raw, cuts, smoothing, options)
         target = layers.pop("smooth")
+        if not stabilize_zoom:
+            target[:, 3] = raw[:, 3]  # see STABILIZE_ZOOM
         layers = {"target": target, **layers}
         weights = None
     segments = shots(cuts, len(raw))

@@ -37,7 +37,9 @@ def test_numpy_forward_equals_torch(iterations):
     with torch.no_grad():
         t, w = net(torch.from_numpy(x)[None], return_weights=True)
     targets, conf = fnp.forward(weights_of(net), x)
-    np.testing.assert_allclose(targets, t[0].numpy(), rtol=1e-4, atol=1e-5)
+    # torch runs in float32 and each IRLS step amplifies its rounding (which depends on the
+    # CPU's kernels: 3e-5 on one machine after two steps); numpy runs in float64
+    np.testing.assert_allclose(targets, t[0].numpy(), rtol=1e-4, atol=1e-4)
     np.testing.assert_allclose(conf, w[0].numpy(), rtol=1e-4, atol=1e-5)
     assert fnp.HUBER_STEPS == mdl.HUBER_STEPS
 

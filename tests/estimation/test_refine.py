@@ -110,3 +110,58 @@ def test_a_pair_the_guided_tracks_lose_is_recovered_by_the_wide_search(monkeypat
     monkeypatch.setattr(flowfit, "refine_with_tracks", lost)
     got = est.estimate(states[0], states[1])
     assert got.ok and corner_error_px(got.params, clip.pair_params[0]) < 0.3
+
+
+def two_layer_frames(n=12, near_px=9.0, far_px=2.0, seed=3):
+    """Gray frames of two depth layers panning at different speeds (parallax): the top half
+    (far) moves ``far_px`` a frame, the bottom half (near) ``near_px``."""
+    far = cv2.cvtColor(textured_canvas(W + 200, H, seed=seed), cv2.COLOR_BGR2GRAY)
+    near = cv2.cvtColor(textured_canvas(W + 200, H, seed=seed + 1), cv2.COLOR_BGR2GRAY)
+    frames = []
+    for i in range(n):
+        top = cv2.warpAffine(far, np.float32([[1, 0, -far_px * i], [0, 1, 0]]), (W, H))
+        bottom = cv2.warpAffine(near, np.float32([[1, 0, -near_px * i], [0, 1, 0]]), (W, H))
+        frames.append(np.vstack([top[: H // 2], bottom[H // 2:]]))
+    return frames
+
+
+def shift(px):
+    return np.array([-px / min(W, H), 0.0, 0.0, 1.0])
+
+
+def test_a_layer_switch_is_undone_and_the_layer_kept():
+    from pipeline.estimation.protocol import PairMotion
+
+    est = make_estimator("learned")
+    a, b = (est.prepare(f) for f in two_layer_frames(n=2))
+    images = (a.track, b.track, a.corners)
+    switched = PairMotion(params=shift(9.0), ok=True, n_matches=len(a.corners), n_inliers=len(a.corners) // 2)
+    kept = est._same_layer(switched, images, previous=shift(2.0))
+    assert corner_error_px(kept.params, shift(2.0)) < 0.3  # the far layer, where the clip was
+    # a motion near the previous pair's is left alone
+    assert est._same_layer(switched, images, previous=shift(8.0)) is switched
+
+
+def test_a_jerk_of_one_layer_is_not_taken_for_a_layer_switch():
+    from pipeline.estimation.protocol import PairMotion
+
+    est = make_estimator("learned")
+    clip = make_shaky_frames(width=W, height=H, n_frames=2, seed=5, shake_px=0.0)
+    a, b = (est.prepare(cv2.cvtColor(f, cv2.COLOR_BGR2GRAY)) for f in clip.frames)
+    truth = clip.pair_params[0]
+    result = PairMotion(params=truth, ok=True, n_matches=len(a.corners), n_inliers=len(a.corners))
+    previous = truth + np.array([12.0 / min(W, H), 0, 0, 0])  # the camera jerked 12 px since
+    assert est._same_layer(result, (a.track, b.track, a.corners), previous) is result
+
+
+def test_the_default_estimator_stays_on_one_layer_when_the_coarse_motion_flips(monkeypatch):
+    """The coarse motion picks the other layer on every other pair (as the network did past a
+    car park in heavy rain); the estimate stays on the layer it started on."""
+    est = make_estimator("learned")
+    frames = two_layer_frames(n=14)
+    states = [est.prepare(f) for f in frames]
+    flips = iter([shift(2.0), shift(9.0)] * 7)
+    monkeypatch.setattr(est, "coarse", lambda prev, curr: (next(flips), np.full((8, 8), 0.5)))
+    tx_px = np.array([est.estimate(p, c).params[0] for p, c in zip(states, states[1:])]) * -min(W, H)
+    on_far, on_near = np.abs(tx_px - 2.0) < 1.0, np.abs(tx_px - 9.0) < 1.0
+    assert on_far.all() or on_near.all(), tx_px

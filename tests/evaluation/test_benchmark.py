@@ -54,3 +54,19 @@ def test_table_counts_clips_behind_vidstab():
             row("c", "learned", 2.0, 0.95), row("c", "vidstab", 1.5, 0.90)]   # shakier
     line = [l for l in format_table(rows).splitlines() if "vs vidstab" in l and "CHECK" in l][0]
     assert "2 behind vid.stab" in line
+
+
+def test_table_separates_shakier_clips_within_the_metrics_re_encode_noise():
+    from pipeline.evaluation.benchmark import INPUT, REENCODED, format_table
+
+    def row(clip, method, shake):
+        return {"clip": clip, "condition": "fog", "method": method, "fps": 30.0, "stability": 0.9,
+                "shake_px": shake, "distortion": 1.0, "cropping": 0.95, "valid": True}
+
+    # 19: the metric moves 8 px on a plain re-encode, our 3 px more is within it; 22: beyond it
+    rows = [row("19_fog", INPUT, 24.0), row("19_fog", REENCODED, 32.0), row("19_fog", "learned", 27.0),
+            row("22_rain", INPUT, 12.0), row("22_rain", REENCODED, 12.2), row("22_rain", "learned", 13.0)]
+    text = format_table(rows)
+    line = [ln for ln in text.splitlines() if ln.startswith("CHECK") and "learned" in ln][0]
+    assert "2 shakier than input (19, 22), 1 beyond re-encode noise (22)" in line
+    assert not any(ln.startswith("CHECK") and REENCODED in ln.split()[2] for ln in text.splitlines())

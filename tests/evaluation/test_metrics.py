@@ -202,6 +202,35 @@ def test_shear_lowers_svd_distortion_of_sift_fit():
     assert metrics.distortion_svd(hom) == pytest.approx(metrics.distortion_svd(sheared), abs=0.01)
 
 
+def clustered_matches(n=30, seed=0):
+    """A few matches in one corner of the frame (a dark road lit in one place), moved by a
+    pure similarity with 1.5 px of matching noise."""
+    rng = np.random.default_rng(seed)
+    src = rng.uniform([10, 150], [110, 230], (n, 2))
+    truth = similarity(3.0, -2.0, deg=1.0, s=1.01)
+    dst = src @ truth[:2, :2].T + truth[:2, 2] + rng.normal(0, 1.5, (n, 2))
+    descriptors = rng.normal(0, 1, (n, 128)).astype(np.float32)
+    feat = lambda pts: metrics.FrameFeatures(pts.astype(np.float32), descriptors, W, H, 1.0)  # noqa: E731
+    return feat(src), feat(dst), truth
+
+
+def test_io_fit_prefers_the_similarity_that_explains_clustered_matches():
+    a, b, truth = clustered_matches()
+    hom = metrics.fit_homography(a, b)
+    sim = metrics.fit_homography(a, b, prefer_similarity=True)
+    assert metrics.distortion_svd(sim) == pytest.approx(1.0, abs=1e-9)  # a similarity has no distortion
+    assert np.allclose(sim[2], [0.0, 0.0, 1.0])
+    np.testing.assert_allclose(sim[:2, 2], truth[:2, 2], atol=3.0)
+    assert metrics.distortion_svd(hom) < metrics.distortion_svd(sim)  # what the free fit extrapolates
+
+
+def test_io_fit_keeps_a_real_shear():
+    sheared = about_centre(np.array([[1.0, 0.1], [0.0, 1.0]]))
+    fa, fb = metrics.extract_features(render(np.eye(3))), metrics.extract_features(render(sheared))
+    hom = metrics.fit_homography(fa, fb, prefer_similarity=True)
+    assert metrics.distortion_svd(hom) == pytest.approx(metrics.distortion_svd(sheared), abs=0.01)
+
+
 def test_constant_zoom_gives_cropping_and_unit_distortion():
     shake = shaky_warps(8)
     done = []

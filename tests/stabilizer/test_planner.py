@@ -134,6 +134,19 @@ def test_window_count_grows_linearly_and_windows_stay_bounded(n):
     assert len(starts) <= 1 + max(0, n - planner.DEFAULT_WINDOW) // step + 1
 
 
+def test_the_zoom_is_kept_by_default_and_the_bounce_still_goes():
+    n = 300
+    raw = shaky_path(n, shake_px=6.0, seed=4, zoom_per_frame=0.01)
+    raw[:, 3] += 0.004 * np.sin(np.arange(n) / 2.0)
+    plan = plan_stabilization(track_of(raw), crop="auto")
+    # no zoom jitter is added and none piles up: at most the planner's own bounded zoom-in
+    assert np.abs(plan.delta[:, 3]).max() <= planner.MAX_LOG_ZOOM + 1e-9
+    assert np.std(planner.high_frequency_residual(plan.delta[:, 3:4])) < 1e-4
+    res = lambda p: np.std(planner.high_frequency_residual(p[:, :2]))  # noqa: E731
+    assert res(plan.smooth_path) < 0.5 * res(plan.raw_path)
+    assert np.all(window_ratio(plan.smooth_path, plan.raw_path) >= plan.crop - 1e-9)
+
+
 def test_no_drift_on_a_forward_walk_with_zoom():
     # Walking forward: the scene grows ~1 % a frame for 600 frames (log s goes to ~6) while
     # the camera bounces. The output keeps the walk's zoom (no correction piles up) and
@@ -141,7 +154,7 @@ def test_no_drift_on_a_forward_walk_with_zoom():
     n = 600
     raw = shaky_path(n, shake_px=6.0, seed=4, zoom_per_frame=0.01)
     raw[:, 3] += 0.004 * np.sin(np.arange(n) / 2.0)  # zoom jitter on top of the walk
-    plan = plan_stabilization(track_of(raw), crop="auto")
+    plan = plan_stabilization(track_of(raw), crop="auto", stabilize_zoom=True)
     delta_log_s = plan.delta[:, 3]
     assert np.abs(delta_log_s).max() <= planner.MAX_LOG_ZOOM + 1e-9
     assert np.abs(delta_log_s).max() < 0.02
