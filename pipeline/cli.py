@@ -331,9 +331,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--crop", default="auto",
                    help=f"'auto' (the knee of the clip's shake-vs-crop curve) or a ratio in [{MIN_CROP_RATIO}, 1]")
     p.add_argument("--min-crop", type=float, default=DEFAULT_MIN_CROP, help="smallest ratio 'auto' may pick")
-    p.add_argument("--stabilize-zoom", action="store_true",
-                   help="smooth the zoom too (default: only translation and roll; a pair's zoom on real "
-                   "footage is mostly parallax)")
+    p.add_argument("--stabilize-zoom", default="auto", choices=("auto", "on", "off"),
+                   help="smooth the zoom too: 'auto' (default) unless its jitter looks like parallax "
+                   "rather than hand shake")
     p.add_argument("--transforms", metavar="FILE", help="write per-frame motion and trajectories as CSV")
     p.add_argument("--rrd", metavar="FILE", help="write a Rerun recording (trajectories, envelopes, frames); "
                    "open it with .venv/bin/rerun FILE")

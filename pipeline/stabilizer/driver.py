@@ -46,6 +46,7 @@ from pipeline.stabilizer.plan import (
     STABILIZE_ZOOM,
     StabilizationPlan,
     check_crop_ratio,
+    check_zoom_option,
     parse_crop,
     plan_stabilization,
 )
@@ -67,7 +68,7 @@ class StabilizationJob:
     crop: str | float = "auto"
     min_crop: float = DEFAULT_MIN_CROP
     crf: int = 18
-    stabilize_zoom: bool = STABILIZE_ZOOM
+    stabilize_zoom: bool | str = STABILIZE_ZOOM
 
 
 @dataclass
@@ -89,7 +90,7 @@ class StabilizationResult:
     def summary(self) -> dict:
         return {"estimator": self.estimator, "smoothing": self.plan.smoothing, "frames": self.n_frames,
                 "failed_pairs": self.track.n_failed, "cuts": int(self.plan.cuts.sum()),
-                "crop": round(self.plan.crop, 4),
+                "crop": round(self.plan.crop, 4), "zoom_stabilized": self.plan.zoom_stabilized,
                 "limited_frames": int((self.plan.alpha < 0.999).sum()),
                 "repaired_frames": int(self.plan.repaired_frames),
                 **{f"{k}_s": round(v, 3) for k, v in self.timings.items()}}
@@ -128,7 +129,7 @@ def prepare_stabilization(input_path: str | os.PathLike, output_path: str | os.P
                           motion_method: str = DEFAULT_METHOD, weights: str | os.PathLike | None = None,
                           smoothing: str = DEFAULT_SMOOTHING, crop: str | float = "auto",
                           min_crop: float = DEFAULT_MIN_CROP, smoothing_options: dict | None = None,
-                          estimator=None, crf: int = 18, stabilize_zoom: bool = STABILIZE_ZOOM) -> StabilizationJob:
+                          estimator=None, crf: int = 18, stabilize_zoom: bool | str = STABILIZE_ZOOM) -> StabilizationJob:
     """Check a request before any work and build its estimator.
 
     Parameters
@@ -139,7 +140,8 @@ def prepare_stabilization(input_path: str | os.PathLike, output_path: str | os.P
         ``estimator`` is given); ``weights`` : its checkpoint folder, for learned ones.
     smoothing : a smoother of :data:`pipeline.stabilizer.smoothing.SMOOTHERS`.
     crop : ``"auto"`` or a ratio in [0.1, 1] (:data:`pipeline.stabilizer.plan.MIN_CROP_RATIO`); ``min_crop`` likewise.
-    stabilize_zoom : smooth the zoom too (:data:`pipeline.stabilizer.plan.STABILIZE_ZOOM`).
+    stabilize_zoom : smooth the zoom too: ``"auto"``, True or False
+        (:data:`pipeline.stabilizer.plan.STABILIZE_ZOOM`).
 
     Raises
     ------
@@ -152,6 +154,7 @@ def prepare_stabilization(input_path: str | os.PathLike, output_path: str | os.P
         raise SynthstabError(f"output '{output_path}' is the input file; choose another path")
     crop = parse_crop(crop)
     min_crop = check_crop_ratio(min_crop, "min_crop")
+    zoom = check_zoom_option(stabilize_zoom)
     if smoothing not in SMOOTHERS:
         raise SynthstabError(f"unknown smoothing {smoothing!r}; choose one of {', '.join(SMOOTHERS)}")
     if estimator is None:
@@ -160,7 +163,7 @@ def prepare_stabilization(input_path: str | os.PathLike, output_path: str | os.P
         except ValueError as err:
             raise SynthstabError(str(err)) from None
     return StabilizationJob(input_path, output_path, info, estimator, smoothing, dict(smoothing_options or {}),
-                            crop, min_crop, crf, bool(stabilize_zoom))
+                            crop, min_crop, crf, zoom)
 
 
 def run_stabilization(job: StabilizationJob, *, progress: Progress | None = None) -> StabilizationResult:
@@ -227,7 +230,7 @@ def stabilize_video(input_path: str | os.PathLike, output_path: str | os.PathLik
                     motion_method: str = DEFAULT_METHOD, weights: str | os.PathLike | None = None,
                     smoothing: str = DEFAULT_SMOOTHING, crop: str | float = "auto", min_crop: float = DEFAULT_MIN_CROP,
                     smoothing_options: dict | None = None, estimator=None, crf: int = 18,
-                    stabilize_zoom: bool = STABILIZE_ZOOM, progress: Progress | None = None) -> StabilizationResult:
+                    stabilize_zoom: bool | str = STABILIZE_ZOOM, progress: Progress | None = None) -> StabilizationResult:
     """Stabilize a video file into ``output_path`` (H.264, audio copied, same fps and size).
 
     :func:`prepare_stabilization` (checks, estimator) then :func:`run_stabilization`; the

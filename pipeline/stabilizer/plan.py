@@ -29,19 +29,28 @@ DEFAULT_SMOOTHING = catalogue.DEFAULT_SMOOTHER
 #: clip's residual-shake curve (:func:`pipeline.stabilizer.planner.choose_crop`): mild clips
 #: stop at a few percent; this bound only caps what strong shake may take.
 DEFAULT_MIN_CROP = 0.8
-#: Whether the target path smooths the log scale too. Off by default: hand shake is
-#: rotation and translation, while a pair's scale on real footage is mostly the parallax of
-#: the depth mix the tracks happen to sit on (a forward walk, a drive: near road and far
-#: hills expand at different rates), so "correcting" it adds jitter. Measured on the real
-#: clips (first 150 frames): a misty forward walk 2.05 -> 1.57 px (input 1.54), a night
-#: dashcam 5.94 -> 5.36 px, the others within 0.2 px.
-STABILIZE_ZOOM = False
+#: Whether the target path smooths the log scale too: ``"auto"`` (default), ``True`` or
+#: ``False``. Hand shake is mostly rotation and translation; the zoom jitter a hand adds
+#: (the camera bobbing along its axis) is a small share of it. A pair's scale on real footage
+#: can instead be the parallax of the depth mix the tracks sit on (a forward walk or drive:
+#: near road and far hills expand at different rates), and "correcting" that adds jitter.
+#: ``"auto"`` stabilizes the zoom unless its jitter at the frame corners exceeds
+#: :data:`ZOOM_SHARE` of the translation and roll jitter there (:func:`zoom_is_shake`).
+#: Measured on the real clips (first 150 frames; residual shake px, zoom corrected ->
+#: kept): a street walk 0.65 -> 0.96 and a hazy plaza 0.38 -> 0.48 (zoom share 0.06 and
+#: 0.09: corrected); a misty forward walk 2.05 -> 1.57 (input 1.54) and a night dashcam
+#: 5.94 -> 5.36 (share 1.3 each: kept).
+STABILIZE_ZOOM = "auto"
+#: See :data:`STABILIZE_ZOOM`. On the 15 real clips the share is 0.01-0.19 for hand-held
+#: walks and pans (and the hail clip) and 0.47-11.5 for forward walks and drives, night
+#: clips and the fast camera past a car park; 0.3 sits in the gap.
+ZOOM_SHARE = 0.3
 #: Smallest crop ratio, fixed or ``auto``'s ``min_crop``: below it the window is under a
 #: tenth of each side (a 10x upscale of a few pixels), not a stabilized video.
 MIN_CROP_RATIO = 0.1
 
-__all__ = ["DEFAULT_MIN_CROP", "DEFAULT_SMOOTHING", "MIN_CROP_RATIO", "STABILIZE_ZOOM", "StabilizationPlan", "check_crop_ratio",
-           "find_cuts", "parse_crop", "plan_stabilization", "shots", "smooth_segments", "smooth_segments_details"]
+__all__ = ["DEFAULT_MIN_CROP", "DEFAULT_SMOOTHING", "MIN_CROP_RATIO", "STABILIZE_ZOOM", "ZOOM_SHARE", "StabilizationPlan", "check_crop_ratio",
+           "check_zoom_option", "find_cuts", "parse_crop", "plan_stabilization", "zoom_is_shake", "shots", "smooth_segments", "smooth_segments_details"]
 
 
 def shots(cuts: np.ndarray, n_frames: int) -> list[tuple[int, int]]:
@@ -96,6 +105,7 @@ class StabilizationPlan:
     similarity : (N-1,) appearance similarity of consecutive frames the cuts came from
         (empty when the caller gave none).
     repaired_frames : frames whose inequalities the exact window check had to tighten.
+    zoom_stabilized : whether the target smoothed the log scale (:data:`STABILIZE_ZOOM`).
     """
 
     raw_path: np.ndarray
@@ -111,6 +121,7 @@ class StabilizationPlan:
     crop_curve: list[tuple[float, float]] = field(default_factory=list)
     similarity: np.ndarray = field(default_factory=lambda: np.zeros(0))
     repaired_frames: int = 0
+    zoom_stabilized: bool = True
 
 
 def check_crop_ratio(value: float, name: str = "min_crop") -> float:
@@ -134,6 +145,33 @@ def parse_crop(value: str | float, name: str = "crop") -> str | float:
         return check_crop_ratio(value, name)
     except SynthstabError:
         raise SynthstabError(f"{name} must be 'auto' or a ratio in [{MIN_CROP_RATIO}, 1], got {value!r}") from None
+
+
+def check_zoom_option(value) -> bool | str:
+    """``"auto"``, True or False (also ``"on"`` / ``"off"``); anything else is a one-line error."""
+    if isinstance(value, str):
+        key = value.strip().lower()
+        if key in ("auto", "on", "off"):
+            return "auto" if key == "auto" else key == "on"
+    elif isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    raise SynthstabError(f"stabilize_zoom must be 'auto', 'on' or 'off', got {value!r}")
+
+
+def zoom_is_shake(raw: np.ndarray, width: int, height: int) -> bool:
+    """Whether the zoom jitter of ``raw`` looks like hand shake (:data:`STABILIZE_ZOOM`).
+
+    The high-frequency residual of the path (:func:`pipeline.stabilizer.planner.high_frequency_residual`)
+    in pixels at the frame corners: the zoom's RMS is at most :data:`ZOOM_SHARE` of the
+    translation and roll's. A path with no jitter at all counts as shake (nothing to lose).
+    """
+    path = np.asarray(raw, dtype=np.float64).reshape(-1, 4)
+    if len(path) < 3:
+        return True
+    jitter = planner.high_frequency_residual(path) * planner.column_scale(width, height)
+    zoom_px = float(np.sqrt(np.mean(jitter[:, 3] ** 2)))
+    motion_px = float(np.sqrt(np.mean(np.sum(jitter[:, :3] ** 2, axis=1))))
+    return zoom_px <= ZOOM_SHARE * motion_px
 
 
 def _shot_params(track: MotionTrack, cuts: np.ndarray) -> np.ndarray:
@@ -192,7 +230,7 @@ def _target_layers(raw: np.ndarray, cuts: np.ndarray, smoothing: str, options: d
 def plan_stabilization(track: MotionTrack, *, smoothing: str = DEFAULT_SMOOTHING, crop: str | float = "auto",
                        min_crop: float = DEFAULT_MIN_CROP, smoothing_options: dict | None = None,
                        cuts: np.ndarray | None = None, similarity: np.ndarray | None = None,
-                       stabilize_zoom: bool = STABILIZE_ZOOM) -> StabilizationPlan:
+                       stabilize_zoom: bool | str = STABILIZE_ZOOM) -> StabilizationPlan:
     """Plan the output camera path of ``track`` inside the crop window, shot by shot.
 
     The smoother (``smoothing``, with ``smoothing_options``) makes the target path of each
@@ -208,9 +246,10 @@ def plan_stabilization(track: MotionTrack, *, smoothing: str = DEFAULT_SMOOTHING
         ``similarity`` when given, else none (a motion track alone cannot tell a cut from shake).
     similarity : (N-1,) appearance similarity of consecutive frames
         (:class:`pipeline.stabilizer.cuts.AppearanceMeter`), recorded in the plan.
-    stabilize_zoom : smooth the log-scale path too (default :data:`STABILIZE_ZOOM`: the
-        output keeps the camera's zoom, and only translation and roll are stabilized; the
-        L1 planner always optimises all four).
+    stabilize_zoom : smooth the log-scale path too: ``"auto"`` (:func:`zoom_is_shake`,
+        the default :data:`STABILIZE_ZOOM`), True or False (the output keeps the camera's
+        zoom; only translation and roll are stabilized). The L1 planner always optimises
+        all four.
     """
     if smoothing not in SMOOTHERS:
         raise SynthstabError(f"unknown smoothing {smoothing!r}; choose one of {', '.join(SMOOTHERS)}")
@@ -225,6 +264,9 @@ def plan_stabilization(track: MotionTrack, *, smoothing: str = DEFAULT_SMOOTHING
     if len(cuts) != n_pairs:
         raise ValueError(f"need {n_pairs} cut flags (one per pair), got {len(cuts)}")
     raw = motion.camera_path(_shot_params(track, cuts))
+    zoom = check_zoom_option(stabilize_zoom)
+    if zoom == "auto":
+        zoom = zoom_is_shake(raw, w, h)
     options = dict(smoothing_options or {})
     if smoothing == "l1":
         # Grundmann's path needs no target; its weights come from the options (the box bound
@@ -234,7 +276,7 @@ def plan_stabilization(track: MotionTrack, *, smoothing: str = DEFAULT_SMOOTHING
     else:
         layers = _target_layers(raw, cuts, smoothing, options)
         target = layers.pop("smooth")
-        if not stabilize_zoom:
+        if not zoom:
             target[:, 3] = raw[:, 3]  # see STABILIZE_ZOOM
         layers = {"target": target, **layers}
         weights = None
@@ -257,4 +299,4 @@ def plan_stabilization(track: MotionTrack, *, smoothing: str = DEFAULT_SMOOTHING
     return StabilizationPlan(raw_path=raw, smooth_path=path, delta=delta, alpha=alpha, crop=ratio,
                              matrices=warp.output_matrices(corrections, ratio, w, h), cuts=cuts,
                              smoothing=smoothing, smoothing_options=options, layers=layers, crop_curve=curve,
-                             similarity=sim, repaired_frames=repaired)
+                             similarity=sim, repaired_frames=repaired, zoom_stabilized=bool(zoom))

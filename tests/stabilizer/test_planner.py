@@ -134,17 +134,41 @@ def test_window_count_grows_linearly_and_windows_stay_bounded(n):
     assert len(starts) <= 1 + max(0, n - planner.DEFAULT_WINDOW) // step + 1
 
 
-def test_the_zoom_is_kept_by_default_and_the_bounce_still_goes():
+def test_zoom_kept_when_asked_and_the_bounce_still_goes():
     n = 300
     raw = shaky_path(n, shake_px=6.0, seed=4, zoom_per_frame=0.01)
     raw[:, 3] += 0.004 * np.sin(np.arange(n) / 2.0)
-    plan = plan_stabilization(track_of(raw), crop="auto")
+    plan = plan_stabilization(track_of(raw), crop="auto", stabilize_zoom="off")
+    assert not plan.zoom_stabilized
     # no zoom jitter is added and none piles up: at most the planner's own bounded zoom-in
     assert np.abs(plan.delta[:, 3]).max() <= planner.MAX_LOG_ZOOM + 1e-9
     assert np.std(planner.high_frequency_residual(plan.delta[:, 3:4])) < 1e-4
     res = lambda p: np.std(planner.high_frequency_residual(p[:, :2]))  # noqa: E731
     assert res(plan.smooth_path) < 0.5 * res(plan.raw_path)
     assert np.all(window_ratio(plan.smooth_path, plan.raw_path) >= plan.crop - 1e-9)
+
+
+def test_auto_zoom_corrects_hand_zoom_jitter_and_keeps_parallax_like_zoom_noise():
+    from pipeline.stabilizer.plan import zoom_is_shake
+
+    n = 200
+    hand = shaky_path(n, shake_px=6.0, seed=4, zoom_per_frame=0.01)
+    hand[:, 3] += 0.0005 * np.sin(np.arange(n) / 2.0)  # the hand bobs a little along the axis
+    assert zoom_is_shake(hand, W, H)
+    assert plan_stabilization(track_of(hand), crop="auto").zoom_stabilized
+    walk = shaky_path(n, shake_px=0.5, seed=4, zoom_per_frame=0.01)
+    walk[:, 3] += np.random.default_rng(1).normal(0, 0.004, n)  # scale noise of a depth mix
+    assert not zoom_is_shake(walk, W, H)
+    plan = plan_stabilization(track_of(walk), crop="auto")
+    assert not plan.zoom_stabilized
+    assert np.std(planner.high_frequency_residual(plan.delta[:, 3:4])) < 1e-4  # no zoom noise added
+
+
+def test_zoom_option_is_checked():
+    from pipeline.core.errors import SynthstabError
+
+    with pytest.raises(SynthstabError, match="'auto', 'on' or 'off'"):
+        plan_stabilization(track_of(shaky_path(20, shake_px=1.0, seed=1)), stabilize_zoom="maybe")
 
 
 def test_no_drift_on_a_forward_walk_with_zoom():
