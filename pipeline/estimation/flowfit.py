@@ -23,6 +23,7 @@ Per pair (``estimate``):
    wins, if they disagree the decluttered one does — in falling snow the only usable one —
    unless it is clearly the worse fit (dark frames). Once a quarter of the recent
    comparisons disagreed, the decluttered frame is tracked first (particles mode);
+   A refinement both images agree on is confirmed and final;
 3. layer continuity: where the scene has two depth layers moving apart (parallax past a
    car park, a forward walk), the coarse motion may pick either from one pair to the
    next, and each switch is a jump the stabilizer would cancel as shake. When the
@@ -157,6 +158,7 @@ class FlowFitEstimator:
         self._pairs, self._last = 0, None
         self._previous: np.ndarray | None = None  # the last pair motion of this sequence
         self._images: tuple | None = None  # what the last refinement tracked
+        self._confirmed = False  # whether both tracking images agreed on the last refinement
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, **options) -> "FlowFitEstimator":
@@ -200,7 +202,9 @@ class FlowFitEstimator:
             self._pairs, self._previous, self._images = 0, None, None
         self._last = curr
         result = self._estimate(prev, curr)
-        if result.ok and self._previous is not None and self._images is not None:
+        # a refinement both tracking images agree on is not second-guessed: in falling snow the
+        # layer "kept" from the previous motion can be the flakes'
+        if result.ok and not self._confirmed and self._previous is not None and self._images is not None:
             result = self._same_layer(result, self._images, self._previous)
         self._previous = result.params if result.ok else None
         return result
@@ -216,7 +220,11 @@ class FlowFitEstimator:
             return PairMotion(params=coarse, ok=True)
         ref, self._images = self._refine(prev, curr, coarse)
         self.last_refinement = ref
-        if ref.ok and not (trust < self.min_confidence and ref.n_agreeing < FEW_AGREE * ref.n_tracks):
+        # A refinement the other tracking image agrees with is confirmed: few agreeing tracks
+        # then mean clutter (snow on the frame), not a lost pair, and the wide search
+        # (which would follow coherent snow) is not consulted.
+        if ref.ok and (self._confirmed or not (trust < self.min_confidence
+                                               and ref.n_agreeing < FEW_AGREE * ref.n_tracks)):
             return PairMotion(params=ref.params, ok=True, n_matches=ref.n_tracks, n_inliers=ref.n_agreeing)
         # Too few tracks agreed with the coarse motion (a dark, nearly textureless frame: a
         # dozen corners, and a coarse flow that saw nothing). A wide search with no
@@ -268,6 +276,7 @@ class FlowFitEstimator:
         frame = lambda: track((prev.track, curr.track, prev.corners))  # noqa: E731
         clear = lambda: track((prev.clear, curr.clear, prev.clear_corners()))  # noqa: E731  (corners when needed)
         ref, images = clear() if particles else frame()
+        self._confirmed = False
         due = self._pairs < WARMUP or self._pairs % CHECK_EVERY == 0
         self._pairs += 1
         if not (due or not ref.ok or ref.n_agreeing < ACCEPT_AGREEMENT * ref.n_tracks):
@@ -291,4 +300,5 @@ class FlowFitEstimator:
             strays = (corner_distance_px(framed.params, coarse, w, h)
                       > 2.0 * corner_distance_px(cleared.params, coarse, w, h) + STRAY_PX)
             return (framed, on_frame) if looser and not strays else (cleared, on_clear)
+        self._confirmed = True
         return (cleared, on_clear) if cleared.standard_error < framed.standard_error else (framed, on_frame)
