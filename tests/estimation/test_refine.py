@@ -154,14 +154,21 @@ def test_a_jerk_of_one_layer_is_not_taken_for_a_layer_switch():
     assert est._same_layer(result, (a.track, b.track, a.corners), previous) is result
 
 
-def test_the_default_estimator_stays_on_one_layer_when_the_coarse_motion_flips(monkeypatch):
-    """The coarse motion picks the other layer on every other pair (as the network did past a
-    car park in heavy rain); the estimate stays on the layer it started on."""
+def test_the_default_estimator_stays_on_one_layer_when_the_wide_search_flips(monkeypatch):
+    """Past a car park in heavy rain the network trusted nothing, the guided tracks were lost
+    and the wide search picked the near or the far layer from one pair to the next; the
+    estimate stays on the layer it started on."""
+    from pipeline.estimation.protocol import PairMotion
+    from pipeline.estimation.refine import Refinement
+
     est = make_estimator("learned")
     frames = two_layer_frames(n=14)
     states = [est.prepare(f) for f in frames]
     flips = iter([shift(2.0), shift(9.0)] * 7)
-    monkeypatch.setattr(est, "coarse", lambda prev, curr: (next(flips), np.full((8, 8), 0.5)))
+    lost = lambda prev, curr, coarse: (Refinement(coarse, False, 40, 3, float("nan")),  # noqa: E731
+                                       (prev.track, curr.track, prev.corners))
+    monkeypatch.setattr(est, "_refine", lost)
+    monkeypatch.setattr(est, "_wide_search", lambda prev, curr: PairMotion(next(flips), ok=True, n_matches=300,
+                                                                           n_inliers=150))
     tx_px = np.array([est.estimate(p, c).params[0] for p, c in zip(states, states[1:])]) * -min(W, H)
-    on_far, on_near = np.abs(tx_px - 2.0) < 1.0, np.abs(tx_px - 9.0) < 1.0
-    assert on_far.all() or on_near.all(), tx_px
+    assert np.all(np.abs(tx_px - 2.0) < 0.5), tx_px
