@@ -22,13 +22,15 @@ Per pair (``estimate``):
    tracked too (its own corners: scene, not flakes); if both fits agree the tighter one
    wins, if they disagree the decluttered one does — in falling snow the only usable one —
    unless it is clearly the worse fit (dark frames). Once a quarter of the recent
-   comparisons disagreed, the decluttered frame is tracked first (particles mode);
-   A refinement both images agree on is confirmed and final;
+   comparisons disagreed, the decluttered frame is tracked first (particles mode). A
+   refinement both images agree on is confirmed and final;
 3. layer continuity: where the scene has two depth layers moving apart (parallax past a
-   car park, a forward walk), the coarse motion may pick either from one pair to the
-   next, and each switch is a jump the stabilizer would cancel as shake. When the
-   refined motion strays from the previous pair's, the corners are also tracked from the
-   previous pair's motion; if that finds a distinct, well-supported layer, it is kept;
+   car park), the motion of an unconfirmed pair (the wide search's, or one image's) may
+   land on either from one pair to the next, and each switch is a jump the stabilizer
+   would cancel as shake. When it strays from the previous pair's motion, the corners are
+   also tracked from the previous pair's motion; a distinct, well-supported layer found
+   there is kept. Confirmed pairs are exempt: in falling snow the layer "kept" that way
+   can be the flakes';
 4. a wide search when the guided tracks are lost (a dark, nearly textureless pair whose
    coarse flow saw nothing): KLT on the tracking images with no prediction, believed when
    the network does not trust its own estimate or when it lands near it;
