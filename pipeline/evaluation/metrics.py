@@ -204,8 +204,8 @@ def _two_nearest(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     return nearest, np.maximum(first + norms, 0.0), np.maximum(second + norms, 0.0)
 
 
-#: ``M_i`` model selection: a similarity fitted to the same matches that keeps at least this
-#: share of the homography's RANSAC inliers is the fit (:func:`fit_homography`).
+#: Model selection of ``M_i`` and ``H_i``: a similarity fitted to the same matches that keeps
+#: at least this share of the homography's RANSAC inliers is the fit (:func:`fit_homography`).
 SIMILARITY_SHARE = 0.9
 
 
@@ -226,14 +226,16 @@ def fit_homography(
     min_matches : int
         More than this many ratio-test matches, and RANSAC inliers, are required.
     prefer_similarity : bool
-        Model selection (for ``M_i``): a 4-DoF similarity fitted by RANSAC to the same
+        Model selection (for ``M_i`` and ``H_i``): a 4-DoF similarity fitted by RANSAC to the same
         matches that keeps at least :data:`SIMILARITY_SHARE` of the homography's inliers is
         returned instead. Where matches are few and clustered (a dark road lit in one
         corner) the homography's extra degrees of freedom extrapolate: on a night dashcam
         clip warped by a near-identity similarity, 39 of 149 homographies read a distortion
         below 0.95 (scale 1.25 along one axis) while the similarity kept as many inliers or
-        more. A warp that really shears or bends the frame moves matches away from any
-        similarity, keeps the homography, and is measured.
+        more. The same holds for the pair fits ``H_i`` the shake is measured on: the wild
+        homographies of a dark pair were a third of that clip's residual shake (3.74 px
+        -> 1.70 px for the input itself). A warp that really shears or bends the frame
+        moves matches away from any similarity, keeps the homography, and is measured.
 
     Returns
     -------
@@ -718,8 +720,9 @@ def fit_many_homographies(
     def fit_frame(feat_in: FrameFeatures, feats_out: list[FrameFeatures], feats_prev: list[FrameFeatures | None]):
         out = []
         for feat_out, feat_prev in zip(feats_out, feats_prev):
-            m = fit_homography(feat_in, feat_out, prefer_similarity=True)  # M_i: see fit_homography
-            h = fit_homography(feat_prev, feat_out) if feat_prev is not None else None
+            # model selection for both (see fit_homography): M_i for distortion, H_i for the path
+            m = fit_homography(feat_in, feat_out, prefer_similarity=True)
+            h = fit_homography(feat_prev, feat_out, prefer_similarity=True) if feat_prev is not None else None
             out.append((m, h, feat_prev is not None))
         return out
 
