@@ -8,6 +8,9 @@ Files of one video (under its own folder; names from :class:`pipeline.core.layou
 - ``depth.npz``: ``depth`` (N, H, W) float16 metres along the optical axis (0 = sky).
 - ``camera.npz``: ``poses`` (N, 4, 4) camera-to-world (OpenGL), ``smooth_poses`` (shake-free),
   ``K`` (3, 3), ``times`` (N,).
+- ``static_mesh.npz`` (:data:`STATIC_MESH_FILE`): ``vertices`` (V, 3) float64, ``faces`` (F, 3),
+  ``recipe`` (its JSON): the static geometry that was rendered, for Algorithm 1 (which
+  otherwise rebuilds the world, textures included, to get it).
 - ``xml/frame_000000.xml`` ...: Algorithm 1's per-frame hypothetical objects.
 - ``gt_motion.npz``: ``params`` (N-1, 4) in :mod:`pipeline.core.motion`'s convention,
   ``rms_px``, ``n_points``; ``exact_params`` from the exact static flow for comparison.
@@ -19,6 +22,7 @@ import os
 import shutil
 import tempfile
 import time
+import zipfile
 from pathlib import Path
 from typing import Callable
 
@@ -29,15 +33,23 @@ from pipeline.core.layout import SyntheticVideo
 from pipeline.core.video_io import VideoWriter, iter_frames
 from pipeline.silver.recipe import SceneRecipe
 
+#: The rendered static geometry, next to ``frames.mp4`` (see the module docstring).
+STATIC_MESH_FILE = "static_mesh.npz"
+#: libx264 settings of ``frames.mp4``, which only the pipeline reads (flow caches, previews,
+#: evaluation inputs). At CRF 14 "ultrafast" measured 2.5-3 ms a frame at 456x256 against
+#: 8-9 ms for "veryfast", at a slightly higher PSNR (36.3 against 35.8 dB on a normal-weather
+#: clip) and about twice the bytes (27 KiB a frame).
+FRAMES_CRF, FRAMES_PRESET = 14, "ultrafast"
 
-def save_npz(path: str | os.PathLike, **arrays) -> Path:
-    """``np.savez_compressed`` written atomically."""
+
+def save_npz(path: str | os.PathLike, *, compressed: bool = True, **arrays) -> Path:
+    """``np.savez_compressed`` (or ``np.savez``) written atomically."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz")
     os.close(fd)
     try:
-        np.savez_compressed(tmp, **arrays)
+        (np.savez_compressed if compressed else np.savez)(tmp, **arrays)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -66,7 +78,8 @@ def render_video(recipe: SceneRecipe, out_dir: str | os.PathLike, *,
     depth = np.zeros((n, h, w), np.float16)
     t0 = time.perf_counter()
     with Renderer(world, track.K, w, h, shadows=sun_shadows(recipe)) as renderer, \
-            VideoWriter(files.frames, fps=recipe.fps, width=w, height=h, crf=14) as writer:
+            VideoWriter(files.frames, fps=recipe.fps, width=w, height=h, crf=FRAMES_CRF,
+                        preset=FRAMES_PRESET) as writer:
         for i, (pose, t) in enumerate(zip(track.poses, track.times)):
             bgr, d = renderer.render(pose, float(t))
             writer.write(weather.apply(bgr, d, pose, float(t)))
@@ -76,6 +89,9 @@ def render_video(recipe: SceneRecipe, out_dir: str | os.PathLike, *,
     t_render = time.perf_counter() - t0
     save_npz(files.depth, depth=depth)
     save_npz(files.camera, poses=track.poses, smooth_poses=track.smooth_poses, K=track.K, times=track.times)
+    mesh = world.static_mesh()
+    save_npz(out / STATIC_MESH_FILE, compressed=False, vertices=mesh.vertices, faces=mesh.faces,
+             recipe=np.array(recipe.to_json()))
     atomic_write_text(files.recipe, recipe.to_json())
     return {"frames": n, "width": w, "height": h, "build_s": round(t_build, 2), "render_s": round(t_render, 2),
             "render_fps": round(n / max(t_render, 1e-9), 2), **{f"world_{k}": v for k, v in world.info.items()
@@ -92,16 +108,32 @@ def load_depth(render_dir: str | os.PathLike) -> np.ndarray:
         return data["depth"].astype(np.float32)
 
 
+def load_static_mesh(recipe: SceneRecipe, render_dir: str | os.PathLike):
+    """The static geometry rendered for ``recipe``: from :data:`STATIC_MESH_FILE` when the
+    render folder has one of this recipe, else rebuilt (``build_world`` is deterministic)."""
+    import trimesh
+
+    path = Path(render_dir) / STATIC_MESH_FILE
+    if path.is_file():
+        try:
+            with np.load(path) as data:
+                if str(data["recipe"]) == recipe.to_json():
+                    return trimesh.Trimesh(vertices=data["vertices"], faces=data["faces"], process=False)
+        except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+            pass  # unreadable: rebuilt below
+    from pipeline.silver.scene import build_world
+    return build_world(recipe).static_mesh()
+
+
 def write_gt_xml(recipe: SceneRecipe, render_dir: str | os.PathLike, xml_dir: str | os.PathLike) -> dict:
     """Algorithm 1 over a rendered video: hypothetical objects on static geometry -> XML per frame."""
     from pipeline.silver import ground_truth
-    from pipeline.silver.scene import build_world
 
-    world = build_world(recipe)  # deterministic: the same static geometry that was rendered
+    mesh = load_static_mesh(recipe, render_dir)  # the same static geometry that was rendered
     cam = load_camera(render_dir)
     depth = load_depth(render_dir)
     records = ground_truth.track_hypothetical_objects(
-        world.static_mesh(), cam["poses"], cam["K"], recipe.width, recipe.height, depth, fps=recipe.fps,
+        mesh, cam["poses"], cam["K"], recipe.width, recipe.height, depth, fps=recipe.fps,
         seed=recipe.seed)
     # Write the whole set into a sibling folder, then swap it in: a crash never leaves a
     # partial or mixed set under xml_dir (at worst no set, which gt_xml's check reports).

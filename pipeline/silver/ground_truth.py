@@ -270,26 +270,33 @@ def _num(x: float) -> str:
 
 
 def frame_to_xml(record: FrameRecord) -> bytes:
-    """Serialise one frame in schema ``synthstab-gt/1`` (see the module docstring)."""
+    """Serialise one frame in schema ``synthstab-gt/1`` (see the module docstring).
+
+    Written as text directly (ElementTree's tree and serialiser took most of the XML step's
+    time); the bytes are those of ``ElementTree.tostring`` of the same tree after
+    ``ElementTree.indent``, with the XML declaration and a final newline. No value needs
+    escaping: attributes are the schema name, integers and ``repr`` of floats."""
     K = np.asarray(record.K, dtype=np.float64)
     pose = np.asarray(record.pose, dtype=np.float64)
     if K.shape != (3, 3) or pose.shape != (4, 4):
         raise ValueError(f"record needs K (3, 3) and pose (4, 4), got {K.shape} and {pose.shape}")
-    root = ET.Element("frame", {
-        "schema": SCHEMA, "index": str(int(record.index)), "time": _num(record.time), "fps": _num(record.fps),
-        "width": str(int(record.width)), "height": str(int(record.height)),
-    })
-    cam = ET.SubElement(root, "camera", {"fx": _num(K[0, 0]), "fy": _num(K[1, 1]),
-                                         "cx": _num(K[0, 2]), "cy": _num(K[1, 2])})
-    ET.SubElement(cam, "pose").text = " ".join(_num(v) for v in pose.reshape(-1))
-    for j in range(len(record.uids)):
-        ET.SubElement(root, "object", {
-            "uid": str(int(record.uids[j])), "born": str(int(record.born[j])),
-            "u": _num(record.uv[j, 0]), "v": _num(record.uv[j, 1]), "depth": _num(record.depth[j]),
-            "x": _num(record.xyz[j, 0]), "y": _num(record.xyz[j, 1]), "z": _num(record.xyz[j, 2]),
-        })
-    ET.indent(root)
-    return ET.tostring(root, encoding="utf-8", xml_declaration=True) + b"\n"
+    n = len(record.uids)
+    uids = np.asarray(record.uids).reshape(-1).astype(np.int64).tolist()
+    born = np.asarray(record.born).reshape(-1).astype(np.int64).tolist()
+    vals = np.column_stack([np.asarray(record.uv, np.float64).reshape(n, 2), np.asarray(record.depth, np.float64),
+                            np.asarray(record.xyz, np.float64).reshape(n, 3)]).tolist() if n else []
+    lines = [
+        "<?xml version='1.0' encoding='utf-8'?>",
+        f'<frame schema="{SCHEMA}" index="{int(record.index)}" time="{_num(record.time)}" '
+        f'fps="{_num(record.fps)}" width="{int(record.width)}" height="{int(record.height)}">',
+        f'  <camera fx="{_num(K[0, 0])}" fy="{_num(K[1, 1])}" cx="{_num(K[0, 2])}" cy="{_num(K[1, 2])}">',
+        f'    <pose>{" ".join(map(repr, pose.reshape(-1).tolist()))}</pose>',
+        "  </camera>",
+    ]
+    lines += [f'  <object uid="{uid}" born="{b}" u="{u!r}" v="{v!r}" depth="{d!r}" x="{x!r}" y="{y!r}" z="{z!r}" />'
+              for uid, b, (u, v, d, x, y, z) in zip(uids, born, vals)]
+    lines.append("</frame>\n")
+    return "\n".join(lines).encode("utf-8")
 
 
 def write_frame_xml(record: FrameRecord, path: str | os.PathLike) -> Path:
@@ -385,10 +392,19 @@ def frame_from_xml(data: bytes | str, where: str = "<ground-truth xml>") -> Fram
     if pose.size != 16 or not np.all(np.isfinite(pose)):
         raise GroundTruthError(f"{where}: <pose> must hold 16 finite numbers, found {pose.size}")
     objs = root.findall("object")
-    uids = np.array([_attr(o, "uid", int, where) for o in objs], dtype=np.int64)
-    born = np.array([_attr(o, "born", int, where) for o in objs], dtype=np.int64)
-    vals = np.array([[_attr(o, k, float, where) for k in ("u", "v", "depth", "x", "y", "z")] for o in objs],
-                    dtype=np.float64).reshape(-1, 6)
+    try:  # fast path; any problem is found again, and named, by the checked path below
+        attrs = [o.attrib for o in objs]
+        uids = np.array([int(a["uid"]) for a in attrs], dtype=np.int64)
+        born = np.array([int(a["born"]) for a in attrs], dtype=np.int64)
+        vals = np.array([[float(a["u"]), float(a["v"]), float(a["depth"]), float(a["x"]), float(a["y"]),
+                          float(a["z"])] for a in attrs], dtype=np.float64).reshape(-1, 6)
+        if not np.all(np.isfinite(vals)):
+            raise ValueError("not finite")
+    except (KeyError, ValueError, OverflowError):
+        uids = np.array([_attr(o, "uid", int, where) for o in objs], dtype=np.int64)
+        born = np.array([_attr(o, "born", int, where) for o in objs], dtype=np.int64)
+        vals = np.array([[_attr(o, k, float, where) for k in ("u", "v", "depth", "x", "y", "z")] for o in objs],
+                        dtype=np.float64).reshape(-1, 6)
     if len(np.unique(uids)) != len(uids):
         raise GroundTruthError(f"{where}: duplicate object uid")
     if np.any(born > index) or np.any(born < 0):

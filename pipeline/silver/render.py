@@ -11,14 +11,25 @@ Pixel convention. pyrender's ``IntrinsicsCamera`` puts pixel ``i``'s centre at `
 given ``cx + 0.5, cy + 0.5``; then depth/colour pixel ``[v, u]`` is the ray through the
 OpenCV pixel centre ``(u, v)`` of :func:`.world.pixel_rays`.
 
-Depth exactness. pyrender draws into a 4x multisampled framebuffer and resolves depth with
-a nearest-sample blit, so its depth at a pixel is the depth at one *sub-sample* position
-(not the centre): on slanted surfaces that is off by a fraction of a pixel's footprint,
-and at silhouettes it can come from the wrong surface. :meth:`Renderer.render` therefore
-takes depth from a second, cheap pass with multisampling off (pyrender's segmentation
-path), whose depth is the depth at the pixel centre up to the 24-bit depth buffer's
-quantisation (``exact_depth=True``, the default; ``False`` returns the multisampled depth).
-Depth is metres along the optical axis, 0 where nothing was hit (sky).
+Anti-aliasing and depth (``msaa=False``, the default). Colour and depth come from one pass
+into a single-sample framebuffer: every fragment is shaded and depth-tested at the pixel
+centre, so the depth is the depth at the pixel centre up to the 24-bit depth buffer's
+quantisation, and silhouettes are not anti-aliased. The colour then goes through a light
+Gaussian blur of ``optics_sigma_px`` (:data:`OPTICS_SIGMA_PX`): the optics and sensor blur
+of a real camera, which also softens the stair-stepped edges. On llvmpipe (Mesa's CPU
+rasteriser) the pass costs about a third of the CPU time of pyrender's 4x multisampled one
+(which also needed the second depth pass below). Against the multisampled image it differs
+by 0.9 grey levels on average and has the same fine detail (high-pass energy within 2 %,
+mean gradient within 3 %; docs/datasets.md, "Rendering").
+
+``msaa=True`` is pyrender's path: colour from a 4x multisampled framebuffer (no blur). That
+framebuffer's depth is resolved with a nearest-sample blit, i.e. the depth at one
+*sub-sample* position (not the centre): on slanted surfaces it is off by a fraction of a
+pixel's footprint, and at silhouettes it can come from the wrong surface. With
+``exact_depth=True`` (the default) depth then comes from a second, cheap pass with
+multisampling off (pyrender's segmentation path); ``False`` returns the multisampled depth.
+:meth:`Renderer.render_depth` always takes that depth-only pass. Depth is metres along the
+optical axis, 0 where nothing was hit (sky).
 
 Sun shadows. pyrender fits the directional shadow map to the whole scene (a 200 m street
 gets ~25 cm texels and a depth range of kilometres, whose bias erases the shadows of
@@ -27,9 +38,20 @@ anything lower than ~0.5 m). Here the shadow map covers a square of
 shimmering as the camera moves), with a depth range of a few hundred metres; outside it
 nothing is shadowed (clamped to a border of "far"). Static parts that lie entirely below
 ``RECEIVER_ONLY_BELOW_M`` (roads, pavements) are left out of the shadow pass: they only
-receive shadows. On the CPU rasteriser (llvmpipe) sun shadows cost ~2.5x per frame, mostly
-the shadow filtering in the main pass: pass ``shadows=False`` where there is no sun
-(overcast, night).
+receive shadows. With ``cache_static_shadows`` (the default) the map moves in steps of
+``SHADOW_SNAP_M`` instead of single texels (the same texel grid; the covered square lags
+the camera by up to 2 m): while it stays put, the static casters' depth is kept in a
+second texture and each frame only copies it back and draws the moving people and cars
+over it, which gives the map a full pass over every caster would (the depth test keeps the
+nearest). On llvmpipe sun shadows still cost about a third of a frame, mostly the shadow
+filtering in the main pass: pass ``shadows=False`` where there is no sun (overcast, night).
+
+Moving objects. The people and cars posed at each frame are merged per material
+(:func:`posed_dynamic_parts`); with ``rewrite_dynamic`` (the default) the merged meshes are
+built once and each frame only rewrites their vertex buffers. Meshes are drawn in a fixed
+order (pyrender's order depended on node memory addresses for the merged static meshes, all
+at the origin, so coplanar surfaces could resolve differently from one renderer to the
+next): the same frame renders the same in any renderer, process or run.
 
 Lights. pyrender picks at most ``MAX_N_LIGHTS`` lights of each kind, and when there are
 more it sorts them by distance to each *mesh node* (meaningless for merged static geometry
@@ -51,6 +73,7 @@ import re
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
+import cv2
 import numpy as np
 
 if not hasattr(np, "infty"):  # pyrender 0.1.45 uses np.infty (removed in numpy 2)
@@ -58,6 +81,8 @@ if not hasattr(np, "infty"):  # pyrender 0.1.45 uses np.infty (removed in numpy 
 
 import pyrender  # noqa: E402
 import pyrender.renderer as _pyr_renderer  # noqa: E402
+
+import trimesh  # noqa: E402
 
 from pipeline.silver.mesh import posed_dynamic_parts  # noqa: E402
 from pipeline.silver.world import DynamicObject, Light, Material, MeshPart, World  # noqa: E402
@@ -68,7 +93,9 @@ SHADOW_MAP_SIZE = int(_pyr_renderer.SHADOW_TEX_SZ)  # pyrender's (2048); one siz
 _LIVE: set[int] = set()  # open renderers (they share one EGL display)
 LAMP_REFERENCE_AHEAD_M = 6.0  # lamps are ranked by distance from this far ahead of the camera
 RECEIVER_ONLY_BELOW_M = 0.25  # static parts entirely below this height cast no sun shadows
+SHADOW_SNAP_M = 4.0  # with cached static shadows the sun's shadow map moves in steps of this
 _GL_FLOAT = 0x1406
+OPTICS_SIGMA_PX = 0.42  # the Gaussian optics blur of single-sample renders (pixels)
 _GL_CLAMP_TO_BORDER = 33069  # the border of a depth texture is 1.0 = "not in shadow"
 
 
@@ -202,10 +229,16 @@ class Renderer:
                  exact_depth: bool = True, max_lights: int = _MAX_LIGHTS,
                  light_fade_m: tuple[float, float] = (16.0, 28.0), shadow_extent_m: float = 60.0,
                  merge_dynamic: bool = True, gather_shadows: bool = True, bind_lights_once: bool = True,
-                 cull_unlit_lamps: bool = True):
+                 cull_unlit_lamps: bool = True, msaa: bool = False,
+                 optics_sigma_px: float | None = None, rewrite_dynamic: bool = True,
+                 cache_static_shadows: bool = True):
         self.world, self.width, self.height = world, int(width), int(height)
         self.K = np.asarray(K, dtype=np.float64)
         self.exact_depth = bool(exact_depth)
+        self.msaa = bool(msaa)
+        # the blur stands in for multisampling: none on top of pyrender's 4x MSAA by default
+        self.optics_sigma_px = float((0.0 if self.msaa else OPTICS_SIGMA_PX) if optics_sigma_px is None
+                                     else optics_sigma_px)
         self.light_fade_m = (float(light_fade_m[0]), float(light_fade_m[1]))
         self.max_lights = int(min(max_lights, _pyr_renderer.MAX_N_LIGHTS))
         self.cull_unlit_lamps = bool(cull_unlit_lamps)
@@ -222,7 +255,10 @@ class Renderer:
         # per-primitive Python overhead dominated render time), or a node per part
         self._materials = materials
         self.merge_dynamic = bool(merge_dynamic)
+        self.rewrite_dynamic = bool(rewrite_dynamic) and self.merge_dynamic
         self._merged_nodes: list[pyrender.Node] = []
+        self._merged_layout: list[dict] | None = None   # see _merged_dynamic_layout
+        self._merged_dirty = False
         self._dynamic: list[tuple[DynamicObject, pyrender.Node, list[pyrender.Node]]] = []
         for obj in ([] if self.merge_dynamic else world.dynamic):
             parent = pyrender.Node(name=obj.name, matrix=np.asarray(obj.pose(0.0), dtype=np.float64))
@@ -235,6 +271,8 @@ class Renderer:
                 self._mesh_nodes.append(node)
             self._dynamic.append((obj, parent, children))
         self._seg_map = {n: 255 for n in self._mesh_nodes}
+        self._static_nodes = {node for node, _ in self._static_meshes}
+        self._draw_rank: dict[pyrender.Node, int] = {n: i for i, n in enumerate(self._mesh_nodes)}
         # lights: directional ones as they are; point/spot through per-kind pools
         self._directional: list[tuple[Light, pyrender.Node]] = []
         self._lamps = {"point": [], "spot": []}
@@ -268,15 +306,28 @@ class Renderer:
         if spot_shadows and self._pools.get("spot"):
             self._flags |= pyrender.RenderFlags.SHADOWS_SPOT
         self.shadow_extent_m = float(shadow_extent_m)
+        self.cache_static_shadows = (bool(cache_static_shadows)
+                                     and bool(self._flags & pyrender.RenderFlags.SHADOWS_DIRECTIONAL))
+        # the shadow map's steps (metres; None: single texels): cached static shadows need it
+        # to stay put for a while
+        self.shadow_snap_m: float | None = SHADOW_SNAP_M if self.cache_static_shadows else None
+        self._sun_key: bytes | None = None
+        self._static_shadow: dict[int, list] = {}   # id(light node) -> [texture name, key of its contents]
+        self._restore_shadow: tuple[int, int] | None = None
         self._r = pyrender.OffscreenRenderer(self.width, self.height)
         _LIVE.add(id(self))
         inner = self._r._renderer
+        if not self.msaa:
+            self._install_single_sample(inner)
         self.gather_shadows = bool(gather_shadows) and _gl_major_version() >= 4
         if self.gather_shadows:
             self._install_gather_pcf(inner)
         self._lighting_bound: dict[int, int] | None = {} if bind_lights_once else None
         if bind_lights_once:
             self._install_light_binding_once(inner)
+        if self.rewrite_dynamic:
+            self._install_dynamic_upload(inner)
+        self._install_stable_draw_order(inner)
         if self._flags & pyrender.RenderFlags.SHADOWS_DIRECTIONAL:
             border = pyrender.Sampler(wrapS=_GL_CLAMP_TO_BORDER, wrapT=_GL_CLAMP_TO_BORDER)
             for _, node in self._directional:
@@ -294,22 +345,122 @@ class Renderer:
             inner._get_light_cam_matrices = light_cam_matrices
             # flat ground-level parts (roads, pavements) only receive shadows: leaving them out
             # of the shadow pass saves most of its fill
-            receivers = [m for m in self._static_meshes if m[1]]
+            receivers = [node for node, receiver in self._static_meshes if receiver]
+            static_casters = [node for node, receiver in self._static_meshes if not receiver]
             original_pass = inner._shadow_mapping_pass
 
-            def shadow_pass(scene, light_node, flags):
-                for node, _ in receivers:
+            def pass_without(scene, light_node, flags, hidden):
+                for node in hidden:
                     node.mesh.is_visible = False
                 try:
                     return original_pass(scene, light_node, flags)
                 finally:
-                    for node, _ in receivers:
+                    for node in hidden:
                         node.mesh.is_visible = True
 
+            def shadow_pass(scene, light_node, flags):
+                if not (self.cache_static_shadows and isinstance(light_node.light, pyrender.DirectionalLight)):
+                    return pass_without(scene, light_node, flags, receivers)
+                # The static casters' depth is kept in a second texture while the shadow map
+                # stays put (it moves in SHADOW_SNAP_M steps): each frame restores it and
+                # draws only the moving casters over it. The depth test keeps the nearest of
+                # both, the depth a single pass over every caster leaves.
+                self._sun_matrices(scene.get_pose(light_node))
+                entry = self._static_shadow_entry(light_node)
+                moving = [n for n in scene.mesh_nodes if n.mesh.is_visible and n not in self._static_nodes]
+                if entry[1] != self._sun_key:
+                    pass_without(scene, light_node, flags, receivers + moving)
+                    self._copy_depth(light_node.light.shadow_texture._texid, entry[0])
+                    entry[1] = self._sun_key
+                self._restore_shadow = (entry[0], light_node.light.shadow_texture._texid)
+                try:
+                    return pass_without(scene, light_node, flags, receivers + static_casters)
+                finally:
+                    self._restore_shadow = None
+
             inner._shadow_mapping_pass = shadow_pass
+            original_viewport = inner._configure_shadow_mapping_viewport
+
+            def configure_shadow_mapping_viewport(light, flags):
+                original_viewport(light, flags)  # (binds and clears the shadow map)
+                if self._restore_shadow is not None:
+                    self._copy_depth(*self._restore_shadow)
+
+            inner._configure_shadow_mapping_viewport = configure_shadow_mapping_viewport
 
 
     # ------------------------------------------------------------------ pyrender hooks
+    def _static_shadow_entry(self, light_node) -> list:
+        """[texture, key] holding the static casters' shadow depth of one sun (made once)."""
+        entry = self._static_shadow.get(id(light_node))
+        if entry is None:
+            from OpenGL.GL import GL_DEPTH_COMPONENT, GL_NEAREST, GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, \
+                GL_TEXTURE_MIN_FILTER, glBindTexture, glGenTextures, glTexImage2D, glTexParameteri
+            tex = int(glGenTextures(1))
+            glBindTexture(GL_TEXTURE_2D, tex)  # the shadow map's own format (pyrender's call)
+            glTexImage2D(GL_TEXTURE_2D, 0, GL_DEPTH_COMPONENT, SHADOW_MAP_SIZE, SHADOW_MAP_SIZE, 0,
+                         GL_DEPTH_COMPONENT, _GL_FLOAT, None)
+            glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_NEAREST)  # complete: copyable
+            glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_NEAREST)
+            glBindTexture(GL_TEXTURE_2D, 0)
+            entry = self._static_shadow[id(light_node)] = [tex, None]
+        return entry
+
+    @staticmethod
+    def _copy_depth(src: int, dst: int) -> None:
+        from OpenGL.GL import GL_TEXTURE_2D, glCopyImageSubData
+        glCopyImageSubData(src, GL_TEXTURE_2D, 0, 0, 0, 0, dst, GL_TEXTURE_2D, 0, 0, 0, 0,
+                           SHADOW_MAP_SIZE, SHADOW_MAP_SIZE, 1)
+
+    def _install_single_sample(self, inner) -> None:
+        """Draw into a single-sample framebuffer and read it back directly.
+
+        pyrender draws into its "multisampled" framebuffer and blits it into a plain one to
+        read it. Here the multisampled framebuffer's two renderbuffers are given
+        single-sample storage once they exist, and :meth:`_read_framebuffer` reads that
+        framebuffer itself (no resolve blits)."""
+        from OpenGL.GL import GL_DEPTH_COMPONENT24, GL_RENDERBUFFER, GL_RGBA8, glBindRenderbuffer, \
+            glRenderbufferStorageMultisample
+
+        original = inner._configure_main_framebuffer
+        done: list = [None]
+
+        def configure_main_framebuffer():
+            original()
+            key = (inner._main_fb_ms, inner._main_cb_ms, inner._main_db_ms, inner._main_fb_dims)
+            if done[0] != key:
+                w, h = inner._main_fb_dims
+                for rb, fmt in ((inner._main_cb_ms, GL_RGBA8), (inner._main_db_ms, GL_DEPTH_COMPONENT24)):
+                    glBindRenderbuffer(GL_RENDERBUFFER, rb)
+                    glRenderbufferStorageMultisample(GL_RENDERBUFFER, 0, fmt, w, h)
+                glBindRenderbuffer(GL_RENDERBUFFER, 0)
+                done[0] = key
+
+        inner._configure_main_framebuffer = configure_main_framebuffer
+        inner._read_main_framebuffer = lambda scene, flags: self._read_framebuffer(inner, scene, flags)
+
+    def _read_framebuffer(self, inner, scene, flags):
+        """``pyrender``'s ``_read_main_framebuffer`` for the single-sample framebuffer: linear
+        depth (0 = nothing drawn) and, unless depth only, BGR colour (not RGB)."""
+        from OpenGL.GL import GL_BGRA, GL_DEPTH_COMPONENT, GL_FLOAT, GL_READ_FRAMEBUFFER, GL_UNSIGNED_BYTE, \
+            glBindFramebuffer, glReadPixels
+
+        w, h = inner._main_fb_dims
+        glBindFramebuffer(GL_READ_FRAMEBUFFER, inner._main_fb_ms)
+        z = np.frombuffer(glReadPixels(0, 0, w, h, GL_DEPTH_COMPONENT, GL_FLOAT), dtype=np.float32)
+        z = z.reshape(h, w)[::-1]
+        camera = scene.main_camera_node.camera
+        n, f = float(camera.znear), float(camera.zfar)
+        with np.errstate(divide="ignore"):
+            # window depth z in [0, 1] -> NDC 2z - 1 -> eye depth (pyrender's formula)
+            depth = (2.0 * n * f) / ((f + n) - (2.0 * z - 1.0) * (f - n))
+        depth = np.where(z < 1.0, depth, np.float32(0.0)).astype(np.float32, copy=False)
+        if flags & pyrender.RenderFlags.DEPTH_ONLY:
+            return depth
+        bgra = np.frombuffer(glReadPixels(0, 0, w, h, GL_BGRA, GL_UNSIGNED_BYTE), dtype=np.uint8)
+        bgr = cv2.cvtColor(cv2.flip(bgra.reshape(h, w, 4), 0), cv2.COLOR_BGRA2BGR)
+        return bgr, depth
+
     @staticmethod
     def _install_gather_pcf(inner) -> None:
         """Compile ``mesh.frag`` with the gathered PCF (same shadow values, 4 fetches not 36)."""
@@ -327,6 +478,42 @@ class Renderer:
             return program
 
         cache.get_program = get_program
+
+    def _install_stable_draw_order(self, inner) -> None:
+        """pyrender draws opaque meshes back to front by their node's position, then the
+        transparent ones, iterating over a set of nodes: the merged static meshes all sit at
+        the origin, so their order (and which of two coplanar surfaces wins the depth test)
+        changed from one renderer to the next with the nodes' memory addresses, a few pixels
+        of some frames. Here ties keep the order in which this renderer added the nodes."""
+        rank = self._draw_rank
+
+        def sorted_mesh_nodes(scene):
+            cam = scene.get_pose(scene.main_camera_node)[:3, 3]
+            keyed = [(bool(n.mesh.is_transparent), -float(np.linalg.norm(scene.get_pose(n)[:3, 3] - cam)),
+                      rank.get(n, len(rank)), n.name or "", n) for n in scene.mesh_nodes]
+            keyed.sort(key=lambda k: k[:4])
+            return [k[4] for k in keyed]
+
+        inner._sorted_mesh_nodes = sorted_mesh_nodes
+
+    def _install_dynamic_upload(self, inner) -> None:
+        """After pyrender's context update, write the posed crowd and cars into the vertex
+        buffers their meshes already have (see :meth:`_replace_merged_dynamic`)."""
+        original = inner._update_context
+
+        def update_context(scene, flags):
+            original(scene, flags)
+            if self._merged_dirty and self._merged_layout is not None:
+                from OpenGL.GL import GL_ARRAY_BUFFER, glBindBuffer, glBufferSubData
+                for node, group in zip(self._merged_nodes, self._merged_layout):
+                    primitive = node.mesh.primitives[0]
+                    if primitive._buffers:  # (else pyrender has just uploaded this frame's data)
+                        glBindBuffer(GL_ARRAY_BUFFER, primitive._buffers[0])
+                        glBufferSubData(GL_ARRAY_BUFFER, 0, group["data"].nbytes, group["data"])
+                glBindBuffer(GL_ARRAY_BUFFER, 0)
+                self._merged_dirty = False
+
+        inner._update_context = update_context
 
     def _install_light_binding_once(self, inner) -> None:
         """Bind the lights once per shader program and forward pass, not once per primitive.
@@ -362,16 +549,27 @@ class Renderer:
             return
         _LIVE.discard(id(self))
         plat = getattr(r, "_platform", None)
+        inner = getattr(r, "_renderer", None)
+        if self._static_shadow and plat is not None:
+            from OpenGL.GL import glDeleteTextures
+            plat.make_current()
+            glDeleteTextures([entry[0] for entry in self._static_shadow.values()])
+            self._static_shadow.clear()
         if _LIVE and plat is not None and hasattr(plat, "_egl_context"):
             from OpenGL.EGL import EGL_NO_CONTEXT, EGL_NO_SURFACE, eglDestroyContext, eglMakeCurrent
             plat.make_current()
-            r._renderer.delete()
+            inner.delete()
             eglMakeCurrent(plat._egl_display, EGL_NO_SURFACE, EGL_NO_SURFACE, EGL_NO_CONTEXT)
             eglDestroyContext(plat._egl_display, plat._egl_context)
             plat._egl_context = plat._egl_display = None
             r._renderer = r._platform = None
         else:
             r.delete()
+        if inner is not None:
+            # pyrender's Renderer.__del__ deletes again, in whatever context is current when
+            # the collector gets to it (the hooks above put it in reference cycles): its
+            # shadow framebuffer's name is not reset, so another renderer's would go
+            inner.delete = lambda: None
 
     def __enter__(self) -> "Renderer":
         return self
@@ -397,7 +595,13 @@ class Renderer:
         centre[2] = 0.0
         texel = 2.0 * self.shadow_extent_m / SHADOW_MAP_SIZE
         local = R.T @ centre                       # snap in the light's own axes
-        local[:2] = np.round(local[:2] / texel) * texel
+        if self.shadow_snap_m:  # whole steps of texels, and the depth range too
+            step = texel * max(1.0, round(self.shadow_snap_m / texel))
+            local[:2] = np.round(local[:2] / step) * step
+            local[2] = np.round(local[2] / self.shadow_snap_m) * self.shadow_snap_m
+        else:
+            local[:2] = np.round(local[:2] / texel) * texel
+        self._sun_key = R.tobytes() + local.tobytes()
         back = 250.0
         pose = np.eye(4)
         pose[:3, :3] = R
@@ -456,26 +660,97 @@ class Renderer:
                 self.scene.set_pose(node, poses[j])
 
     def _replace_merged_dynamic(self, t: float) -> None:
+        """The people and cars posed at ``t``, merged per material (:func:`posed_dynamic_parts`).
+
+        The first time they become one pyrender mesh per material. After that, with
+        ``rewrite_dynamic`` (the default), the meshes stay and only their vertex data is
+        recomputed (the same positions and face normals ``Mesh.from_trimesh`` would give,
+        the constant texture coordinates kept) and written into their vertex buffers:
+        rebuilding the meshes, re-uploading them and merging the parts through trimesh cost
+        more than a tenth of a frame."""
         if self._merged_nodes and getattr(self, "_merged_t", None) == t:
+            return
+        if self._merged_layout is not None:
+            self._pose_merged_dynamic(t)
+            self._merged_t = t
             return
         for node in self._merged_nodes:
             self.scene.remove_node(node)
             self._seg_map.pop(node, None)
+            self._draw_rank.pop(node, None)
+        parts = [part for part in posed_dynamic_parts(self.world, t) if len(part.mesh.faces)]
         self._merged_nodes = [self.scene.add(_shared_material_mesh(part, self._materials), name=part.material.name)
-                              for part in posed_dynamic_parts(self.world, t) if len(part.mesh.faces)]
+                              for part in parts]
         for node in self._merged_nodes:
             self._seg_map[node] = 255
+            self._draw_rank[node] = len(self._mesh_nodes) + len(self._draw_rank)  # after the static ones
+        if self.rewrite_dynamic:
+            self._merged_layout = self._merged_dynamic_layout(parts)
         self._merged_t = t
+
+    def _merged_dynamic_layout(self, parts: list[MeshPart]) -> list[dict] | None:
+        """Per merged mesh: the (object, part) pieces in :func:`posed_dynamic_parts`' order,
+        their faces and the interleaved vertex data pyrender uploaded (None: not this layout)."""
+        groups: dict[int, dict] = {}
+        for oi, obj in enumerate(self.world.dynamic):
+            for pi, part in enumerate(obj.parts):
+                g = groups.setdefault(id(part.material), {"pieces": [], "faces": [], "n": 0})
+                n = len(part.mesh.vertices)
+                g["pieces"].append((oi, pi, g["n"], n))
+                g["faces"].append(np.asarray(part.mesh.faces) + g["n"])
+                g["n"] += n
+        layout = [g for g in groups.values() if sum(len(f) for f in g["faces"])]
+        if len(layout) != len(parts):
+            return None
+        for g, part, node in zip(layout, parts, self._merged_nodes):
+            g["faces"] = np.concatenate(g["faces"])
+            primitive = node.mesh.primitives[0]
+            if (len(node.mesh.primitives) != 1 or not np.array_equal(g["faces"], part.mesh.faces)
+                    or primitive.normals is None or primitive.tangents is not None or primitive.indices is not None):
+                return None
+            columns = [a for a in (primitive.positions, primitive.normals, primitive.texcoord_0, primitive.texcoord_1,
+                                   primitive.color_0) if a is not None]   # pyrender's interleaving
+            g["data"] = np.ascontiguousarray(np.hstack(columns).astype(np.float32))
+        return layout
+
+    def _pose_merged_dynamic(self, t: float) -> None:
+        posed = []
+        for obj in self.world.dynamic:
+            P = obj.pose(t)
+            local = obj.articulated(t) if obj.articulated is not None else None
+            posed.append((P, local))
+        for g in self._merged_layout:
+            vertices = np.empty((g["n"], 3))
+            for oi, pi, start, n in g["pieces"]:
+                P, local = posed[oi]
+                M = P if local is None else P @ local[pi]
+                vertices[start:start + n] = (np.asarray(self.world.dynamic[oi].parts[pi].mesh.vertices)
+                                             @ M[:3, :3].T + M[:3, 3])
+            triangles = vertices[g["faces"]]
+            normals, valid = trimesh.triangles.normals(triangles=triangles, crosses=trimesh.triangles.cross(triangles))
+            if not valid.all():  # degenerate faces: zero normals, as trimesh's face_normals
+                padded = np.zeros((len(triangles), 3))
+                padded[valid] = normals
+                normals = padded
+            data = g["data"]
+            data[:, 0:3] = triangles.reshape(-1, 3)
+            data[:, 3:6] = np.repeat(normals, 3, axis=0)
+        self._merged_dirty = True
 
     def render(self, pose: np.ndarray, t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Colour (BGR uint8) and depth (float32 metres along the optical axis, 0 = sky)."""
         self._update(pose, t, lights=True)
         if self._lighting_bound is not None:
             self._lighting_bound.clear()  # light values changed: bind again in this pass
-        rgb, depth = self._r.render(self.scene, flags=self._flags)
-        if self.exact_depth:
-            depth = self._exact_depth()
-        bgr = np.ascontiguousarray(rgb[..., 2::-1])
+        colour, depth = self._r.render(self.scene, flags=self._flags)
+        if self.msaa:
+            bgr = np.ascontiguousarray(colour[..., 2::-1])  # pyrender's RGB
+            if self.exact_depth:
+                depth = self._exact_depth()
+        else:
+            bgr = colour  # single-sample: this depth is already at the pixel centres
+        if self.optics_sigma_px > 0:
+            bgr = cv2.GaussianBlur(bgr, (0, 0), self.optics_sigma_px, borderType=cv2.BORDER_REPLICATE)
         return bgr, np.ascontiguousarray(depth, dtype=np.float32)
 
     def render_depth(self, pose: np.ndarray, t: float = 0.0) -> np.ndarray:

@@ -69,10 +69,13 @@ def _splat(shape: tuple[int, int], u: np.ndarray, v: np.ndarray, w: np.ndarray) 
     u0 = np.floor(u).astype(np.int64)
     v0 = np.floor(v).astype(np.int64)
     fu, fv = u - u0, v - v0
-    for du, dv, ww in ((0, 0, (1 - fu) * (1 - fv)), (1, 0, fu * (1 - fv)), (0, 1, (1 - fu) * fv), (1, 1, fu * fv)):
-        uu, vv = u0 + du, v0 + dv
-        ok = (uu >= 0) & (uu < wd) & (vv >= 0) & (vv < h)
-        out += np.bincount(vv[ok] * wd + uu[ok], weights=(w * ww)[ok], minlength=h * wd)
+    gu, gv = 1 - fu, 1 - fv
+    inside_u = ((u0 >= 0) & (u0 < wd), (u0 >= -1) & (u0 < wd - 1))   # columns u0, u0 + 1
+    inside_v = ((v0 >= 0) & (v0 < h), (v0 >= -1) & (v0 < h - 1))      # rows v0, v0 + 1
+    flat = v0 * wd + u0
+    for du, dv, ww in ((0, 0, gu * gv), (1, 0, fu * gv), (0, 1, gu * fv), (1, 1, fu * fv)):
+        ok = inside_u[du] & inside_v[dv]
+        out += np.bincount(flat[ok] + (dv * wd + du), weights=(w * ww)[ok], minlength=h * wd)
     return out.reshape(h, wd).astype(np.float32)
 
 
@@ -200,6 +203,11 @@ class ParticleField:
         self.wob_amp = rng.uniform(*wobble_m, (self.n, 2))
         self.wob_w = 2 * np.pi * rng.uniform(*wobble_hz, (self.n, 2))
         self.wob_ph = rng.uniform(0, 2 * np.pi, (self.n, 2))
+        self._wobbles = bool(np.any(self.wob_amp != 0))
+        # the same, one row per axis: per-axis constants then broadcast along whole rows
+        # (on (N, 3) arrays numpy loops over rows of 3, several times slower)
+        self._p0_t = np.ascontiguousarray(self.p0.T)
+        self._wob_t = tuple(np.ascontiguousarray(a.T) for a in (self.wob_amp, self.wob_w, self.wob_ph))
         # log-uniform sizes (diameters, metres)
         self.diam = np.exp(rng.uniform(np.log(size_m[0]), np.log(size_m[1]), self.n))
         self.brightness = rng.uniform(0.6, 1.0, self.n)
@@ -212,19 +220,20 @@ class ParticleField:
         return disp, self.wind * g
 
     def state(self, t: float, eye: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """World positions (N, 3) and velocities (N, 3) at time ``t``."""
+        """World positions (N, 3) and velocities (N, 3) at time ``t`` (views of (3, N) arrays)."""
         disp, wvel = self._wind_disp(t)
-        wob = self.wob_amp * np.sin(self.wob_w * t + self.wob_ph)
-        wob_v = self.wob_amp * self.wob_w * np.cos(self.wob_w * t + self.wob_ph)
-        q = self.p0 + self.wind_gain[:, None] * disp[None, :]
-        q[:, 2] -= self.fall * t
-        q[:, :2] += wob
-        lo = np.array([eye[0] - self.radius, eye[1] - self.radius, 0.0])
-        pos = lo + np.mod(q - lo, self.size)
-        vel = self.wind_gain[:, None] * wvel[None, :]
-        vel[:, 2] = -self.fall
-        vel[:, :2] += wob_v
-        return pos, vel
+        q = self._p0_t + self.wind_gain[None, :] * disp[:, None]
+        q[2] -= self.fall * t
+        vel = self.wind_gain[None, :] * wvel[:, None]
+        vel[2] = -self.fall
+        if self._wobbles:  # (rain has none: adding its zero wobble changes nothing)
+            amp, w, ph = self._wob_t
+            phase = w * t + ph
+            q[:2] += amp * np.sin(phase)
+            vel[:2] += amp * w * np.cos(phase)
+        lo = np.array([eye[0] - self.radius, eye[1] - self.radius, 0.0])[:, None]
+        pos = lo + np.mod(q - lo, self.size[:, None])
+        return pos.T, vel.T
 
 
 def _particle_field(p: ParticleParams, style: np.random.Generator, prng: np.random.Generator, strength: float,
@@ -329,7 +338,9 @@ class WeatherEffect:
         if self._rays is None or self._rays[0].shape != (h, w):
             K = self.K
             u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
-            self._rays = ((u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1])
+            # float32 like the rest (K's float64 scalars would make these, and every later
+            # step of a snowy frame, float64: twice the memory traffic and a slow sin)
+            self._rays = (((u - K[0, 2]) / K[0, 0]).astype(np.float32), ((v - K[1, 2]) / K[1, 1]).astype(np.float32))
         rx, ry = self._rays
         z = depth.astype(np.float32)
         cam = (pose @ GL_TO_CV).astype(np.float32)  # OpenCV camera -> world

@@ -251,6 +251,32 @@ def test_xml_round_trip_is_exact(tmp_path):
     assert f'schema="{gt.SCHEMA}"' in text and "<pose>" in text
 
 
+def _element_tree_xml(rec) -> bytes:
+    """The schema written with ElementTree (what ``frame_to_xml`` writes as text directly)."""
+    import xml.etree.ElementTree as ET
+
+    def num(x):
+        return repr(float(x))
+    root = ET.Element("frame", {"schema": gt.SCHEMA, "index": str(int(rec.index)), "time": num(rec.time),
+                                "fps": num(rec.fps), "width": str(int(rec.width)), "height": str(int(rec.height))})
+    cam = ET.SubElement(root, "camera", {k: num(v) for k, v in (("fx", rec.K[0, 0]), ("fy", rec.K[1, 1]),
+                                                                 ("cx", rec.K[0, 2]), ("cy", rec.K[1, 2]))})
+    ET.SubElement(cam, "pose").text = " ".join(num(v) for v in np.asarray(rec.pose).reshape(-1))
+    for j in range(len(rec.uids)):
+        ET.SubElement(root, "object", {"uid": str(int(rec.uids[j])), "born": str(int(rec.born[j])),
+                                       **{k: num(v) for k, v in zip(("u", "v", "depth", "x", "y", "z"),
+                                                                    [*rec.uv[j], rec.depth[j], *rec.xyz[j]])}})
+    ET.indent(root)
+    return ET.tostring(root, encoding="utf-8", xml_declaration=True) + b"\n"
+
+
+@pytest.mark.parametrize("n_obj", [0, 1, 40])
+def test_xml_text_is_element_tree_s(n_obj):
+    rec = _record(n_obj)
+    rec.xyz[:1] *= 1e-9   # exponents in repr
+    assert gt.frame_to_xml(rec) == _element_tree_xml(rec)
+
+
 def test_oversized_xml_is_refused_without_reading_it_all(tmp_path):
     path = gt.write_frame_xml(_record(5), tmp_path / "f.xml")
     assert gt.read_frame_xml(path).uids.size == 5  # a normal frame still parses

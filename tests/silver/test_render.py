@@ -213,6 +213,44 @@ def test_depth_matches_ray_casts_at_pixel_centres(renderer):
 
 
 @pytest.mark.slow
+def test_single_sample_render_is_the_blurred_pass_and_deterministic(renderer):
+    """The default: one single-sample pass (its depth is the exact depth), then the optics blur."""
+    import cv2
+
+    from pipeline.silver.render import OPTICS_SIGMA_PX, Renderer
+    world, r = renderer
+    assert not r.msaa and r.optics_sigma_px == OPTICS_SIGMA_PX > 0
+    bgr, depth = r.render(POSE, 0.5)
+    again, depth_again = r.render(POSE, 0.5)
+    np.testing.assert_array_equal(bgr, again)
+    np.testing.assert_array_equal(depth, depth_again)
+    np.testing.assert_array_equal(r.render_depth(POSE, 0.5), depth)
+    with Renderer(world, K, W, H, optics_sigma_px=0.0) as sharp:
+        raw, depth_raw = sharp.render(POSE, 0.5)
+    np.testing.assert_array_equal(depth_raw, depth)
+    np.testing.assert_array_equal(cv2.GaussianBlur(raw, (0, 0), OPTICS_SIGMA_PX, borderType=cv2.BORDER_REPLICATE),
+                                  bgr)
+    assert np.abs(raw.astype(float) - bgr).mean() > 0.1   # the blur does something
+
+
+@pytest.mark.slow
+def test_msaa_render_is_close_to_the_single_sample_one(renderer):
+    """pyrender's 4x MSAA (``msaa=True``, no blur) against the default: the same exact depth
+    and, on average, about the same image (they differ at edges; under a grey level)."""
+    from pipeline.silver.render import Renderer
+    world, r = renderer
+    bgr, depth = r.render(POSE, 0.5)
+    with Renderer(world, K, W, H, msaa=True) as ms:
+        assert ms.msaa and ms.optics_sigma_px == 0.0
+        bgr_ms, depth_ms = ms.render(POSE, 0.5)
+    # the same pixel-centre depth, up to the depth buffer's last bit (~5e-6 relative here)
+    assert np.array_equal(depth_ms > 0, depth > 0)
+    np.testing.assert_allclose(depth_ms, depth, rtol=1e-4)
+    diff = np.abs(bgr_ms.astype(float) - bgr).mean(axis=2)
+    assert diff.mean() < 2.0 and np.median(diff) < 1.0, (diff.mean(), np.median(diff))
+
+
+@pytest.mark.slow
 def test_dynamic_objects_move(renderer):
     _, r = renderer
     d0, d1 = r.render_depth(POSE, 0.0), r.render_depth(POSE, 2.0)
@@ -400,6 +438,29 @@ def test_fast_paths_render_what_pyrender_renders(night):
                 assert np.abs(flat.render(pose, 1.0)[0].astype(float) - bgr).mean() > 1.0
 
 
+@pytest.mark.slow
+def test_cached_static_shadows_are_a_full_shadow_pass():
+    """The static casters' shadow depth kept while the shadow map stays put, plus the moving
+    car drawn over it each frame, gives the images of a full shadow pass over every caster."""
+    from pipeline.silver.render import SHADOW_SNAP_M, Renderer
+    world = tiny_world()
+    with Renderer(world, K, W, H) as fast, Renderer(world, K, W, H, cache_static_shadows=False) as ref:
+        assert fast.cache_static_shadows and fast.shadow_snap_m == SHADOW_SNAP_M
+        ref.shadow_snap_m = SHADOW_SNAP_M  # the same shadow-map placement
+        keys = set()
+        for i, t in enumerate(np.linspace(0.0, 2.0, 9)):
+            pose = POSE.copy()
+            pose[0, 3] += 1.5 * i      # walks 12 m: the shadow map moves a few times
+            bgr, depth = fast.render(pose, float(t))
+            keys.add(fast._sun_key)
+            bgr_ref, depth_ref = ref.render(pose, float(t))
+            np.testing.assert_array_equal(depth, depth_ref)
+            np.testing.assert_array_equal(bgr, bgr_ref)
+        assert 1 < len(keys) < 9
+        with Renderer(world, K, W, H, shadows=False) as flat:   # the car's shadow is there
+            assert np.abs(flat.render(pose, float(t))[0].astype(float) - bgr).mean() > 1.0
+
+
 def test_night_pool_leaves_unlit_lamps_out():
     from pipeline.silver.render import Renderer
     world = tiny_world(night=True)
@@ -408,6 +469,23 @@ def test_night_pool_leaves_unlit_lamps_out():
         assert len(r.scene.point_light_nodes) == 0
         r.render(POSE, 0.0)
         assert 0 < len(r.scene.point_light_nodes) <= len(r._pools["point"])
+
+
+@pytest.mark.slow
+def test_rewritten_dynamic_buffers_render_what_rebuilt_meshes_render():
+    """The posed car written into its mesh's vertex buffer each frame gives the images of
+    meshes rebuilt (and re-uploaded) each frame."""
+    from pipeline.silver.render import Renderer
+    world = tiny_world()
+    with Renderer(world, K, W, H) as fast, Renderer(world, K, W, H, rewrite_dynamic=False) as ref:
+        for t in (0.0, 0.7, 1.5, 0.7):
+            bgr, depth = fast.render(POSE, t)
+            bgr_ref, depth_ref = ref.render(POSE, t)
+            np.testing.assert_array_equal(depth, depth_ref)
+            np.testing.assert_array_equal(bgr, bgr_ref)
+            np.testing.assert_array_equal(fast.render_depth(POSE, t + 0.1), ref.render_depth(POSE, t + 0.1))
+        assert fast._merged_layout is not None and ref._merged_layout is None
+        assert len(fast._merged_nodes) == 1
 
 
 def test_merged_dynamic_meshes_share_their_textures(renderer):

@@ -26,3 +26,17 @@ def test_rates_from_two_lengths_and_projection():
     proj = benchmark.project_paper({"fog": r}, speedup=2.0, counts={"fog": (3, 100)})
     assert proj["single_s"] == pytest.approx(3 * 1.0 + 100 * 0.2)
     assert proj["wall_s"] == pytest.approx(proj["single_s"] / 2)
+
+
+def test_cpu_rates_use_the_cpu_keys():
+    short = {"condition": "snow", "frames": 12, "total_s": 9.0, "steps_s": {"render": 9.0},
+             "cpu_total_s": 4.0, "cpu_steps_s": {"render": 4.0}}
+    long = {"condition": "snow", "frames": 24, "total_s": 12.0, "steps_s": {"render": 12.0},
+            "cpu_total_s": 6.4, "cpu_steps_s": {"render": 6.4}}
+    wall = benchmark.fit_rates(short, long)
+    cpu = benchmark.fit_rates(short, long, total="cpu_total_s", steps="cpu_steps_s")
+    assert wall["per_frame_s"] == pytest.approx(0.25) and cpu["per_frame_s"] == pytest.approx(0.2)
+    assert cpu["per_video_s"] == pytest.approx(4.0 - 12 * 0.2)
+    # with the cores free: jobs / CPU overhead of running side by side
+    proj = benchmark.project_paper({"snow": cpu}, speedup=2 / 1.25, counts={"snow": (10, 4000)})
+    assert proj["wall_s"] == pytest.approx((10 * 1.6 + 4000 * 0.2) * 1.25 / 2)
