@@ -49,8 +49,9 @@ ZOOM_SHARE = 0.3
 #: tenth of each side (a 10x upscale of a few pixels), not a stabilized video.
 MIN_CROP_RATIO = 0.1
 
-__all__ = ["DEFAULT_MIN_CROP", "DEFAULT_SMOOTHING", "MIN_CROP_RATIO", "STABILIZE_ZOOM", "ZOOM_SHARE", "StabilizationPlan", "check_crop_ratio",
-           "check_zoom_option", "find_cuts", "parse_crop", "plan_stabilization", "zoom_is_shake", "shots", "smooth_segments", "smooth_segments_details"]
+__all__ = ["DEFAULT_MIN_CROP", "DEFAULT_SMOOTHING", "MIN_CROP_RATIO", "STABILIZE_ZOOM", "ZOOM_SHARE",
+           "StabilizationPlan", "check_crop_ratio", "check_zoom_option", "find_cuts", "parse_crop",
+           "plan_stabilization", "shots", "smooth_segments", "smooth_segments_details", "zoom_is_shake"]
 
 
 def shots(cuts: np.ndarray, n_frames: int) -> list[tuple[int, int]]:
@@ -265,15 +266,16 @@ def plan_stabilization(track: MotionTrack, *, smoothing: str = DEFAULT_SMOOTHING
         raise ValueError(f"need {n_pairs} cut flags (one per pair), got {len(cuts)}")
     raw = motion.camera_path(_shot_params(track, cuts))
     zoom = check_zoom_option(stabilize_zoom)
-    if zoom == "auto":
-        zoom = zoom_is_shake(raw, w, h)
     options = dict(smoothing_options or {})
     if smoothing == "l1":
         # Grundmann's path needs no target; its weights come from the options (the box bound
         # of the unconstrained smoother is replaced by the crop window itself).
         l1_weights = options.get("weights", (10.0, 1.0, 100.0))
         weights, layers, target = (planner.L1_WEIGHTS[0], *l1_weights), {}, None
+        zoom = True  # its LP optimises all four columns
     else:
+        if zoom == "auto":
+            zoom = zoom_is_shake(raw, w, h)
         layers = _target_layers(raw, cuts, smoothing, options)
         target = layers.pop("smooth")
         if not zoom:

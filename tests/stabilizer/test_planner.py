@@ -162,6 +162,8 @@ def test_auto_zoom_corrects_hand_zoom_jitter_and_keeps_parallax_like_zoom_noise(
     plan = plan_stabilization(track_of(walk), crop="auto")
     assert not plan.zoom_stabilized
     assert np.std(planner.high_frequency_residual(plan.delta[:, 3:4])) < 1e-4  # no zoom noise added
+    # Grundmann's LP optimises the zoom whatever the jitter, and the plan says so
+    assert plan_stabilization(track_of(walk), crop=0.9, smoothing="l1").zoom_stabilized
 
 
 def test_zoom_option_is_checked():
