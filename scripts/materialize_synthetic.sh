@@ -6,6 +6,9 @@
 set -euo pipefail
 source "$(dirname "$0")/_env.sh"
 JOBS=${JOBS:-2}
+# One process per video: the multiprocess executor would start a process per step, and each
+# re-imports the code location (about 6 CPU s, as much as rendering 80 frames).
+export SYNTHSTAB_EXECUTOR=${SYNTHSTAB_EXECUTOR:-in_process}
 datasets=("$@")
 # Resumable: a video whose two flow caches are already written is skipped (FORCE=1 redoes all).
 keys=$(FORCE=${FORCE:-0} "$PY" -c "

@@ -80,19 +80,34 @@ CHECKPOINT_CHECKS = {
 }
 
 #: Last-epoch validation RMSE per output (target units of :mod:`pipeline.estimation.network_input`:
-#: tx, ty for ``tr``; theta, scale for ``rs``; all four for ``all`` and ``fit``) of the shipped
-#: checkpoints (``default`` profile), the scores ``assets/models/MODEL_CARD.md`` reports. The one
-#: place the bound is stated: update it with the model card when new weights ship.
-MODEL_CARD_VAL_RMSE: dict[str, tuple[float, ...]] = {
-    "f_fit": (0.106, 0.076, 0.108, 0.664),
-    "f_tr": (0.082, 0.102),
-    "f_rs": (0.121, 0.378),
-    "f_single": (0.066, 0.109, 0.134, 0.359),
-    "f_tr_noflow": (0.370, 0.253),
-    "f_rs_noflow": (0.602, 0.372),
-    "f_tr_vsac65": (0.098, 0.083),
-    "f_rs_vsac65": (0.143, 0.434),
+#: tx, ty for ``tr``; theta, scale for ``rs``; all four for ``all`` and ``fit``), per Silver
+#: profile the checkpoint was trained on: ``default`` (the shipped checkpoints) and ``paper``
+#: (the ``paper-cpu`` schedule). These are the scores ``assets/models/MODEL_CARD.md``
+#: reports; the one place the bound is stated: update it with the model card.
+MODEL_CARD_VAL_RMSE: dict[str, dict[str, tuple[float, ...]]] = {
+    "default": {
+        "f_fit": (0.106, 0.076, 0.108, 0.664),
+        "f_tr": (0.082, 0.102),
+        "f_rs": (0.121, 0.378),
+        "f_single": (0.066, 0.109, 0.134, 0.359),
+        "f_tr_noflow": (0.370, 0.253),
+        "f_rs_noflow": (0.602, 0.372),
+        "f_tr_vsac65": (0.098, 0.083),
+        "f_rs_vsac65": (0.143, 0.434),
+    },
+    "paper": {
+        "f_fit": (0.110, 0.088, 0.134, 0.657),
+        "f_tr": (0.083, 0.078),
+        "f_rs": (0.117, 0.419),
+        "f_single": (0.089, 0.099, 0.099, 0.397),
+        "f_tr_noflow": (0.248, 0.246),
+        "f_rs_noflow": (0.533, 0.662),
+        "f_tr_vsac65": (0.132, 0.113),
+        "f_rs_vsac65": (0.156, 0.510),
+    },
 }
+#: The profile of a checkpoint that does not record one.
+DEFAULT_CARD_PROFILE = "default"
 #: A checkpoint passes ``validation_error`` within this factor of the model card's score
 #: (CPU training is deterministic; the margin covers other data of the same profile size).
 VALIDATION_MARGIN = 1.5
@@ -103,9 +118,10 @@ AFFINE_BOUNDS = {"input_size": (16, 1024), "channel": (1, 1024), "kernel": (1, 1
 HEAD_OUTPUTS = {"tr": 2, "rs": 2, "all": 4}
 
 
-def validation_bound(name: str) -> tuple[float, ...] | None:
-    """The largest validation RMSE per output that checkpoint ``name`` may have (None: no card entry)."""
-    card = MODEL_CARD_VAL_RMSE.get(name)
+def validation_bound(name: str, profile: str = DEFAULT_CARD_PROFILE) -> tuple[float, ...] | None:
+    """The largest validation RMSE per output that checkpoint ``name`` trained on Silver
+    ``profile`` may have (None: the model card has no score for it)."""
+    card = MODEL_CARD_VAL_RMSE.get(profile, {}).get(name)
     return None if card is None else tuple(VALIDATION_MARGIN * v for v in card)
 
 
@@ -202,9 +218,12 @@ def _validation(spec: catalogue.Checkpoint, ckpt: dict) -> Outcome:
     planned = (ckpt.get("train_config") or {}).get("epochs")
     meta = {"val_rmse": rmse, "epochs_run": len(history), "epochs_planned": planned,
             "val_pairs": ckpt.get("n_val"), "margin": VALIDATION_MARGIN}
-    bound = validation_bound(spec.name)
+    profile = str((ckpt.get("data") or {}).get("profile") or DEFAULT_CARD_PROFILE)
+    meta["profile"] = profile
+    bound = validation_bound(spec.name, profile)
     if bound is None:
-        return Outcome("validation_error", False, f"no model-card score for {spec.name}", meta, WARN)
+        return Outcome("validation_error", False, f"no model-card score for {spec.name} on profile {profile!r}",
+                       meta, WARN)
     meta["bound"] = [round(v, 4) for v in bound]
     if not rmse:
         return Outcome("validation_error", False, "no validation error recorded (validation disabled?)", meta, WARN)

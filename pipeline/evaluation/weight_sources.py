@@ -156,6 +156,27 @@ def choose(estimator: str, *, trained_folder: str | os.PathLike, source: str = A
     return WeightsChoice(estimator, SHIPPED, Path(shipped_folder), note=f"shipped weights used: {why}")
 
 
+def training_schedule(estimator: str, folder: str | os.PathLike) -> str | None:
+    """The training schedule (a name of :data:`pipeline.training.config.PROFILES`, e.g.
+    ``paper-cpu``) that every ``.pt`` checkpoint of ``estimator`` in ``folder`` was trained
+    with; ``"mixed"`` when they differ, ``None`` when a file is missing or matches none."""
+    from pipeline.estimation.checkpoints import read_checkpoint  # torch: only for a .pt
+    from pipeline.training.config import schedule_of
+
+    names = set()
+    for path in weight_files(estimator, folder):
+        if not path.is_file():
+            return None
+        try:
+            ckpt = read_checkpoint(path)
+        except SynthstabError:
+            return None
+        names.add(schedule_of(str(ckpt.get("head")), ckpt.get("train_config") or {}))
+    if len(names) != 1:
+        return "mixed" if names else None
+    return names.pop()
+
+
 def sha256_prefix(path: str | os.PathLike, n: int = SHA_PREFIX) -> str:
     """The first ``n`` hex digits of a file's SHA-256."""
     digest = hashlib.sha256()

@@ -368,14 +368,19 @@ TRAINING = {
     "default": "CPU-sized: 20 epochs per head, Adam 1e-3 dropping to 1e-4 at epoch 15, batch 40, "
                "at most 1000 pairs (the paper: f_tr 65 epochs at 1e-4 then 1e-5, f_rs 2)",
     "tiny": "a smoke-test schedule: 2 epochs on at most 16 pairs",
+    "paper-cpu": "the paper's data on a 2-core CPU (about 2 h for all eight checkpoints): f_tr and the single "
+                 "network 3 epochs instead of 65, f_rs its 2, Adam 1e-3 dropping to 1e-4 for the last epoch "
+                 "(the paper: 1e-4, then 1e-5 after epoch 10), batch 40, the more-data ablation capped at "
+                 "VSNC35's number of pairs",
 }
 PAPER_FRAMES = 35 * 400  # VSNC35Synth: 35 videos of ~400 frames (paper, Section "Synthetic Data")
 
 
-def scale_of(profile: str | None, known_from: str = "") -> dict:
+def scale_of(profile: str | None, known_from: str = "", schedule: str | None = None) -> dict:
     """What scale our numbers come from: the Silver ``profile`` (``default``, ``paper``,
     ``tiny``; ``None`` when not known from the inputs), its data against the paper's, and the
-    networks' training schedule.
+    networks' training ``schedule`` (as recorded from the paper's networks' checkpoints;
+    ``None``: the profile's own).
 
     Returns ``{"profile", "known_from", "data", "training", "text"}``.
     """
@@ -391,7 +396,9 @@ def scale_of(profile: str | None, known_from: str = "") -> dict:
     data = (f"VSNC35Synth-like {n['vsnc35']} videos x ~{p.n_frames} frames (~{frames} frames, "
             f"{100 * frames / PAPER_FRAMES:.0f} % of the paper's 35 x ~400), VSAC65Synth-like {n['vsac65']} videos, "
             f"held-out test {n['adverse_test']} videos")
-    training = TRAINING.get(p.name, "")
+    training = TRAINING.get(schedule or p.name, "")
+    if schedule and schedule != p.name:
+        training = f"`{schedule}`: {training}" if training else f"`{schedule}`"
     text = (f"Silver profile `{p.name}`" + (f" ({known_from})" if known_from else "") + f": {data}; training "
             f"{training}. The learned estimators load the weights trained under models/{p.name}/ when finished, "
             "else the shipped default-profile ones (assets/models; the evaluation assets' metadata says which)")
@@ -457,7 +464,8 @@ def verdict(measurements: Sequence[Mapping], missing: Sequence[Mapping]) -> tupl
     return REFUTED, f"{REFUTED} ({'; '.join(against)})"
 
 
-def paper_claims(tables: Mapping, *, profile: str | None = None, profile_known_from: str = "") -> dict:
+def paper_claims(tables: Mapping, *, profile: str | None = None, profile_known_from: str = "",
+                 schedule: str | None = None) -> dict:
     """The five claims of the paper, each with the paper's numbers, ours and a verdict.
 
     Parameters
@@ -467,6 +475,7 @@ def paper_claims(tables: Mapping, *, profile: str | None = None, profile_known_f
         ``conditions``, ``synthetic_conditions``, ``collection``; any may be missing.
     profile : the Silver profile the numbers came from (``None``: not known).
     profile_known_from : how the profile was known (shown in the scale).
+    schedule : the training schedule of the paper's networks (``None``: the profile's own).
 
     Returns
     -------
@@ -475,7 +484,7 @@ def paper_claims(tables: Mapping, *, profile: str | None = None, profile_known_f
     ``measurements`` (``table, bed, text, agrees, values``), ``missing`` (``what, command``),
     ``scale`` (text)), ``scale`` (:func:`scale_of`), ``deviations`` and ``tolerances``.
     """
-    scale = scale_of(profile, profile_known_from)
+    scale = scale_of(profile, profile_known_from, schedule)
     found = {
         "features": (_paper_features(), _claim_features(tables)),
         "best_average": (_paper_best(), _claim_best(tables)),

@@ -770,7 +770,8 @@ def report_tables(scores_path: str | os.PathLike | None, affine_path: str | os.P
     }
     out["empty"] = empty_tables(out)
     profile, known_from = claims_profile(affine, synthetic_root)
-    out["claims"] = claims.paper_claims(out, profile=profile, profile_known_from=known_from)
+    out["claims"] = claims.paper_claims(out, profile=profile, profile_known_from=known_from,
+                                        schedule=claims_schedule(affine))
     return out
 
 
@@ -787,6 +788,14 @@ def claims_profile(affine: Mapping | None, synthetic_root: str | os.PathLike | N
         return None, ""
     return profile, (f"from the report's synthetic data root synthetic/{profile}; the metric files do not "
                      "record their profile")
+
+
+def claims_schedule(affine: Mapping | None) -> str | None:
+    """The training schedule of the paper's networks that the affine-accuracy results record
+    (the same on every test bed), else ``None``."""
+    recorded = {str((bed.get("schedules") or {}).get(claims.COMPLETE)) for bed in (affine or {}).values()
+                if isinstance(bed, Mapping) and (bed.get("schedules") or {}).get(claims.COMPLETE)}
+    return recorded.pop() if len(recorded) == 1 else None
 
 
 def preview_markdown(tables_dict: Mapping) -> str:

@@ -135,3 +135,20 @@ def schedule_name(profile: str) -> str:
     if name not in PROFILES:
         raise ValueError(f"unknown training schedule {name!r}; choose one of {', '.join(PROFILES)}")
     return name
+
+
+def schedule_of(head: str, train_config: dict) -> str | None:
+    """The name of the schedule (:data:`PROFILES`) whose ``head`` configuration is
+    ``train_config`` (a checkpoint's ``train_config``), ignoring the device; ``None`` if none is."""
+    from dataclasses import asdict
+
+    def plain(cfg: dict) -> dict:
+        out = {k: (list(v) if isinstance(v, tuple) else v) for k, v in cfg.items() if k != "device"}
+        out["betas"] = [float(b) for b in out.get("betas", ())]
+        return out
+
+    want = plain(dict(train_config))
+    for name, heads in PROFILES.items():
+        if head in heads and plain(asdict(heads[head])) == want:
+            return name
+    return None

@@ -216,8 +216,32 @@ def test_a_missing_or_foreign_checkpoint_fails_every_check(tmp_path):
     assert not any(o.passed for o in outcomes) and "cannot read" in outcomes[0].message
 
 
-def test_every_checkpoint_has_a_model_card_bound():
-    for name, spec in catalogue.CHECKPOINTS.items():
-        bound = checks.validation_bound(name)
-        assert bound is not None, name
-        assert len(bound) == (4 if spec.head in ("all", "fit") else 2)
+def test_every_checkpoint_has_a_model_card_bound_on_every_trained_profile():
+    for profile in ("default", "paper"):
+        for name, spec in catalogue.CHECKPOINTS.items():
+            bound = checks.validation_bound(name, profile)
+            assert bound is not None, (profile, name)
+            assert len(bound) == (4 if spec.head in ("all", "fit") else 2)
+    assert checks.validation_bound("f_tr", "tiny") is None
+
+
+def test_the_bound_follows_the_profile_the_checkpoint_was_trained_on(tmp_path):
+    spec, path = _copy(tmp_path, "f_tr")
+    bounds = {p: checks.validation_bound("f_tr", p) for p in ("default", "paper")}
+    i = int(np.argmax([abs(a - b) for a, b in zip(bounds["default"], bounds["paper"])]))
+    loose = max(bounds, key=lambda p: bounds[p][i])
+    strict = min(bounds, key=lambda p: bounds[p][i])
+    assert loose != strict
+    # within every bound, except output i: there only within the looser profile's bound
+    rmse = [0.5 * min(a, b) for a, b in zip(bounds["default"], bounds["paper"])]
+    rmse[i] = 0.5 * (bounds["default"][i] + bounds["paper"][i])
+
+    def trained_on(profile):
+        def change(ckpt):
+            ckpt["data"]["profile"] = profile
+            ckpt["history"][-1]["val_rmse"] = rmse
+        return change
+    _edit(path, trained_on(loose))
+    assert _by_name(checks.check_checkpoint(spec, path))["validation_error"].passed
+    _edit(path, trained_on(strict))
+    assert not _by_name(checks.check_checkpoint(spec, path))["validation_error"].passed

@@ -75,3 +75,19 @@ def test_the_declared_sources(tmp_path):
         ws.choose("learned", trained_folder=trained, source="latest")
     with pytest.raises(ValueError, match="not a learned"):
         ws.choose("klt", trained_folder=trained)
+
+
+def test_the_training_schedule_is_read_from_the_checkpoints(tmp_path):
+    import torch
+
+    assert ws.training_schedule("learned-paper", SHIPPED_WEIGHTS) == "default"
+    assert ws.training_schedule("learned-paper", tmp_path) is None  # nothing there
+    folder = _ship(tmp_path / "mixed", "f_tr.pt", "f_rs.pt")
+    ckpt = torch.load(folder / "f_rs.pt", map_location="cpu", weights_only=True)
+    ckpt["train_config"]["epochs"] = 2
+    ckpt["train_config"]["lr_drop_epoch"] = 1
+    ckpt["train_config"]["max_pairs"] = 35 * 399
+    ckpt["train_config"]["val_fraction"] = 0.05
+    torch.save(ckpt, folder / "f_rs.pt")   # now f_rs is paper-cpu's, f_tr still default's
+    assert ws.training_schedule("learned-paper", folder) == "mixed"
+    assert ws.training_schedule("learned-noflow", folder) is None   # files missing

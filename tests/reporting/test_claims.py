@@ -263,3 +263,15 @@ def test_the_scale_prefers_the_profile_the_affine_results_record(tmp_path):
     assert profile == "default" and "synthetic/default" in known
     mixed = {"synthetic": {**bed, "profile": "paper"}, "real": {**bed, "profile": "default"}}
     assert reports.claims_profile(mixed, None) == (None, "")
+
+
+def test_the_scale_names_the_schedule_the_paper_networks_were_trained_with():
+    bed = {"title": "Synthetic", "conditions": ["fog"], "methods": {}, "profile": "paper"}
+    recorded = {"synthetic": {**bed, "schedules": {"learned-paper": "paper-cpu", "learned": "paper-cpu"}},
+                "real": {**bed, "schedules": {"learned-paper": "paper-cpu"}}}
+    assert reports.claims_schedule(recorded) == "paper-cpu"
+    assert reports.claims_schedule({"synthetic": bed}) is None
+    scale = claims.scale_of("paper", schedule="paper-cpu")
+    assert "paper-cpu" in scale["training"] and "3 epochs instead of 65" in scale["training"]
+    assert claims.scale_of("paper")["training"] == claims.TRAINING["paper"]
+    assert claims.paper_claims({}, profile="paper", schedule="paper-cpu")["scale"]["training"] == scale["training"]

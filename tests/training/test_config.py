@@ -30,3 +30,17 @@ def test_paper_cpu_schedule_fits_its_budget():
         per_pair = 0.003 * 2 if spec.head == "fit" else 0.7 / 40  # FlowFitNet mirrors its pairs
         seconds += cfg.epochs * pairs * (1 - cfg.val_fraction) * per_pair
     assert seconds < 2 * 3600, seconds / 3600
+
+
+def test_a_checkpoint_config_names_its_schedule():
+    from dataclasses import asdict
+
+    from pipeline.training.config import PROFILES, schedule_of
+
+    for name in ("default", "paper-cpu", "paper", "tiny"):
+        cfg = asdict(PROFILES[name]["tr"])
+        cfg["betas"] = list(cfg["betas"])   # as a checkpoint stores it
+        cfg["device"] = "cuda"              # the device does not matter
+        assert schedule_of("tr", cfg) == name
+    assert schedule_of("tr", {**asdict(PROFILES["default"]["tr"]), "epochs": 7}) is None
+    assert schedule_of("nonsense", asdict(PROFILES["default"]["tr"])) is None

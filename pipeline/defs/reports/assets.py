@@ -12,6 +12,7 @@ from pipeline.defs.common.synthetic import partitions_of
 from pipeline.defs.common.weights import ModelWeights, choose_weights, weights_deps, weights_metadata
 from pipeline.estimation.factory import make_estimator
 from pipeline.evaluation import affine_benchmark
+from pipeline.evaluation.weight_sources import training_schedule
 from pipeline.reporting import reports
 from pipeline.silver import datasets
 
@@ -114,7 +115,9 @@ def build_report_assets(video_folder: str | Path | None = None, profile: dataset
             pairs_per_clip=config.pairs_per_clip, max_pairs_per_video=config.max_pairs_per_video)
             for folder, group in by_weights_folder(methods, weights)], methods)
         # the Silver profile of the pairs, read by the report's claims (their scale)
-        results = {bed: {**result, "profile": profile.name} for bed, result in results.items()}
+        # and the schedule each learned estimator's weights were trained with (the claims' scale)
+        schedules = {m: training_schedule(m, weights[m].folder) for m in methods if m in weights}
+        results = {bed: {**result, "profile": profile.name, "schedules": schedules} for bed, result in results.items()}
         path = affine_benchmark.write_json(storage.layout().metrics("affine_accuracy"), results)
         metadata = {"path": dg.MetadataValue.path(str(path)), "methods": len(methods),
                     "synthetic_videos": len(synthetic), "real_clips": len(real),
