@@ -175,8 +175,9 @@ paper_block(tables["table5_paper"], ["method", "estimator", *reports.paper_value
 # test beds). A claim is *reproduced* when every measurement we have agrees with it by the
 # rule in the notes, *refuted* when one does not (named in the verdict), and *not measured*
 # when we have none; then the verdict names the command that makes the data. The rules give
-# "reproduced" on the paper's own numbers. Our numbers come from the scale stated first:
-# at the `default` profile the paper's networks see a few percent of its data.
+# "reproduced" on the paper's own numbers. Our numbers come from the scale stated first
+# (the Silver profile and the training schedule the weights were trained with): at the
+# `default` profile the paper's networks see a few percent of its data, at `paper` all of it.
 
 # %%
 verdicts = tables.get("claims") or reports.claims.paper_claims(tables)
