@@ -779,10 +779,9 @@ def claims_profile(affine: Mapping | None, synthetic_root: str | os.PathLike | N
     """``(profile, how it is known)`` for the claims' scale: the ``profile`` the affine-accuracy
     results record (every test bed the same), else the Silver profile of the report's synthetic
     data root (:func:`profile_of`), else ``(None, "")``."""
-    recorded = {str(bed.get("profile")) for bed in (affine or {}).values()
-                if isinstance(bed, Mapping) and bed.get("profile")}
-    if len(recorded) == 1:
-        return recorded.pop(), "recorded in metrics/affine_accuracy.json"
+    recorded = _recorded_once(affine, lambda bed: bed.get("profile"))
+    if recorded is not None:
+        return recorded, "recorded in metrics/affine_accuracy.json"
     profile = profile_of(synthetic_root)
     if profile is None:
         return None, ""
@@ -793,8 +792,13 @@ def claims_profile(affine: Mapping | None, synthetic_root: str | os.PathLike | N
 def claims_schedule(affine: Mapping | None) -> str | None:
     """The training schedule of the paper's networks that the affine-accuracy results record
     (the same on every test bed), else ``None``."""
-    recorded = {str((bed.get("schedules") or {}).get(claims.COMPLETE)) for bed in (affine or {}).values()
-                if isinstance(bed, Mapping) and (bed.get("schedules") or {}).get(claims.COMPLETE)}
+    return _recorded_once(affine, lambda bed: (bed.get("schedules") or {}).get(claims.COMPLETE))
+
+
+def _recorded_once(affine: Mapping | None, pick) -> str | None:
+    """The one value ``pick(bed)`` gives on every test bed of the affine-accuracy results that
+    records one, else ``None`` (none recorded, or beds that disagree)."""
+    recorded = {str(v) for v in (pick(bed) for bed in (affine or {}).values() if isinstance(bed, Mapping)) if v}
     return recorded.pop() if len(recorded) == 1 else None
 
 

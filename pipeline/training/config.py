@@ -142,13 +142,13 @@ def schedule_of(head: str, train_config: dict) -> str | None:
     ``train_config`` (a checkpoint's ``train_config``), ignoring the device; ``None`` if none is."""
     from dataclasses import asdict
 
-    def plain(cfg: dict) -> dict:
-        out = {k: (list(v) if isinstance(v, tuple) else v) for k, v in cfg.items() if k != "device"}
-        out["betas"] = [float(b) for b in out.get("betas", ())]
-        return out
+    from pipeline.estimation.checkpoints import plain_values  # the form a checkpoint stores (torch)
 
-    want = plain(dict(train_config))
+    def stored(cfg: dict) -> dict:
+        return {k: v for k, v in plain_values(cfg).items() if k != "device"}
+
+    want = stored(dict(train_config))
     for name, heads in PROFILES.items():
-        if head in heads and plain(asdict(heads[head])) == want:
+        if head in heads and stored(asdict(heads[head])) == want:
             return name
     return None
