@@ -1,14 +1,11 @@
 #!/usr/bin/env bash
 # Render the synthetic datasets of the active profile (SYNTHSTAB_PROFILE: tiny/default/paper)
 # through Dagster: per video scene_recipes -> rendered_videos -> gt_xml -> gt_motion ->
-# flow_cache_synthetic, two videos at a time; then the contact sheets.
+# flow_cache_synthetic, two videos at a time (JOBS); then the contact sheets.
 # Usage: scripts/materialize_synthetic.sh [DATASET ...]   (default: all datasets)
 set -euo pipefail
 source "$(dirname "$0")/_env.sh"
 JOBS=${JOBS:-2}
-# One process per video: the multiprocess executor would start a process per step, and each
-# re-imports the code location (about 6 CPU s, as much as rendering 80 frames).
-export SYNTHSTAB_EXECUTOR=${SYNTHSTAB_EXECUTOR:-in_process}
 datasets=("$@")
 # Resumable: a video whose two flow caches are already written is skipped (FORCE=1 redoes all).
 keys=$(FORCE=${FORCE:-0} "$PY" -c "
@@ -25,7 +22,10 @@ keys = [k for n in names for k in d.dataset_keys(n)]
 todo = keys if os.environ['FORCE'] == '1' else [k for k in keys if not done(k)]
 print(f'{len(keys) - len(todo)} of {len(keys)} videos already done', file=sys.stderr)
 print(' '.join(todo))" "${datasets[@]}")
-echo "$keys" | tr ' ' '\n' | xargs -P "$JOBS" -I{} "${dagster[@]}" \
-  --select scene_recipes,rendered_videos,gt_xml,gt_motion,flow_cache_synthetic --partition {} >/dev/null
+# One Dagster run per video, in JOBS long-lived worker processes: a fresh
+# 'dagster asset materialize' per video would re-import the code location each time
+# (about 6 CPU s, as much as rendering 80 frames).
+# shellcheck disable=SC2086  (the keys are words)
+"$PY" -m pipeline.defs.synthetic.batch --jobs "$JOBS" $keys
 "${dagster[@]}" --select synthetic_contact_sheets >/dev/null
 echo "rendered: $keys"

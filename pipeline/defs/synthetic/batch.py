@@ -1,0 +1,121 @@
+"""Materialize the per-video Silver assets of many partitions in a few long-lived processes.
+
+``dagster asset materialize --partition KEY`` pays for a fresh Python process per video:
+importing Dagster, torch and this code location costs about 6 CPU seconds, as much as
+rendering 80 frames, and the paper profile has 140 videos. Here ``jobs`` worker processes
+each import the code location once and then run one Dagster run per partition
+(``execute_in_process`` of the asset job, against the same ``DagsterInstance`` as the CLI:
+the runs, materializations and checks appear in the UI as usual). Workers take the next
+video when they finish one, so the slow (sunny, shadowed) videos do not hold up the rest.
+
+Usage (``scripts/materialize_synthetic.sh`` calls it)::
+
+    python -m pipeline.defs.synthetic.batch [--jobs 2] KEY [KEY ...]
+
+A failed partition does not stop the others; the exit status is 1 if any failed, and each
+failure is reported in one line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import os
+import sys
+import time
+from collections.abc import Sequence
+
+#: The per-video chain, in dependency order (one Dagster run per partition covers all of it).
+VIDEO_ASSETS = ("scene_recipes", "rendered_videos", "gt_xml", "gt_motion", "flow_cache_synthetic")
+#: Videos per worker process before it is replaced (bounds any growth of a long process).
+VIDEOS_PER_WORKER = 40
+
+_job = None
+_instance = None
+_selection = None
+
+
+def _start_worker(asset_names: Sequence[str]) -> None:
+    """Import the code location once per worker process."""
+    global _job, _instance, _selection
+    import dagster as dg
+
+    from pipeline.definitions import defs
+
+    _job = defs.resolve_implicit_global_asset_job_def()
+    _instance = dg.DagsterInstance.get()
+    _selection = [dg.AssetKey(name) for name in asset_names]
+
+
+def _quiet_run_config() -> dict:
+    # warnings and errors only: the main process prints one line per video
+    return {"loggers": {"console": {"config": {"log_level": "WARNING"}}}}
+
+
+def _materialize(key: str) -> tuple[str, bool, float, str]:
+    """One Dagster run of :data:`VIDEO_ASSETS` for partition ``key``: (key, ok, seconds, error)."""
+    t0 = time.perf_counter()
+    try:
+        result = _job.execute_in_process(partition_key=key, instance=_instance, asset_selection=_selection,
+                                         run_config=_quiet_run_config(), raise_on_error=False,
+                                         tags={"synthstab/batch": "materialize_synthetic"})
+    except Exception as err:  # noqa: BLE001  (reported per video; the other videos go on)
+        return key, False, time.perf_counter() - t0, f"{type(err).__name__}: {err}"
+    error = ""
+    if not result.success:
+        failures = [e for e in result.all_events if e.is_step_failure]
+        error = failures[0].message if failures else "run failed"
+    return key, result.success, time.perf_counter() - t0, " ".join(str(error).split())[:300]
+
+
+def materialize_videos(keys: Sequence[str], *, jobs: int = 2, asset_names: Sequence[str] = VIDEO_ASSETS,
+                       out=sys.stderr) -> list[str]:
+    """Run the per-video assets of every key in ``jobs`` worker processes; the failed keys."""
+    keys = list(keys)
+    if not keys:
+        return []
+    jobs = max(1, min(int(jobs), len(keys)))
+    failed: list[str] = []
+    t0 = time.perf_counter()
+    # spawn: a worker must not inherit another process's EGL or Dagster state
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(jobs, initializer=_start_worker, initargs=(tuple(asset_names),),
+                  maxtasksperchild=VIDEOS_PER_WORKER) as pool:
+        for done, (key, ok, seconds, error) in enumerate(pool.imap_unordered(_materialize, keys), 1):
+            elapsed = time.perf_counter() - t0
+            eta = elapsed / done * (len(keys) - done)
+            status = "ok" if ok else f"FAILED: {error}"
+            print(f"[{done}/{len(keys)}] {key} {seconds:.0f} s {status} "
+                  f"(elapsed {elapsed / 60:.1f} min, about {eta / 60:.1f} min left)", file=out, flush=True)
+            if not ok:
+                failed.append(key)
+        pool.close()  # let the workers exit on their own (terminate would interrupt their atexit)
+        pool.join()
+    return failed
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m pipeline.defs.synthetic.batch", description=__doc__.split("\n")[0])
+    parser.add_argument("keys", nargs="*", help="video partition keys (e.g. vsnc35-000)")
+    parser.add_argument("--jobs", type=int, default=int(os.environ.get("JOBS", "2") or 2),
+                        help="worker processes (default: $JOBS or 2)")
+    args = parser.parse_args(argv)
+    if args.jobs < 1:
+        parser.error("--jobs must be at least 1")
+    from pipeline.silver import datasets
+
+    known = {k for name in datasets.DATASET_CONDITIONS for k in datasets.dataset_keys(name)}
+    unknown = [k for k in args.keys if k not in known]
+    if unknown:
+        print(f"synthstab: not a video of the {datasets.active_profile().name!r} profile: {' '.join(unknown[:5])}",
+              file=sys.stderr)
+        return 2
+    failed = materialize_videos(args.keys, jobs=args.jobs)
+    if failed:
+        print(f"synthstab: {len(failed)} of {len(args.keys)} videos failed: {' '.join(failed)}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
