@@ -313,7 +313,9 @@ class Renderer:
         self.shadow_snap_m: float | None = SHADOW_SNAP_M if self.cache_static_shadows else None
         self._sun_key: bytes | None = None
         self._static_shadow: dict[int, list] = {}   # id(light node) -> [texture name, key of its contents]
-        self._restore_shadow: tuple[int, int] | None = None
+        self._restore_shadow: tuple[int, int, list | None] | None = None
+        self._moving_footprint: dict[int, list | None] = {}  # id(light node) -> _caster_rects of the last frame
+        self._dynamic_boxes: np.ndarray | None = None   # (objects, 2, 3) world boxes of the posed movers
         self._r = pyrender.OffscreenRenderer(self.width, self.height)
         _LIVE.add(id(self))
         inner = self._r._renderer
@@ -365,26 +367,45 @@ class Renderer:
                 # stays put (it moves in SHADOW_SNAP_M steps): each frame restores it and
                 # draws only the moving casters over it. The depth test keeps the nearest of
                 # both, the depth a single pass over every caster leaves.
-                self._sun_matrices(scene.get_pose(light_node))
+                # Only the texels the moving casters covered last frame are restored (their
+                # boxes' footprints): the rest of the map still holds the static depth.
+                V, P = self._sun_matrices(scene.get_pose(light_node))
                 entry = self._static_shadow_entry(light_node)
                 moving = [n for n in scene.mesh_nodes if n.mesh.is_visible and n not in self._static_nodes]
+                shadow_map = light_node.light.shadow_texture._texid
                 if entry[1] != self._sun_key:
                     pass_without(scene, light_node, flags, receivers + moving)
-                    self._copy_depth(light_node.light.shadow_texture._texid, entry[0])
+                    self._copy_depth(shadow_map, entry[0])
                     entry[1] = self._sun_key
-                self._restore_shadow = (entry[0], light_node.light.shadow_texture._texid)
+                    stale: list | None = []  # the map holds exactly the static depth
+                else:
+                    stale = self._moving_footprint.get(id(light_node))  # None: all of it
+                self._restore_shadow = (entry[0], shadow_map, stale)
                 try:
                     return pass_without(scene, light_node, flags, receivers + static_casters)
                 finally:
                     self._restore_shadow = None
+                    self._moving_footprint[id(light_node)] = self._caster_rects(V, P)
 
             inner._shadow_mapping_pass = shadow_pass
             original_viewport = inner._configure_shadow_mapping_viewport
 
             def configure_shadow_mapping_viewport(light, flags):
-                original_viewport(light, flags)  # (binds and clears the shadow map)
-                if self._restore_shadow is not None:
-                    self._copy_depth(*self._restore_shadow)
+                if self._restore_shadow is None or self._restore_shadow[2] is None:
+                    original_viewport(light, flags)  # (binds and clears the shadow map)
+                    if self._restore_shadow is not None:
+                        self._copy_depth(*self._restore_shadow[:2])
+                    return
+                from OpenGL.GL import GL_SCISSOR_TEST, glDisable, glEnable, glScissor
+                static, shadow_map, stale = self._restore_shadow
+                glEnable(GL_SCISSOR_TEST)  # an empty scissor box: pyrender's clear clears nothing
+                glScissor(0, 0, 0, 0)
+                try:
+                    original_viewport(light, flags)
+                finally:
+                    glDisable(GL_SCISSOR_TEST)
+                for rect in stale:
+                    self._copy_depth(static, shadow_map, rect)
 
             inner._configure_shadow_mapping_viewport = configure_shadow_mapping_viewport
 
@@ -407,10 +428,28 @@ class Renderer:
         return entry
 
     @staticmethod
-    def _copy_depth(src: int, dst: int) -> None:
+    def _copy_depth(src: int, dst: int, rect: tuple[int, int, int, int] | None = None) -> None:
+        """Copy a shadow map's texels ``[x0, x1) x [y0, y1)`` (all of them by default)."""
         from OpenGL.GL import GL_TEXTURE_2D, glCopyImageSubData
-        glCopyImageSubData(src, GL_TEXTURE_2D, 0, 0, 0, 0, dst, GL_TEXTURE_2D, 0, 0, 0, 0,
-                           SHADOW_MAP_SIZE, SHADOW_MAP_SIZE, 1)
+        x0, y0, x1, y1 = rect or (0, 0, SHADOW_MAP_SIZE, SHADOW_MAP_SIZE)
+        glCopyImageSubData(src, GL_TEXTURE_2D, 0, x0, y0, 0, dst, GL_TEXTURE_2D, 0, x0, y0, 0,
+                           x1 - x0, y1 - y0, 1)
+
+    def _caster_rects(self, V: np.ndarray, P: np.ndarray) -> list[tuple[int, int, int, int]] | None:
+        """Shadow-map texel rectangles ``(x0, y0, x1, y1)`` that hold every texel the moving
+        casters posed this frame can have drawn: their boxes' footprints under the sun's
+        orthographic projection, one texel wider on each side (None: not known)."""
+        boxes = self._dynamic_boxes
+        if boxes is None:
+            return None
+        if not len(boxes):
+            return []
+        corners = np.stack([boxes[:, [i & 1, (i >> 1) & 1, (i >> 2) & 1], [0, 1, 2]] for i in range(8)], axis=1)
+        clip = corners @ (P @ V)[:3, :3].T + (P @ V)[:3, 3]          # orthographic: w = 1
+        texel = (clip[..., :2] * 0.5 + 0.5) * SHADOW_MAP_SIZE         # (objects, 8, 2)
+        lo = np.clip(np.floor(texel.min(axis=1)) - 1, 0, SHADOW_MAP_SIZE).astype(int)
+        hi = np.clip(np.ceil(texel.max(axis=1)) + 1, 0, SHADOW_MAP_SIZE).astype(int)
+        return [(int(a[0]), int(a[1]), int(b[0]), int(b[1])) for a, b in zip(lo, hi) if b[0] > a[0] and b[1] > a[1]]
 
     def _install_single_sample(self, inner) -> None:
         """Draw into a single-sample framebuffer and read it back directly.
@@ -674,6 +713,7 @@ class Renderer:
             self._pose_merged_dynamic(t)
             self._merged_t = t
             return
+        self._dynamic_boxes = None  # (the meshes below are built from trimesh parts)
         for node in self._merged_nodes:
             self.scene.remove_node(node)
             self._seg_map.pop(node, None)
@@ -719,13 +759,18 @@ class Renderer:
             P = obj.pose(t)
             local = obj.articulated(t) if obj.articulated is not None else None
             posed.append((P, local))
+        boxes = np.empty((len(posed), 2, 3))
+        boxes[:, 0], boxes[:, 1] = np.inf, -np.inf
         for g in self._merged_layout:
             vertices = np.empty((g["n"], 3))
             for oi, pi, start, n in g["pieces"]:
                 P, local = posed[oi]
                 M = P if local is None else P @ local[pi]
-                vertices[start:start + n] = (np.asarray(self.world.dynamic[oi].parts[pi].mesh.vertices)
-                                             @ M[:3, :3].T + M[:3, 3])
+                piece = vertices[start:start + n]
+                piece[:] = np.asarray(self.world.dynamic[oi].parts[pi].mesh.vertices) @ M[:3, :3].T + M[:3, 3]
+                if n:
+                    np.minimum(boxes[oi, 0], piece.min(axis=0), out=boxes[oi, 0])
+                    np.maximum(boxes[oi, 1], piece.max(axis=0), out=boxes[oi, 1])
             triangles = vertices[g["faces"]]
             normals, valid = trimesh.triangles.normals(triangles=triangles, crosses=trimesh.triangles.cross(triangles))
             if not valid.all():  # degenerate faces: zero normals, as trimesh's face_normals
@@ -735,6 +780,7 @@ class Renderer:
             data = g["data"]
             data[:, 0:3] = triangles.reshape(-1, 3)
             data[:, 3:6] = np.repeat(normals, 3, axis=0)
+        self._dynamic_boxes = boxes[np.isfinite(boxes).all(axis=(1, 2))]
         self._merged_dirty = True
 
     def render(self, pose: np.ndarray, t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -752,6 +798,21 @@ class Renderer:
         if self.optics_sigma_px > 0:
             bgr = cv2.GaussianBlur(bgr, (0, 0), self.optics_sigma_px, borderType=cv2.BORDER_REPLICATE)
         return bgr, np.ascontiguousarray(depth, dtype=np.float32)
+
+    def sun_shadow_map(self) -> np.ndarray | None:
+        """The first sun's shadow map as the last frame left it: (S, S) float32 window depth
+        (1 = nothing), row 0 at the map's -y edge; None without sun shadows."""
+        if not (self._flags & pyrender.RenderFlags.SHADOWS_DIRECTIONAL) or not self._directional:
+            return None
+        texture = self._directional[0][1].light.shadow_texture
+        if texture is None or texture._texid is None:
+            return None
+        from OpenGL.GL import GL_DEPTH_COMPONENT, GL_TEXTURE_2D, glBindTexture, glGetTexImage
+        self._r._platform.make_current()
+        glBindTexture(GL_TEXTURE_2D, texture._texid)
+        data = glGetTexImage(GL_TEXTURE_2D, 0, GL_DEPTH_COMPONENT, _GL_FLOAT)
+        glBindTexture(GL_TEXTURE_2D, 0)
+        return np.frombuffer(data, np.float32).reshape(SHADOW_MAP_SIZE, SHADOW_MAP_SIZE).copy()
 
     def render_depth(self, pose: np.ndarray, t: float = 0.0) -> np.ndarray:
         """Depth only (much faster): exact pixel-centre depth, float32 metres, 0 = sky."""

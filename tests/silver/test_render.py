@@ -456,6 +456,10 @@ def test_cached_static_shadows_are_a_full_shadow_pass():
             bgr_ref, depth_ref = ref.render(pose, float(t))
             np.testing.assert_array_equal(depth, depth_ref)
             np.testing.assert_array_equal(bgr, bgr_ref)
+            # only the texels the car covered last frame are restored: the maps are the same
+            np.testing.assert_array_equal(fast.sun_shadow_map(), ref.sun_shadow_map())
+            stale = fast._moving_footprint[id(fast._directional[0][1])]
+            assert i == 0 or stale is not None and 0 < sum((x1 - x0) * (y1 - y0) for x0, y0, x1, y1 in stale) < 0.05 * 2048 ** 2
         assert 1 < len(keys) < 9
         with Renderer(world, K, W, H, shadows=False) as flat:   # the car's shadow is there
             assert np.abs(flat.render(pose, float(t))[0].astype(float) - bgr).mean() > 1.0
