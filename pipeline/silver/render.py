@@ -70,6 +70,7 @@ from __future__ import annotations
 
 import os
 import re
+from collections.abc import Callable
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
@@ -95,6 +96,7 @@ LAMP_REFERENCE_AHEAD_M = 6.0  # lamps are ranked by distance from this far ahead
 RECEIVER_ONLY_BELOW_M = 0.25  # static parts entirely below this height cast no sun shadows
 SHADOW_SNAP_M = 4.0  # with cached static shadows the sun's shadow map moves in steps of this
 _GL_FLOAT = 0x1406
+_IDENTITY = np.eye(4)
 OPTICS_SIGMA_PX = 0.42  # the Gaussian optics blur of single-sample renders (pixels)
 _GL_CLAMP_TO_BORDER = 33069  # the border of a depth texture is 1.0 = "not in shadow"
 
@@ -132,6 +134,27 @@ def _gather_pcf_shader(text: str) -> str:
     if "#version 330 core" not in text or not _PYRENDER_PCF.search(text):
         raise RuntimeError("pyrender's mesh.frag changed: cannot swap in the gathered PCF")
     return _PYRENDER_PCF.sub(lambda _: _GATHER_PCF, text.replace("#version 330 core", "#version 400 core", 1), 1)
+
+
+# pyrender's mesh.vert inverts the model matrix M times the instance matrix inst_m for
+# every vertex, for the normals. Where both are the identity (every node of a merged
+# renderer: the vertices are in world coordinates) the normal matrix is the identity too,
+# and dropping it changes no bit of the result (positions keep pyrender's expressions, so
+# depth and rasterisation are untouched) and saves a 4x4 inverse per vertex.
+_MODEL_TERMS = (
+    ("mat4 N = transpose(inverse(M * inst_m));", "const mat4 N = mat4(1.0);"),
+    ("frag_normal = normalize(vec3(N * vec4(normal, 0.0)));", "frag_normal = normalize(normal);"),
+)
+
+
+def _world_space_vertex_shader(text: str) -> str:
+    """pyrender's ``mesh.vert`` without the normal matrix, for nodes whose model and instance
+    matrices are the identity."""
+    for old, new in _MODEL_TERMS:
+        if old not in text:
+            raise RuntimeError("pyrender's mesh.vert changed: cannot drop its model matrix")
+        text = text.replace(old, new)
+    return text
 
 
 def _gl_major_version() -> int:
@@ -322,14 +345,23 @@ class Renderer:
         if not self.msaa:
             self._install_single_sample(inner)
         self.gather_shadows = bool(gather_shadows) and _gl_major_version() >= 4
+        # merged meshes only: every mesh node sits at the origin (its vertices are in world
+        # coordinates), so the vertex shader can skip the normal matrix
+        self.identity_models = self.merge_dynamic
+        edits: dict[str, Callable[[str], str]] = {}
         if self.gather_shadows:
-            self._install_gather_pcf(inner)
+            edits["mesh.frag"] = _gather_pcf_shader
+        if self.identity_models:
+            edits["mesh.vert"] = _world_space_vertex_shader
+        if edits:
+            self._install_shader_edits(inner, edits)
         self._lighting_bound: dict[int, int] | None = {} if bind_lights_once else None
         if bind_lights_once:
             self._install_light_binding_once(inner)
         if self.rewrite_dynamic:
             self._install_dynamic_upload(inner)
         self._install_stable_draw_order(inner)
+        self._install_uniform_cache(inner)
         if self._flags & pyrender.RenderFlags.SHADOWS_DIRECTIONAL:
             border = pyrender.Sampler(wrapS=_GL_CLAMP_TO_BORDER, wrapT=_GL_CLAMP_TO_BORDER)
             for _, node in self._directional:
@@ -501,19 +533,69 @@ class Renderer:
         return bgr, depth
 
     @staticmethod
-    def _install_gather_pcf(inner) -> None:
-        """Compile ``mesh.frag`` with the gathered PCF (same shadow values, 4 fetches not 36)."""
+    def _install_uniform_cache(inner) -> None:
+        """Each program's uniform locations looked up once, not on every ``set_uniform``
+        (pyrender asks GL for the location of ~200 uniforms a frame). Values are passed as
+        pyrender passes them; uniforms a program lacks are skipped, as pyrender skips them."""
+        from OpenGL.GL import GL_TRUE, glGetUniformLocation, glUniform1f, glUniform1i, glUniform1ui
+
+        cache = inner._program_cache
+        original_get = cache.get_program
+
+        def fast_set_uniform(program):
+            locations: dict[tuple[int, str], int] = {}
+            table = program._FUNC_MAP
+
+            def set_uniform(name, value, unsigned=False):
+                key = (program._program_id, name)
+                loc = locations.get(key)
+                if loc is None:
+                    loc = locations[key] = int(glGetUniformLocation(program._program_id, name))
+                if loc == -1:
+                    return
+                if isinstance(value, np.ndarray):
+                    if value.ndim == 1:
+                        if unsigned or np.issubdtype(value.dtype, np.unsignedinteger):
+                            table[(value.shape[0], "u")](loc, 1, value.astype(np.uint32))
+                        elif np.issubdtype(value.dtype, np.integer):
+                            table[(value.shape[0], "i")](loc, 1, value.astype(np.int32))
+                        else:
+                            table[(value.shape[0], "f")](loc, 1, value.astype(np.float32))
+                    elif value.shape in table:
+                        table[value.shape](loc, 1, GL_TRUE, value)
+                elif isinstance(value, float):
+                    glUniform1f(loc, value)
+                elif isinstance(value, int):  # (bools too)
+                    (glUniform1ui if unsigned else glUniform1i)(loc, int(value))
+
+            return set_uniform
+
+        def get_program(vertex_shader, fragment_shader, geometry_shader=None, defines=None):
+            program = original_get(vertex_shader, fragment_shader, geometry_shader=geometry_shader, defines=defines)
+            if "set_uniform" not in vars(program):
+                program.set_uniform = fast_set_uniform(program)
+            return program
+
+        cache.get_program = get_program
+
+    @staticmethod
+    def _install_shader_edits(inner, edits: dict[str, Callable[[str], str]]) -> None:
+        """Compile pyrender's shader files through ``edits`` (file name -> text -> text)."""
         cache = inner._program_cache
         original_get = cache.get_program
 
         def get_program(vertex_shader, fragment_shader, geometry_shader=None, defines=None):
             program = original_get(vertex_shader, fragment_shader, geometry_shader=geometry_shader, defines=defines)
-            if (fragment_shader == "mesh.frag" and not program._in_context()
-                    and not getattr(program, "_gather_pcf", False)):
+            if not program._in_context() and not getattr(program, "_synthstab_edits", False):
                 load = program._load
-                program._load = lambda fn, _load=load: (_gather_pcf_shader(_load(fn)) if fn.endswith("mesh.frag")
-                                                        else _load(fn))
-                program._gather_pcf = True
+
+                def edited_load(fn, _load=load):
+                    text = _load(fn)
+                    edit = edits.get(os.path.basename(fn))
+                    return edit(text) if edit else text
+
+                program._load = edited_load
+                program._synthstab_edits = True
             return program
 
         cache.get_program = get_program
@@ -528,7 +610,12 @@ class Renderer:
 
         def sorted_mesh_nodes(scene):
             cam = scene.get_pose(scene.main_camera_node)[:3, 3]
-            keyed = [(bool(n.mesh.is_transparent), -float(np.linalg.norm(scene.get_pose(n)[:3, 3] - cam)),
+            poses = {n: scene.get_pose(n) for n in scene.mesh_nodes}
+            if self.identity_models and not all(
+                    np.array_equal(p, _IDENTITY) and all(q.poses is None for q in n.mesh.primitives)
+                    for n, p in poses.items()):
+                raise RuntimeError("a mesh node is not at the origin: the world-space vertex shader cannot draw it")
+            keyed = [(bool(n.mesh.is_transparent), -float(np.linalg.norm(poses[n][:3, 3] - cam)),
                       rank.get(n, len(rank)), n.name or "", n) for n in scene.mesh_nodes]
             keyed.sort(key=lambda k: k[:4])
             return [k[4] for k in keyed]
