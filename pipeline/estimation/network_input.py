@@ -195,9 +195,13 @@ def fit_flow(gray_i: np.ndarray, gray_j: np.ndarray, *, decluttered: bool = Fals
     return estimate_flow(gray_i, gray_j, method=FLOWFIT_FLOW)
 
 
-def network_flow(gray_i: np.ndarray, gray_j: np.ndarray, *, method: str = DEFAULT_FLOW_METHOD) -> np.ndarray:
-    """Flow ``(2, S, S)`` float32 (network pixels) between two network images, on their :func:`flow_image`."""
-    return estimate_flow(flow_image(gray_i), flow_image(gray_j), method=method)
+def network_flow(gray_i: np.ndarray, gray_j: np.ndarray, *, method: str = DEFAULT_FLOW_METHOD,
+                 prepared: bool = False) -> np.ndarray:
+    """Flow ``(2, S, S)`` float32 (network pixels) between two network images, on their :func:`flow_image`
+    (``prepared=True``: they already are)."""
+    if not prepared:
+        gray_i, gray_j = flow_image(gray_i), flow_image(gray_j)
+    return estimate_flow(gray_i, gray_j, method=method)
 
 
 def make_input(gray_i: np.ndarray, gray_j: np.ndarray, flow: np.ndarray | None) -> np.ndarray:

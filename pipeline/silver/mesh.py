@@ -10,6 +10,8 @@ from pipeline.silver.world import Material, MeshPart, World
 
 # --------------------------------------------------------------------------- transforms
 
+_IDENTITY4 = np.eye(4)  # copied, not rebuilt: these run thousands of times a frame (people's joints)
+
 
 def translate(x: float = 0.0, y: float = 0.0, z: float = 0.0) -> np.ndarray:
     """Translation by ``(x, y, z)``.
@@ -19,14 +21,14 @@ def translate(x: float = 0.0, y: float = 0.0, z: float = 0.0) -> np.ndarray:
     np.ndarray
         (4, 4) homogeneous matrix.
     """
-    m = np.eye(4)
+    m = _IDENTITY4.copy()
     m[:3, 3] = (x, y, z)
     return m
 
 
 def _plane_rotation(i: int, j: int, a: float) -> np.ndarray:
     """(4, 4) rotation by ``a`` radians turning axis ``i`` towards axis ``j``."""
-    m = np.eye(4)
+    m = _IDENTITY4.copy()
     c, s = np.cos(a), np.sin(a)
     m[i, i], m[i, j], m[j, i], m[j, j] = c, -s, s, c
     return m

@@ -821,9 +821,10 @@ class Renderer:
         groups: dict[int, dict] = {}
         for oi, obj in enumerate(self.world.dynamic):
             for pi, part in enumerate(obj.parts):
-                g = groups.setdefault(id(part.material), {"pieces": [], "faces": [], "n": 0})
+                g = groups.setdefault(id(part.material), {"pieces": [], "local": [], "faces": [], "n": 0})
                 n = len(part.mesh.vertices)
                 g["pieces"].append((oi, pi, g["n"], n))
+                g["local"].append(np.asarray(part.mesh.vertices, dtype=np.float64))  # (n, 3) object coordinates
                 g["faces"].append(np.asarray(part.mesh.faces) + g["n"])
                 g["n"] += n
         layout = [g for g in groups.values() if sum(len(f) for f in g["faces"])]
@@ -838,6 +839,10 @@ class Renderer:
             columns = [a for a in (primitive.positions, primitive.normals, primitive.texcoord_0, primitive.texcoord_1,
                                    primitive.color_0) if a is not None]   # pyrender's interleaving
             g["data"] = np.ascontiguousarray(np.hstack(columns).astype(np.float32))
+            # the pieces with vertices: their first vertex and object (the movers' boxes)
+            filled = [(start, oi) for oi, _, start, n in g["pieces"] if n]
+            g["box_starts"] = np.array([start for start, _ in filled], dtype=np.intp)
+            g["box_objects"] = np.array([oi for _, oi in filled], dtype=np.intp)
         return layout
 
     def _pose_merged_dynamic(self, t: float) -> None:
@@ -850,14 +855,13 @@ class Renderer:
         boxes[:, 0], boxes[:, 1] = np.inf, -np.inf
         for g in self._merged_layout:
             vertices = np.empty((g["n"], 3))
-            for oi, pi, start, n in g["pieces"]:
+            for (oi, pi, start, n), piece in zip(g["pieces"], g["local"]):
                 P, local = posed[oi]
                 M = P if local is None else P @ local[pi]
-                piece = vertices[start:start + n]
-                piece[:] = np.asarray(self.world.dynamic[oi].parts[pi].mesh.vertices) @ M[:3, :3].T + M[:3, 3]
-                if n:
-                    np.minimum(boxes[oi, 0], piece.min(axis=0), out=boxes[oi, 0])
-                    np.maximum(boxes[oi, 1], piece.max(axis=0), out=boxes[oi, 1])
+                vertices[start:start + n] = piece @ M[:3, :3].T + M[:3, 3]
+            if len(g["box_starts"]):  # per-piece extremes in one pass, then per object
+                np.minimum.at(boxes[:, 0], g["box_objects"], np.minimum.reduceat(vertices, g["box_starts"]))
+                np.maximum.at(boxes[:, 1], g["box_objects"], np.maximum.reduceat(vertices, g["box_starts"]))
             triangles = vertices[g["faces"]]
             normals, valid = trimesh.triangles.normals(triangles=triangles, crosses=trimesh.triangles.cross(triangles))
             if not valid.all():  # degenerate faces: zero normals, as trimesh's face_normals

@@ -33,6 +33,7 @@ from pipeline.estimation.network_input import (
     NETWORK_SIZE,
     declutter,
     fit_flow,
+    flow_image,
     make_input,
     network_flow,
     params_to_targets,
@@ -76,13 +77,18 @@ def video_pairs_from_frames(frames_bgr: Sequence[np.ndarray], pair_params: np.nd
         size, full_frame = FLOWFIT_SIZE, True
     grays = np.stack([to_network_gray(f, size, full_frame=full_frame) for f in frames_bgr])
     flows = None
-    if flowfit:
-        clear = [declutter(g) for g in grays]
-        flows = np.stack([fit_flow(clear[i], clear[i + 1], decluttered=True)
-                          for i in range(len(grays) - 1)]).astype(np.float16)
-    elif flow_method is not None:
-        flows = np.stack([network_flow(grays[i], grays[i + 1], method=flow_method)
-                          for i in range(len(grays) - 1)]).astype(np.float16)
+    if flowfit or flow_method is not None:
+        # each frame's flow image once (not once per pair it is in), each flow straight into
+        # the float16 array (no float32 stack of the whole video)
+        if flowfit:
+            images = [declutter(g) for g in grays]
+            pair_flow = lambda i: fit_flow(images[i], images[i + 1], decluttered=True)  # noqa: E731
+        else:
+            images = [flow_image(g) for g in grays]
+            pair_flow = lambda i: network_flow(images[i], images[i + 1], method=flow_method, prepared=True)  # noqa: E731
+        flows = np.empty((max(len(grays) - 1, 0), 2) + grays.shape[1:], np.float16)
+        for i in range(len(flows)):
+            flows[i] = pair_flow(i)
     return VideoPairs(grays, flows, np.asarray(pair_params, dtype=np.float64).reshape(-1, 4), name)
 
 
@@ -184,6 +190,19 @@ def split_indices(dataset: PairDataset, config: TrainConfig) -> tuple[np.ndarray
     return cat(train), cat(val)
 
 
+def _mean_magnitude(flows: np.ndarray, chunk: int = 16) -> float:
+    """Mean flow magnitude (pixels) of ``(N, 2, H, W)`` flows, NaN ignored; a few pairs at a
+    time (a float32 copy of a whole video's flows is hundreds of MB)."""
+    total, count = 0.0, 0
+    for start in range(0, len(flows), chunk):
+        block = flows[start:start + chunk].astype(np.float32)
+        mag = np.sqrt(block[:, 0] * block[:, 0] + block[:, 1] * block[:, 1])
+        finite = np.isfinite(mag)
+        total += float(mag[finite].sum(dtype=np.float64))
+        count += int(finite.sum())
+    return total / count if count else 0.0
+
+
 def build_flow_cache(frames, pair_params: np.ndarray | None, out_dir: str | os.PathLike, *,
                      flow_method: str = DEFAULT_FLOW_METHOD, full_frame: bool = False, flowfit: bool = False,
                      name: str = "") -> dict:
@@ -203,9 +222,8 @@ def build_flow_cache(frames, pair_params: np.ndarray | None, out_dir: str | os.P
     pairs = video_pairs_from_frames(frames, params, flow_method=flow_method, full_frame=full_frame, flowfit=flowfit,
                                     name=name)
     save_video_pairs(out_dir, pairs)
-    mag = np.hypot(pairs.flows[:, 0].astype(np.float32), pairs.flows[:, 1].astype(np.float32))
     return {"frames": n, "pairs": n - 1, "flow_method": "fit_flow" if flowfit else flow_method,
-            "mean_flow_px": float(np.nanmean(mag)) if mag.size else 0.0,
+            "mean_flow_px": _mean_magnitude(pairs.flows),
             "bytes": int(pairs.grays.nbytes + pairs.flows.nbytes + params.nbytes)}
 
 

@@ -11,8 +11,10 @@ from pipeline.estimation.checkpoints import load_model
 from pipeline.estimation.model import ModelConfig
 from pipeline.evaluation.sample import make_shaky_frames
 from pipeline.training.config import PROFILES, TrainConfig
+from pipeline.estimation.network_input import fit_flow, network_flow
 from pipeline.training.data import (
     PairDataset,
+    build_flow_cache,
     load_video_pairs,
     save_video_pairs,
     split_indices,
@@ -58,6 +60,21 @@ def test_dataset_items_skip_and_cache(pairs, tmp_path):
     torch.testing.assert_close(cached[5][0], ds[5][0])
     nf = PairDataset([load_video_pairs(tmp_path / "v", use_flow=False)], use_flow=False)
     assert nf[0][0].shape == (2, 64, 64) and nf.in_channels == 2
+
+
+def test_cached_flows_are_the_estimators_flows(pairs, tmp_path):
+    # the cache computes each frame's flow image once; the flows must be what the estimator
+    # computes pair by pair at inference, rounded to float16
+    g = pairs.grays
+    for i in (0, len(g) - 2):
+        np.testing.assert_array_equal(pairs.flows[i], network_flow(g[i], g[i + 1]).astype(np.float16))
+    clip = make_shaky_frames(width=160, height=90, n_frames=5, seed=5, shake_px=4.0)
+    full = video_pairs_from_frames(clip.frames, clip.pair_params, flowfit=True)
+    np.testing.assert_array_equal(full.flows[1], fit_flow(full.grays[1], full.grays[2]).astype(np.float16))
+    summary = build_flow_cache(clip.frames, clip.pair_params, tmp_path / "cache")
+    flows = np.load(tmp_path / "cache" / "flows.npy").astype(np.float64)
+    assert summary["mean_flow_px"] == pytest.approx(np.hypot(flows[:, 0], flows[:, 1]).mean(), rel=1e-6)
+    assert summary["pairs"] == 4 and load_video_pairs(tmp_path / "cache").flows.dtype == np.float16
 
 
 def test_split_is_a_per_video_tail_and_max_pairs_subsamples(pairs):
