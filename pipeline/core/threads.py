@@ -8,41 +8,17 @@ motion pass 1.6x slower on 2 cores (measured with ``synthstab benchmark``). Insi
 streaming pass BLAS therefore gets one thread: the pipeline's parallelism comes from its
 stages, not from splitting tiny products.
 
-When as many processes as cores each do their own work (the batch rendering of Silver),
-threads inside a process only add hand-offs: :func:`one_thread_per_process` sets the
-environment that keeps llvmpipe's rasteriser, OpenCV and BLAS in the calling thread. On
-two cores, with two rendering processes, that saved ~8 % of the CPU time per video; DIS
-flow and the renders are bit-identical either way.
-
-This module owns ``threadpoolctl`` and these environment variables.
+This module owns ``threadpoolctl``.
 """
 
 from __future__ import annotations
 
 import contextlib
-import os
-from collections.abc import MutableMapping
 from typing import Iterator
 
 from threadpoolctl import threadpool_limits
 
-__all__ = ["single_threaded_blas", "one_thread_per_process", "ONE_THREAD_ENV"]
-
-#: Read once when each library loads: set them before importing numpy, cv2 or pyrender.
-ONE_THREAD_ENV = {
-    "LP_NUM_THREADS": "0",          # Mesa llvmpipe: rasterise in the calling thread
-    "OPENCV_FOR_THREADS_NUM": "1",  # OpenCV's parallel_for (DIS flow, blurs, resizes)
-    "OPENBLAS_NUM_THREADS": "1",    # numpy's BLAS (its workers busy-wait)
-    "OMP_NUM_THREADS": "1",
-}
-
-
-def one_thread_per_process(environ: MutableMapping[str, str] | None = None) -> dict[str, str]:
-    """Set :data:`ONE_THREAD_ENV` where the variables are unset; the values now in force."""
-    environ = os.environ if environ is None else environ
-    for name, value in ONE_THREAD_ENV.items():
-        environ.setdefault(name, value)
-    return {name: environ[name] for name in ONE_THREAD_ENV}
+__all__ = ["single_threaded_blas"]
 
 
 @contextlib.contextmanager

@@ -35,13 +35,9 @@ _instance = None
 _selection = None
 
 
-def _start_worker(asset_names: Sequence[str], one_thread: bool) -> None:
-    """Import the code location once per worker process (threads limited first: the
-    libraries read their thread counts when they load)."""
+def _start_worker(asset_names: Sequence[str]) -> None:
+    """Import the code location once per worker process."""
     global _job, _instance, _selection
-    if one_thread:
-        from pipeline.core.threads import one_thread_per_process
-        one_thread_per_process()
     import dagster as dg
 
     from pipeline.definitions import defs
@@ -83,9 +79,7 @@ def materialize_videos(keys: Sequence[str], *, jobs: int = 2, asset_names: Seque
     t0 = time.perf_counter()
     # spawn: a worker must not inherit another process's EGL or Dagster state
     ctx = mp.get_context("spawn")
-    # as many workers as cores: each keeps its work in one thread (see pipeline.core.threads)
-    one_thread = jobs >= (os.cpu_count() or 1)
-    with ctx.Pool(jobs, initializer=_start_worker, initargs=(tuple(asset_names), one_thread),
+    with ctx.Pool(jobs, initializer=_start_worker, initargs=(tuple(asset_names),),
                   maxtasksperchild=VIDEOS_PER_WORKER) as pool:
         for done, (key, ok, seconds, error) in enumerate(pool.imap_unordered(_materialize, keys), 1):
             elapsed = time.perf_counter() - t0
