@@ -11,6 +11,10 @@ video when they finish one, so the slow (sunny, shadowed) videos do not hold up 
 Usage (``scripts/materialize_synthetic.sh`` calls it)::
 
     python -m pipeline.defs.synthetic.batch [--jobs 2] KEY [KEY ...]
+    python -m pipeline.defs.synthetic.batch --every 10   # every 10th video: a timing subset
+
+With ``--every`` the last line projects the wall time of the whole profile from the subset's
+(in proportion to frames; the subset's tail, one worker finishing alone, is counted in full).
 
 A failed partition does not stop the others; the exit status is 1 if any failed, and each
 failure is reported in one line.
@@ -69,8 +73,10 @@ def _materialize(key: str) -> tuple[str, bool, float, str]:
 
 
 def materialize_videos(keys: Sequence[str], *, jobs: int = 2, asset_names: Sequence[str] = VIDEO_ASSETS,
-                       out=sys.stderr) -> list[str]:
-    """Run the per-video assets of every key in ``jobs`` worker processes; the failed keys."""
+                       out=None) -> list[str]:
+    """Run the per-video assets of every key in ``jobs`` worker processes; the failed keys.
+    Progress goes to ``out`` (default: standard error), one line per video."""
+    out = sys.stderr if out is None else out
     keys = list(keys)
     if not keys:
         return []
@@ -97,6 +103,8 @@ def materialize_videos(keys: Sequence[str], *, jobs: int = 2, asset_names: Seque
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m pipeline.defs.synthetic.batch", description=__doc__.split("\n")[0])
     parser.add_argument("keys", nargs="*", help="video partition keys (e.g. vsnc35-000)")
+    parser.add_argument("--every", type=int, metavar="N",
+                        help="instead of KEYS: every N-th video of the profile, and a projection of the whole")
     parser.add_argument("--jobs", type=int, default=int(os.environ.get("JOBS", "2") or 2),
                         help="worker processes (default: $JOBS or 2)")
     args = parser.parse_args(argv)
@@ -104,13 +112,26 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error("--jobs must be at least 1")
     from pipeline.silver import datasets
 
-    known = {k for name in datasets.DATASET_CONDITIONS for k in datasets.dataset_keys(name)}
+    profile_keys = datasets.all_keys()
+    if args.every is not None:
+        if args.every < 1 or args.keys:
+            parser.error("--every takes a positive N and no KEYS")
+        args.keys = profile_keys[::args.every]
+    known = set(profile_keys)
     unknown = [k for k in args.keys if k not in known]
     if unknown:
         print(f"synthstab: not a video of the {datasets.active_profile().name!r} profile: {' '.join(unknown[:5])}",
               file=sys.stderr)
         return 2
+    t0 = time.perf_counter()
     failed = materialize_videos(args.keys, jobs=args.jobs)
+    if args.every is not None and args.keys:
+        frames = lambda keys: sum(datasets.recipe_for(k).n_frames for k in keys)  # noqa: E731
+        share = frames(args.keys) / frames(profile_keys)
+        wall = time.perf_counter() - t0
+        print(f"{len(args.keys)} of {len(profile_keys)} videos ({100 * share:.1f} % of the frames) in "
+              f"{wall / 60:.1f} min with {args.jobs} workers: the whole {datasets.active_profile().name!r} "
+              f"profile projects to {wall / share / 60:.0f} min")
     if failed:
         print(f"synthstab: {len(failed)} of {len(args.keys)} videos failed: {' '.join(failed)}", file=sys.stderr)
         return 1
