@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import tempfile
 import time
 import zipfile
 from pathlib import Path
@@ -28,7 +27,7 @@ from typing import Callable
 
 import numpy as np
 
-from pipeline.core.atomic import atomic_write_text
+from pipeline.core.atomic import atomic_save_npz, atomic_write_text
 from pipeline.core.layout import SyntheticVideo
 from pipeline.core.video_io import VideoWriter, iter_frames
 from pipeline.silver.recipe import SceneRecipe
@@ -40,21 +39,6 @@ STATIC_MESH_FILE = "static_mesh.npz"
 #: 8-9 ms for "veryfast", at a slightly higher PSNR (36.3 against 35.8 dB on a normal-weather
 #: clip) and about twice the bytes (27 KiB a frame).
 FRAMES_CRF, FRAMES_PRESET = 14, "ultrafast"
-
-
-def save_npz(path: str | os.PathLike, *, compressed: bool = True, **arrays) -> Path:
-    """``np.savez_compressed`` (or ``np.savez``) written atomically."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz")
-    os.close(fd)
-    try:
-        (np.savez_compressed if compressed else np.savez)(tmp, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
 
 
 def render_video(recipe: SceneRecipe, out_dir: str | os.PathLike, *,
@@ -87,10 +71,10 @@ def render_video(recipe: SceneRecipe, out_dir: str | os.PathLike, *,
             if on_frame:
                 on_frame(i)
     t_render = time.perf_counter() - t0
-    save_npz(files.depth, depth=depth)
-    save_npz(files.camera, poses=track.poses, smooth_poses=track.smooth_poses, K=track.K, times=track.times)
+    atomic_save_npz(files.depth, depth=depth)
+    atomic_save_npz(files.camera, poses=track.poses, smooth_poses=track.smooth_poses, K=track.K, times=track.times)
     mesh = world.static_mesh()
-    save_npz(out / STATIC_MESH_FILE, compressed=False, vertices=mesh.vertices, faces=mesh.faces,
+    atomic_save_npz(out / STATIC_MESH_FILE, compressed=False, vertices=mesh.vertices, faces=mesh.faces,
              recipe=np.array(recipe.to_json()))
     atomic_write_text(files.recipe, recipe.to_json())
     return {"frames": n, "width": w, "height": h, "build_s": round(t_build, 2), "render_s": round(t_render, 2),
