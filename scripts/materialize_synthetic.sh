@@ -26,6 +26,6 @@ print(' '.join(todo))" "${datasets[@]}")
 # 'dagster asset materialize' per video would re-import the code location each time
 # (about 6 CPU s, as much as rendering 80 frames).
 # shellcheck disable=SC2086  (the keys are words)
-"$PY" -m pipeline.defs.synthetic.batch --jobs "$JOBS" $keys
+"$PY" -m pipeline.batch --jobs "$JOBS" $keys
 "${dagster[@]}" --select synthetic_contact_sheets >/dev/null
 echo "rendered: $keys"

@@ -23,6 +23,7 @@ LAYERS = {
     "reporting": 5,
     "defs": 6, "cli": 6,
     "definitions": 7,  # the code location: every domain of defs/
+    "batch": 8,  # runs the code location's per-video assets in worker processes
 }
 #: External libraries that exactly one place may import (the module that owns them).
 OWNERS = {
@@ -148,7 +149,7 @@ def test_the_cycle_check_finds_cycles():
 def test_dagster_only_in_the_asset_layer(graph):
     _, external = graph
     offenders = [m for m, libs in external.items() if {"dagster", "dagster_dask"} & libs
-                 and not (m.startswith("pipeline.defs") or m == "pipeline.definitions")]
+                 and not (m.startswith("pipeline.defs") or m in ("pipeline.definitions", "pipeline.batch"))]
     assert not offenders, f"pure modules importing Dagster: {offenders}"
 
 

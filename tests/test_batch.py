@@ -3,7 +3,7 @@
 import dagster as dg
 import pytest
 
-from pipeline.defs.synthetic import batch
+from pipeline import batch
 from pipeline.silver import datasets
 
 

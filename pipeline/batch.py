@@ -10,8 +10,8 @@ video when they finish one, so the slow (sunny, shadowed) videos do not hold up 
 
 Usage (``scripts/materialize_synthetic.sh`` calls it)::
 
-    python -m pipeline.defs.synthetic.batch [--jobs 2] KEY [KEY ...]
-    python -m pipeline.defs.synthetic.batch --every 10   # every 10th video: a timing subset
+    python -m pipeline.batch [--jobs 2] KEY [KEY ...]
+    python -m pipeline.batch --every 10   # every 10th video: a timing subset
 
 With ``--every`` the last line projects the wall time of the whole profile from the subset's
 (in proportion to frames; the subset's tail, one worker finishing alone, is counted in full).
@@ -101,7 +101,7 @@ def materialize_videos(keys: Sequence[str], *, jobs: int = 2, asset_names: Seque
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m pipeline.defs.synthetic.batch", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m pipeline.batch", description=__doc__.split("\n")[0])
     parser.add_argument("keys", nargs="*", help="video partition keys (e.g. vsnc35-000)")
     parser.add_argument("--every", type=int, metavar="N",
                         help="instead of KEYS: every N-th video of the profile, and a projection of the whole")
