@@ -27,5 +27,10 @@ print(' '.join(todo))" "${datasets[@]}")
 # (about 6 CPU s, as much as rendering 80 frames).
 # shellcheck disable=SC2086  (the keys are words)
 "$PY" -m pipeline.batch --jobs "$JOBS" $keys
-"${dagster[@]}" --select synthetic_contact_sheets >/dev/null
+# Dagster's run log only when the step fails (it is a few hundred DEBUG lines otherwise).
+if ! log=$("${dagster[@]}" --select synthetic_contact_sheets 2>&1); then
+    echo "$log" | tail -n 30 >&2
+    echo "synthstab: the contact sheets failed" >&2
+    exit 1
+fi
 echo "rendered: $keys"
