@@ -40,7 +40,8 @@ REPO = Path(__file__).resolve().parents[1]
 DOCS = REPO / "docs"
 
 # Fill colour per layer (bottom-up, as the layer numbers of the architecture test).
-LAYER_COLOURS = ["#dbe9f6", "#dcefdc", "#fbe7c6", "#f3dcef", "#fde2e1", "#e6e1f5", "#e8e8e8", "#ffffff"]
+LAYER_COLOURS = ["#dbe9f6", "#dcefdc", "#fbe7c6", "#f3dcef", "#fde2e1", "#e6e1f5", "#e8e8e8", "#ffffff", "#f6f6dc"]
+TOP_MODULES = ("cli", "definitions", "batch")  # single modules of pipeline/, each its own unit
 GROUP_COLOURS = {"real": "#fde2e1", "synthetic": "#dcefdc", "learning": "#fbe7c6", "evaluation": "#dbe9f6",
                  "reports": "#e6e1f5"}
 FONT = "Helvetica"
@@ -69,7 +70,7 @@ def import_graph(arch) -> tuple[dict[str, set[str]], dict[str, set[str]]]:
 
 
 def unit_of(module: str) -> str:
-    """The subpackage a module belongs to (``cli`` and ``definitions`` are their own)."""
+    """The subpackage a module belongs to (the single modules of TOP_MODULES are their own)."""
     parts = module.split(".")
     return parts[1] if len(parts) > 1 else "pipeline"
 
@@ -123,6 +124,7 @@ TITLES = {
     "defs": "thin Dagster assets, one folder per domain",
     "cli": "the synthstab command line",
     "definitions": "the Dagster code location",
+    "batch": "per-video runs of the code location in worker processes",
 }
 
 
@@ -158,8 +160,8 @@ def module_graph_dot(arch, edges, external) -> str:
            'label=<<b>pipeline/: subpackages and their imports</b><br/><font point-size="12">'
            'A &#8594; B: some module of A imports a module of B (thicker: more module imports). '
            'Rows are the layers of tests/test_architecture.py, highest on top: every arrow points down.'
-           '<br/>[lib]: the one module allowed to import that library. Dagster is imported only in defs/ '
-           'and definitions.py.</font>>];',
+           '<br/>[lib]: the one module allowed to import that library. Dagster is imported only in defs/, '
+           'definitions.py and batch.py.</font>>];',
            f'  node [shape=plain, fontname="{FONT}"];',
            '  edge [color="#555555", arrowsize=0.7];']
 
@@ -167,7 +169,7 @@ def module_graph_dot(arch, edges, external) -> str:
         mods = members[unit]
         if unit == "defs":
             lines = defs_lines(mods)
-        elif unit in ("cli", "definitions"):
+        elif unit in TOP_MODULES:
             lines = [f"{unit}.py"]
         else:
             names = [short_name(m) + (f" [{', '.join(sorted(owned[m]))}]" if m in owned else "") for m in mods]
@@ -176,7 +178,7 @@ def module_graph_dot(arch, edges, external) -> str:
             lines.append("(imported by every other subpackage;")
             lines.append(" those arrows are not drawn)")
         colour = LAYER_COLOURS[layer_of(arch, unit)]
-        head = f"pipeline/{unit}" + (".py" if unit in ("cli", "definitions") else "/")
+        head = f"pipeline/{unit}" + (".py" if unit in TOP_MODULES else "/")
         rows = [f'<tr><td align="left" bgcolor="{colour}"><b>{html.escape(head)}</b></td></tr>',
                 f'<tr><td align="left"><i><font point-size="11">{html.escape(TITLES.get(unit, ""))}</font></i></td></tr>']
         body = "<br align='left'/>".join(html.escape(line) for line in lines)
@@ -240,7 +242,7 @@ def module_graph_detailed_dot(arch, edges, external) -> str:
                    f'color="#888888"; fontsize=13; fontname="{FONT}";')
         for m in members[unit]:
             libs = owned.get(m)
-            name = f"{unit}.py" if unit in ("cli", "definitions") else short_name(m)
+            name = f"{unit}.py" if unit in TOP_MODULES else short_name(m)
             text = name + (f" [{', '.join(sorted(libs))}]" if libs else "")
             out.append(f"    {quote(m)} [label={quote(text)}, fillcolor={quote(colour)}];")
         out.append("  }")
