@@ -75,7 +75,7 @@ def render_video(recipe: SceneRecipe, out_dir: str | os.PathLike, *,
     atomic_save_npz(files.camera, poses=track.poses, smooth_poses=track.smooth_poses, K=track.K, times=track.times)
     mesh = world.static_mesh()
     atomic_save_npz(out / STATIC_MESH_FILE, compressed=False, vertices=mesh.vertices, faces=mesh.faces,
-             recipe=np.array(recipe.to_json()))
+                    recipe=np.array(recipe.to_json()))
     atomic_write_text(files.recipe, recipe.to_json())
     return {"frames": n, "width": w, "height": h, "build_s": round(t_build, 2), "render_s": round(t_render, 2),
             "render_fps": round(n / max(t_render, 1e-9), 2), **{f"world_{k}": v for k, v in world.info.items()

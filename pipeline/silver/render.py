@@ -477,7 +477,8 @@ class Renderer:
         if not len(boxes):
             return []
         corners = np.stack([boxes[:, [i & 1, (i >> 1) & 1, (i >> 2) & 1], [0, 1, 2]] for i in range(8)], axis=1)
-        clip = corners @ (P @ V)[:3, :3].T + (P @ V)[:3, 3]          # orthographic: w = 1
+        PV = P @ V
+        clip = corners @ PV[:3, :3].T + PV[:3, 3]                     # orthographic: w = 1
         texel = (clip[..., :2] * 0.5 + 0.5) * SHADOW_MAP_SIZE         # (objects, 8, 2)
         lo = np.clip(np.floor(texel.min(axis=1)) - 1, 0, SHADOW_MAP_SIZE).astype(int)
         hi = np.clip(np.ceil(texel.max(axis=1)) + 1, 0, SHADOW_MAP_SIZE).astype(int)
