@@ -17,7 +17,10 @@ convention), the stabilizer applies per-frame corrections ``C_i`` (the additive
 ``delta_i = smooth_i - raw_i`` of its estimated path, limited so the crop window never
 shows a border). The *ideal* corrections ``C*_i`` are what the same stabilizer would apply
 knowing the true motions: the true camera path ``camera_path(x)`` smoothed by the method's
-own smoother, limited at the method's own crop ratio (:func:`true_plan`). Output frame ``i``
+own smoother, limited at the crop ratio the stabilizer chooses for the true path
+(``crop="auto"``, :func:`true_plan`), not the method's own: a method whose estimate saw
+no shake crops nothing, and the ideal at *its* crop could not correct either, so doing
+nothing would score 0. Output frame ``i``
 draws input pixel ``p`` at ``C_i p``; the ideal output draws it at ``C*_i p``. Since the
 stabilized camera path is the true path plus the applied correction and the ideal path is
 the true path smoothed, their difference *is* the difference of corrections, so
@@ -207,7 +210,7 @@ def run_method(name: str, spec: MethodSpec, source: str | os.PathLike, out_dir: 
 # --- camera-path error --------------------------------------------------------------------
 
 
-def true_plan(true_params: np.ndarray, width: int, height: int, *, smoothing: str, crop: float,
+def true_plan(true_params: np.ndarray, width: int, height: int, *, smoothing: str, crop: str | float = "auto",
               smoothing_options: Mapping | None = None) -> StabilizationPlan:
     """What our stabilizer would do knowing the true pair motions (the ideal of the module doc).
 
@@ -216,13 +219,14 @@ def true_plan(true_params: np.ndarray, width: int, height: int, *, smoothing: st
     true_params : (N-1, 4) true motions (:mod:`pipeline.core.motion`); NaN pairs are bridged
         by interpolation, as the stabilizer bridges failed estimates.
     width, height : frame size in pixels.
-    smoothing : the method's smoother; crop : the method's crop ratio (same border limit).
+    smoothing : the method's smoother; crop : a ratio, or ``"auto"`` (the stabilizer's choice
+        for the true path).
     """
     params = np.asarray(true_params, dtype=np.float64).reshape(-1, 4)
     ok = np.all(np.isfinite(params), axis=1)
     track = MotionTrack(params=bridge_failures(np.where(ok[:, None], params, motion.IDENTITY), ok), ok=ok,
                         n_inliers=np.zeros(len(params), dtype=int), width=width, height=height)
-    return plan_stabilization(track, smoothing=smoothing, crop=float(crop), smoothing_options=dict(smoothing_options or {}))
+    return plan_stabilization(track, smoothing=smoothing, crop=crop, smoothing_options=dict(smoothing_options or {}))
 
 
 def frame_corners(width: int, height: int) -> np.ndarray:
@@ -245,14 +249,16 @@ def corner_rms_px(matrices_a: np.ndarray, matrices_b: np.ndarray, width: int, he
 
 
 def path_error_px(applied_delta: np.ndarray, true_params: np.ndarray, width: int, height: int, *,
-                  smoothing: str, crop: float, smoothing_options: Mapping | None = None) -> float:
+                  smoothing: str, crop: str | float = "auto", smoothing_options: Mapping | None = None) -> float:
     """Camera-path error of a stabilization against the true path (module doc), input pixels.
 
     Parameters
     ----------
     applied_delta : (N, 4) additive corrections the stabilizer applied (``StabilizationPlan.delta``).
     true_params : (N-1, 4) true pair motions.
-    width, height : frame size; smoothing, crop : the method's (the ideal uses the same).
+    width, height : frame size; smoothing : the method's smoother (the ideal uses the same).
+    crop : the ideal's crop ratio; ``"auto"`` (the default, what the evaluation uses): the
+        one the stabilizer chooses for the true path, independent of the method's.
 
     Returns
     -------
@@ -280,7 +286,7 @@ def run_path_error(run: MethodRun, true_params: np.ndarray) -> float:
     if len(delta) != n_true + 1:  # fewer decoded frames than ground-truth pairs: compare what exists
         true_params = np.asarray(true_params).reshape(-1, 4)[: len(delta) - 1]
     return path_error_px(delta, true_params, run.result.track.width, run.result.track.height,
-                         smoothing=run.spec.smoothing, crop=plan.crop)
+                         smoothing=run.spec.smoothing)
 
 
 # --- scoring ------------------------------------------------------------------------------

@@ -91,6 +91,19 @@ def test_perturbed_corrections_cost_their_displacement_in_pixels():
         2 * scale_rms * r * math.sin(a / 2), rel=1e-9)
 
 
+def test_doing_nothing_costs_the_ideal_correction():
+    # A method whose estimate failed everywhere sees a still camera, crops nothing and
+    # corrects nothing; the ideal is planned at its own crop, so this is not a perfect score.
+    true = shake(60, seed=2)
+    ideal = evaluation.true_plan(true, W, H, smoothing="envelope_savgol")
+    assert ideal.crop < 1.0
+    nothing = np.zeros_like(ideal.delta)
+    expected = evaluation.corner_rms_px(motion.additive_to_matrix(nothing, W, H),
+                                        motion.additive_to_matrix(ideal.delta, W, H), W, H)
+    error = evaluation.path_error_px(nothing, true, W, H, smoothing="envelope_savgol")
+    assert error == pytest.approx(expected, rel=1e-9) and error > 1.0
+
+
 def test_path_error_checks_lengths():
     with pytest.raises(ValueError, match="N-1"):
         evaluation.path_error_px(np.zeros((10, 4)), shake(5), W, H, smoothing="l1", crop=0.9)
@@ -104,7 +117,7 @@ def test_stabilizing_known_motion_gives_a_small_path_error(shaky_video, tmp_path
     error = evaluation.run_path_error(run, clip.pair_params)
     # a motion that ignores the shake applies no correction: its error is the shake itself
     still = evaluation.path_error_px(np.zeros_like(run.result.plan.delta), clip.pair_params, W, H,
-                                     smoothing=spec.smoothing, crop=run.result.plan.crop)
+                                     smoothing=spec.smoothing)
     assert 0 <= error < 0.25 * still and still > 2.0
 
 
