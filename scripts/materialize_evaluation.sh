@@ -6,10 +6,28 @@
 # e.g. from `synthstab affine-benchmark --json-out data/metrics/affine_accuracy.json`), then the
 # report HTML.
 # Real clips are evaluated by scripts/materialize_real.sh (make demo / SYNTHSTAB_REAL_VIDEOS).
+# EVERY=N evaluates every N-th held-out video of each condition only (the tables say how many videos they
+# average); METHODS=ours,paper,klt,... runs those methods only (default: every available one).
 set -euo pipefail
 source "$(dirname "$0")/_env.sh"
-for key in $("$PY" -c "from pipeline.silver import datasets as d; print(' '.join(d.dataset_keys('adverse_test')))"); do
-  "${dagster[@]}" --select synthetic_stabilized --partition "$key" >/dev/null
+if ! [[ "${EVERY:-1}" =~ ^[1-9][0-9]*$ ]]; then echo "EVERY must be a positive integer, got '${EVERY}'" >&2; exit 2; fi
+config=()
+if [ -n "${METHODS:-}" ]; then
+  cfg=$(mktemp --suffix=.yaml)
+  trap 'rm -f "$cfg"' EXIT
+  printf 'ops:\n  synthetic_stabilized:\n    config:\n      methods: [%s]\n' "$METHODS" >"$cfg"
+  config=(-c "$cfg")
+fi
+keys=$("$PY" -c "
+import sys
+from pipeline.silver import datasets as d
+print(' '.join(d.every_nth_per_condition('adverse_test', int(sys.argv[1]))))" "${EVERY:-1}")
+n=$(wc -w <<<"$keys")
+i=0
+for key in $keys; do
+  i=$((i + 1))
+  echo "[$i/$n] synthetic_stabilized $key" >&2
+  "${dagster[@]}" --select synthetic_stabilized --partition "$key" "${config[@]}" >/dev/null
 done
 "${dagster[@]}" --select synthetic_metric_tables >/dev/null
 if [ "${AFFINE:-1}" != 0 ]; then "${dagster[@]}" --select affine_accuracy >/dev/null; fi

@@ -88,6 +88,16 @@ def dataset_keys(dataset: str, profile: Profile | None = None) -> list[str]:
     return [video_key(dataset, i) for i in range(profile.n_videos[dataset])]
 
 
+def every_nth_per_condition(dataset: str, every: int, profile: Profile | None = None) -> list[str]:
+    """A subset of ``dataset``'s keys that keeps its mix of conditions: every ``every``-th
+    video *of each condition* (conditions cycle, so a plain ``keys[::every]`` can pick one
+    condition only, e.g. every 4th held-out video is all fog)."""
+    if every < 1:
+        raise ValueError(f"every must be a positive integer, got {every}")
+    n_conditions = len(DATASET_CONDITIONS[dataset])
+    return [k for k in dataset_keys(dataset, profile) if (parse_key(k)[1] // n_conditions) % every == 0]
+
+
 def all_keys(profile: Profile | None = None) -> list[str]:
     profile = profile or active_profile()
     return [k for d in DATASET_CONDITIONS for k in dataset_keys(d, profile)]

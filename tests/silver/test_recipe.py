@@ -1,3 +1,5 @@
+from collections import Counter
+
 import pytest
 
 from pipeline.silver import datasets
@@ -36,6 +38,18 @@ def test_datasets_have_disjoint_seeds_and_their_conditions():
     assert 340 <= min(frames) and max(frames) <= 460 and abs(sum(frames) / len(frames) - 400) < 30
     test = {datasets.recipe_for(k, prof).condition for k in datasets.dataset_keys("adverse_test", prof)}
     assert test == {"fog", "rain", "snow", "night"}
+
+
+@pytest.mark.parametrize("every", [1, 3, 4])
+def test_every_nth_per_condition_keeps_the_mix_of_conditions(every):
+    prof = datasets.PROFILES["paper"]
+    keys = datasets.every_nth_per_condition("adverse_test", every, prof)
+    counts = Counter(datasets.recipe_for(k, prof).condition for k in keys)
+    assert set(counts) == {"fog", "rain", "snow", "night"} and len(set(counts.values())) == 1
+    assert len(keys) == len({k for k in keys}) and set(keys) <= set(datasets.dataset_keys("adverse_test", prof))
+    assert len(keys) == -(-10 // every) * 4  # 10 videos per condition, every one of them for every=1
+    with pytest.raises(ValueError, match="positive"):
+        datasets.every_nth_per_condition("adverse_test", 0, prof)
 
 
 def test_bad_keys_and_profiles(monkeypatch):
