@@ -87,9 +87,26 @@ def load_camera(render_dir: str | os.PathLike) -> dict[str, np.ndarray]:
         return {k: data[k] for k in data.files}
 
 
+#: The last depth stack read: ``((path, mtime_ns, size), array)``. gt_xml, gt_motion and the
+#: flow cache's EPE check each need it, one after the other in one batch worker, and each
+#: decompression costs ~0.6 s of CPU per paper-profile video.
+_last_depth: tuple[tuple, np.ndarray] | None = None
+
+
 def load_depth(render_dir: str | os.PathLike) -> np.ndarray:
-    with np.load(SyntheticVideo(Path(render_dir)).depth) as data:
-        return data["depth"].astype(np.float32)
+    """(N, H, W) float32 metric depth of a rendered video, read-only (shared by the calls
+    that read the same unchanged file in a row)."""
+    global _last_depth
+    path = Path(SyntheticVideo(Path(render_dir)).depth).resolve()
+    stat = path.stat()
+    key = (str(path), stat.st_mtime_ns, stat.st_size)
+    if _last_depth is not None and _last_depth[0] == key:
+        return _last_depth[1]
+    with np.load(path) as data:
+        depth = data["depth"].astype(np.float32)
+    depth.setflags(write=False)
+    _last_depth = (key, depth)
+    return depth
 
 
 def load_static_mesh(recipe: SceneRecipe, render_dir: str | os.PathLike):
