@@ -41,6 +41,7 @@ real_index_path = _defaults["real_index_path"]
 output_dir = _defaults["output_dir"]
 synthetic_scores_path = _defaults["synthetic_scores_path"]
 crop_curve_path = _defaults["crop_curve_path"]
+models_path = _defaults["models_path"]
 
 # %%
 import sys  # noqa: E402
@@ -53,7 +54,7 @@ from pipeline.reporting import reports  # noqa: E402
 
 print(f"kernel: {sys.executable}")
 tables = reports.report_tables(scores_path, affine_path, synthetic_root, real_index_path,
-                               synthetic_scores_path or None, crop_curve_path or None)
+                               synthetic_scores_path or None, crop_curve_path or None, models_path or None)
 atomic_write_json(Path(output_dir) / reports.REPORT_TABLES, tables)  # strict JSON: NaN is null
 conditions = tables["table2_conditions"]
 collection = tables["collection"]

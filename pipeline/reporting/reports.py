@@ -644,7 +644,7 @@ def notebook_parameters(layout: Layout, profile: str) -> dict[str, str]:
             "synthetic_root": str(layout.synthetic_root(profile)), "stabilized_root": str(layout.stabilized_root),
             "real_index_path": str(layout.real_index), "output_dir": str(layout.reports),
             "synthetic_scores_path": str(layout.metrics("synthetic_scores")),
-            "crop_curve_path": str(layout.metrics("crop_curve"))}
+            "crop_curve_path": str(layout.metrics("crop_curve")), "models_path": str(layout.models(profile))}
 
 
 #: The command that fills each table of the report when its input is missing.
@@ -706,12 +706,15 @@ def report_tables(scores_path: str | os.PathLike | None, affine_path: str | os.P
                   synthetic_root: str | os.PathLike | None = None,
                   real_index: str | os.PathLike | None = None,
                   synthetic_scores_path: str | os.PathLike | None = None,
-                  crop_curve_path: str | os.PathLike | None = None) -> dict:
+                  crop_curve_path: str | os.PathLike | None = None,
+                  models_path: str | os.PathLike | None = None) -> dict:
     """Every table of the report, machine-readable, numbered as in the paper (inputs that are
     missing give ``None``). Write it with ``atomic_write_json`` (strict JSON: NaN is null).
 
     ``synthetic_scores_path`` defaults to :func:`synthetic_scores_beside` ``(scores_path)``,
-    ``crop_curve_path`` to :func:`crop_curve_beside` ``(scores_path)``.
+    ``crop_curve_path`` to :func:`crop_curve_beside` ``(scores_path)``. ``models_path``: the
+    profile's trained checkpoints (``Layout.models``), whose schedule the claims' scale names
+    when the affine results do not record one (:func:`claims_schedule`).
 
     Returns
     -------
@@ -771,7 +774,7 @@ def report_tables(scores_path: str | os.PathLike | None, affine_path: str | os.P
     out["empty"] = empty_tables(out)
     profile, known_from = claims_profile(affine, synthetic_root)
     out["claims"] = claims.paper_claims(out, profile=profile, profile_known_from=known_from,
-                                        schedule=claims_schedule(affine))
+                                        schedule=claims_schedule(affine, models_path))
     return out
 
 
@@ -789,10 +792,20 @@ def claims_profile(affine: Mapping | None, synthetic_root: str | os.PathLike | N
                      "record their profile")
 
 
-def claims_schedule(affine: Mapping | None) -> str | None:
+def claims_schedule(affine: Mapping | None, models_path: str | os.PathLike | None = None) -> str | None:
     """The training schedule of the paper's networks that the affine-accuracy results record
-    (the same on every test bed), else ``None``."""
-    return _recorded_once(affine, lambda bed: (bed.get("schedules") or {}).get(claims.COMPLETE))
+    (the same on every test bed), else the one their finished checkpoints under
+    ``models_path`` were trained with (what the evaluation loads when they are finished),
+    else ``None``."""
+    recorded = _recorded_once(affine, lambda bed: (bed.get("schedules") or {}).get(claims.COMPLETE))
+    if recorded is not None or not models_path or not Path(models_path).is_dir():
+        return recorded
+    from pipeline.evaluation import weight_sources  # reads checkpoints (torch)
+
+    if weight_sources.unfinished(claims.COMPLETE, models_path) is not None:
+        return None
+    schedule = weight_sources.training_schedule(claims.COMPLETE, models_path)
+    return None if schedule == "mixed" else schedule
 
 
 def _recorded_once(affine: Mapping | None, pick) -> str | None:

@@ -275,3 +275,26 @@ def test_the_scale_names_the_schedule_the_paper_networks_were_trained_with():
     assert "paper-cpu" in scale["training"] and "3 epochs instead of 65" in scale["training"]
     assert claims.scale_of("paper")["training"] == claims.TRAINING["paper"]
     assert claims.paper_claims({}, profile="paper", schedule="paper-cpu")["scale"]["training"] == scale["training"]
+
+
+def test_without_affine_results_the_schedule_comes_from_the_finished_checkpoints(tmp_path):
+    # The evaluation loads models/<profile>/ when its checkpoints are finished: the scale must
+    # name their schedule, not assume the profile's own (paper-cpu is not the paper's).
+    import shutil
+
+    import torch
+
+    from pipeline.core.layout import SHIPPED_WEIGHTS
+
+    bed = {"synthetic": {"title": "Synthetic", "conditions": ["fog"], "methods": {}}}
+    folder = tmp_path / "models" / "paper"
+    assert reports.claims_schedule(bed, folder) is None  # no folder
+    folder.mkdir(parents=True)
+    for name in ("f_tr.pt", "f_rs.pt"):
+        shutil.copy(SHIPPED_WEIGHTS / name, folder / name)
+    assert reports.claims_schedule(bed, folder) == "default"  # the shipped ones' schedule
+    assert reports.claims_schedule(None, folder) == "default"
+    ckpt = torch.load(folder / "f_rs.pt", map_location="cpu", weights_only=True)
+    ckpt["epoch"] = 0  # one of its 20 epochs: still training, the evaluation used other weights
+    torch.save(ckpt, folder / "f_rs.pt")
+    assert reports.claims_schedule(bed, folder) is None

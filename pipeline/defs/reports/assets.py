@@ -141,7 +141,8 @@ def build_report_assets(video_folder: str | Path | None = None, profile: dataset
             context.log.warning(f"{key}: no file at {params[key]}; that section of the report is empty")
         ipynb, html = reports.run_notebook(REPORT_NOTEBOOK, out_dir, params)
         data = reports.report_tables(params["scores_path"], params["affine_path"], params["synthetic_root"],
-                                     params["real_index_path"])
+                                     params["real_index_path"], params["synthetic_scores_path"],
+                                     params["crop_curve_path"], params["models_path"])
         return dg.MaterializeResult(metadata={
             "html": dg.MetadataValue.path(str(html)), "notebook": dg.MetadataValue.path(str(ipynb)),
             "tables_json": dg.MetadataValue.path(str(out_dir / reports.REPORT_TABLES)),
