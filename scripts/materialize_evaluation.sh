@@ -7,7 +7,8 @@
 # report HTML.
 # Real clips are evaluated by scripts/materialize_real.sh (make demo / SYNTHSTAB_REAL_VIDEOS).
 # EVERY=N evaluates every N-th held-out video of each condition only (the tables say how many videos they
-# average); METHODS=ours,paper,klt,... runs those methods only (default: every available one).
+# average); METHODS=ours,paper,klt,... runs those methods only (default: every available one),
+# and with KEEP=1 keeps each video's rows of the other methods from the last run.
 set -euo pipefail
 source "$(dirname "$0")/_env.sh"
 if ! [[ "${EVERY:-1}" =~ ^[1-9][0-9]*$ ]]; then echo "EVERY must be a positive integer, got '${EVERY}'" >&2; exit 2; fi
@@ -15,7 +16,8 @@ config=()
 if [ -n "${METHODS:-}" ]; then
   cfg=$(mktemp --suffix=.yaml)
   trap 'rm -f "$cfg"' EXIT
-  printf 'ops:\n  synthetic_stabilized:\n    config:\n      methods: [%s]\n' "$METHODS" >"$cfg"
+  printf 'ops:\n  synthetic_stabilized:\n    config:\n      methods: [%s]\n      keep_other_methods: %s\n' \
+    "$METHODS" "$([ "${KEEP:-0}" = 1 ] && echo true || echo false)" >"$cfg"
   config=(-c "$cfg")
 fi
 keys=$("$PY" -c "

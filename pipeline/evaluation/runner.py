@@ -333,6 +333,19 @@ def load_true_motion(path: str | os.PathLike) -> np.ndarray:
         return np.asarray(data["params"], dtype=np.float64).reshape(-1, 4)
 
 
+def merge_score_rows(previous: Sequence[Mapping], new: Sequence[Mapping]) -> list[dict]:
+    """One video's score rows after running some methods again: ``new``'s rows, and
+    ``previous``'s rows of the methods ``new`` did not run, in catalogue order (unknown
+    names last, in their order). Rows of another clip in ``previous`` are an error."""
+    clips = {r.get("clip") for r in new} | {r.get("clip") for r in previous}
+    if len(clips) > 1:
+        raise ValueError(f"score rows of more than one clip: {sorted(map(str, clips))}")
+    ran = {r["method"] for r in new}
+    rows = [dict(r) for r in previous if r["method"] not in ran] + [dict(r) for r in new]
+    order = {name: i for i, name in enumerate(catalogue.METHODS)}
+    return sorted(rows, key=lambda r: order.get(r["method"], len(order)))  # stable: unknown names keep order
+
+
 def is_finite_number(value) -> bool:
     """Whether a table cell is a finite number (not a bool)."""
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(float(value))

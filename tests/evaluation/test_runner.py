@@ -177,6 +177,17 @@ def test_synthetic_evaluation_assets_materialize(tmp_path):
     assert math.isfinite(klt["path_error_px"]) and 0 <= klt["path_error_px"] < 1.0  # accurate motion: ~0.05 px
     assert {"stability", "cropping", "distortion", "residual_shake_px", "valid", "n_frames"} <= set(klt)
 
+    # Running one method again with keep_other_methods replaces its row and keeps the others.
+    again = {"ops": {"synthetic_stabilized": {"config": {"methods": ["orb-ransac"], "keep_other_methods": True}}}}
+    result = dg.materialize([assets["synthetic_stabilized"]], resources=resources, instance=instance,
+                            partition_key=keys[0], run_config=again)
+    assert result.success
+    merged = json.loads((storage / "evaluation" / "synthetic" / "tiny" / keys[0] / "scores.json").read_text())
+    assert sorted(r["method"] for r in merged) == sorted(by_method)
+    assert next(r for r in merged if r["method"] == "klt") == klt  # kept as it was
+    kept = result.asset_materializations_for_node("synthetic_stabilized")[0].metadata["kept_from_earlier_run"]
+    assert set(kept.value) == set(by_method) - {"orb-ransac"}
+
     result = dg.materialize([assets["synthetic_metric_tables"]], resources=resources, instance=instance)
     assert result.success
     scores = json.loads((storage / "metrics" / "synthetic_scores.json").read_text())
@@ -185,6 +196,19 @@ def test_synthetic_evaluation_assets_materialize(tmp_path):
     overall = next(s for s in summary if s["method"] == "klt" and s["condition"] == "all")
     assert overall["videos"] == 2 and 0 <= overall["success_rate"] <= 1 and math.isfinite(overall["path_error_px"])
     assert "summary" in result.asset_materializations_for_node("synthetic_metric_tables")[0].metadata
+
+
+def test_merged_score_rows_replace_what_ran_and_keep_the_rest_in_catalogue_order():
+    def row(method, value):
+        return {"clip": "v", "method": method, "stability": value}
+
+    previous = [row("vidstab", 0.1), row("klt", 0.2), row("ours", 0.3)]
+    merged = evaluation.merge_score_rows(previous, [row("klt", 0.9), row("paper", 0.5)])
+    assert [(r["method"], r["stability"]) for r in merged] == [
+        ("ours", 0.3), ("paper", 0.5), ("klt", 0.9), ("vidstab", 0.1)]
+    assert evaluation.merge_score_rows([], [row("klt", 1.0)]) == [row("klt", 1.0)]
+    with pytest.raises(ValueError, match="more than one clip"):
+        evaluation.merge_score_rows([{**row("klt", 0.2), "clip": "other"}], [row("ours", 0.3)])
 
 
 def test_report_tables_show_the_synthetic_set_with_path_error(tmp_path):

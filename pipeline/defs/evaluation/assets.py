@@ -33,6 +33,8 @@ class SyntheticStabilizedConfig(dg.Config):
     whose dependencies are here; the others are skipped with a logged reason)."""
 
     methods: list[str] | None = None   # method names or bare estimator names; None = all available
+    # keep the last run's rows of the methods not run now (add methods without rerunning all)
+    keep_other_methods: bool = False
     smoothing: str = DEFAULT_SMOOTHING    # smoother for bare estimator names
     weights: ModelWeights = ModelWeights()  # trained (storage root) else shipped; see ModelWeights
 
@@ -71,10 +73,20 @@ def build_evaluation_assets(profile: datasets.Profile | None = None):
         out_dir = ensure_folder(out.folder)
         rows, outputs = run_and_score(context, key, condition, specs, source, out_dir, weights=weights,
                                       true_params=true_params)
+        kept = []
+        if config.keep_other_methods and out.scores.is_file():
+            try:
+                previous = json.loads(out.scores.read_text())
+                merged = runner.merge_score_rows(previous, rows)
+            except (ValueError, KeyError, TypeError) as err:
+                raise dg.Failure(f"cannot keep the earlier rows of {out.scores}: {err}") from None
+            kept = sorted({r["method"] for r in merged} - {r["method"] for r in rows})
+            rows = merged
         path = atomic_write_json(out.scores, rows)
         return dg.MaterializeResult(check_results=output_check_results(source, outputs, specs), metadata={
             "video": key, "condition": condition, "methods": len(rows), "path": dg.MetadataValue.path(str(path)),
-            "skipped": dg.MetadataValue.json(skipped), **weights_metadata(used_weights(specs, weights)),
+            "skipped": dg.MetadataValue.json(skipped), "kept_from_earlier_run": dg.MetadataValue.json(kept),
+            **weights_metadata(used_weights(specs, weights)),
             "scores": dg.MetadataValue.md(tables.markdown_table(rows, SCORE_COLUMNS)),
         })
 
