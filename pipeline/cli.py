@@ -78,6 +78,15 @@ def _check_options(args: argparse.Namespace) -> None:
     crf = getattr(args, "crf", None)
     if crf is not None and not 0 <= crf <= 51:
         raise SynthstabError(f"--crf must be in 0..51 (x264), got {crf}")
+    lookahead = getattr(args, "lookahead", None)
+    if lookahead is not None and str(lookahead).strip().lower() != "auto":
+        from pipeline.stabilizer.driver import _lookahead_seconds
+
+        try:
+            _lookahead_seconds(lookahead)
+        except SynthstabError:
+            raise SynthstabError(f"--lookahead must be a positive number of seconds, 'auto' or 'clip', "
+                                 f"got {lookahead!r}") from None
     max_side = getattr(args, "max_side", None)
     if max_side is not None and max_side < 32:
         raise SynthstabError(f"--max-side must be at least 32 pixels, got {max_side}")
@@ -87,19 +96,24 @@ def cmd_stabilize(args: argparse.Namespace) -> int:
     from pipeline import stabilizer
     from pipeline.core import catalogue, video_io
 
+    src_stream, dst_stream = args.input == "-", args.output == "-"
     src, dst = Path(args.input), Path(args.output)
     _check_options(args)
     if args.weights and not catalogue.estimator(args.motion).learned:
         raise SynthstabError("--weights only applies to the learned estimators (--motion learned...)")
-    # probes the input once, parses the crop, refuses output == input, builds the estimator
-    job = stabilizer.prepare_stabilization(src, dst, motion_method=args.motion, weights=args.weights,
-                                           smoothing=args.smoothing, crop=args.crop, min_crop=args.min_crop,
-                                           crf=args.crf, stabilize_zoom=args.stabilize_zoom)
-    _check_output(dst)
+    if args.weights:
+        _check_weights_folder(Path(args.weights))
+    if dst_stream and sys.stdout.isatty():
+        raise SynthstabError("'-o -' writes video to standard output, which is a terminal; pipe it on "
+                             "(e.g. '| ffplay -') or give a file name")
+    if not dst_stream:
+        _check_output(dst)
+    if args.rrd and (src_stream or dst_stream):
+        raise SynthstabError("--rrd reads the input and output videos again; it needs files, not '-'")
     if args.transforms:
         transforms = Path(args.transforms)
-        for other, what in ((src, "input"), (dst, "output")):
-            if video_io.same_file(transforms, other):  # the CSV would overwrite a video
+        for other, what, stream in ((src, "input", src_stream), (dst, "output", dst_stream)):
+            if not stream and video_io.same_file(transforms, other):  # the CSV would overwrite a video
                 raise SynthstabError(f"--transforms '{transforms}' is the {what} video; choose another path")
         _check_writable_file(transforms, "--transforms")
     if args.rrd:
@@ -109,6 +123,13 @@ def cmd_stabilize(args: argparse.Namespace) -> int:
         _check_writable_file(rrd, "--rrd")
         if args.transforms and video_io.same_file(rrd, args.transforms):
             raise SynthstabError(f"--rrd '{rrd}' and --transforms are the same file; choose two paths")
+    # opens the input once, parses the crop, refuses output == input, builds the estimator
+    job = stabilizer.prepare_stabilization(sys.stdin.buffer if src_stream else src,
+                                           sys.stdout.buffer if dst_stream else dst,
+                                           motion_method=args.motion, weights=args.weights,
+                                           smoothing=args.smoothing, crop=args.crop, min_crop=args.min_crop,
+                                           crf=args.crf, stabilize_zoom=args.stabilize_zoom,
+                                           lookahead=args.lookahead)
     result = stabilizer.run_stabilization(job, progress=_progress_factory(not args.quiet))
     for option, path in (("--transforms", args.transforms), ("--rrd", args.rrd)):
         if not path:
@@ -125,9 +146,18 @@ def cmd_stabilize(args: argparse.Namespace) -> int:
             raise SynthstabError(f"wrote '{dst}', but cannot write {option} '{path}': {reason}") from err
     summary = result.summary()
     if not args.quiet:
-        print(f"wrote {dst}: {summary['frames']} frames, crop {summary['crop']:.3f}, "
+        where = "standard output" if dst_stream else str(dst)
+        print(f"wrote {where}: {summary['frames']} frames, crop {summary['crop']:.3f}, "
               f"{summary['failed_pairs']} failed pair(s) bridged", file=sys.stderr)
     return 0
+
+
+def _check_weights_folder(folder: Path) -> None:
+    """``--weights`` must name an existing folder (a file or a typo is said as such)."""
+    if not folder.exists():
+        raise SynthstabError(f"--weights '{folder}' does not exist; give the folder that holds the checkpoints")
+    if not folder.is_dir():
+        raise SynthstabError(f"--weights '{folder}' is a file; give the folder that holds it")
 
 
 def cmd_score(args: argparse.Namespace) -> int:
@@ -321,9 +351,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("stabilize", help="stabilize a video")
-    p.add_argument("input", help="shaky input video")
-    p.add_argument("-o", "--output", required=True, help="output video (.mp4, .mkv, .mov, .avi)")
+    p = sub.add_parser("stabilize", help="stabilize a video (a file, or a live stream with '-')")
+    p.add_argument("input", help="shaky input video, or '-' to read a stream (Matroska, NUT, MPEG-TS...) "
+                   "from standard input")
+    p.add_argument("-o", "--output", required=True, help="output video (.mp4, .mkv, .mov, .avi, .nut), "
+                   "or '-' to write Matroska to standard output")
     p.add_argument("--motion", default=DEFAULT_METHOD, choices=sorted(ESTIMATORS), help="pair-motion estimator")
     p.add_argument("--weights", metavar="DIR", help="folder with the checkpoints of the learned estimators "
                    "(f_fit.pt for 'learned', f_tr.pt + f_rs.pt for 'learned-paper', ...; default: assets/models)")
@@ -334,6 +366,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stabilize-zoom", default="auto", choices=("auto", "on", "off"),
                    help="smooth the zoom too: 'auto' (default) unless its jitter looks like parallax "
                    "rather than hand shake")
+    p.add_argument("--lookahead", default="auto", metavar="SECONDS",
+                   help="seconds of video seen after a frame before it is written: bounds the delay and "
+                   "the memory ('auto': 2 for a file, 1 for a stream; 'clip': the whole clip, every frame "
+                   "held in memory)")
     p.add_argument("--transforms", metavar="FILE", help="write per-frame motion and trajectories as CSV")
     p.add_argument("--rrd", metavar="FILE", help="write a Rerun recording (trajectories, envelopes, frames); "
                    "open it with .venv/bin/rerun FILE")
@@ -545,6 +581,7 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as err:  # a bug, not the user's fault: still one line unless --debug
         if args.debug:
             raise
+
         print(_one_line(f"synthstab: internal error: {type(err).__name__}: {err}") +
               " (rerun with --debug for a traceback)", file=sys.stderr)
         return 1

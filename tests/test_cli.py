@@ -30,7 +30,7 @@ def test_stabilize_and_score(shaky_video, tmp_path):
                            "--transforms", transforms)
     assert code == 0, err
     assert out.is_file() and transforms.is_file()
-    assert "motion" in err and "warp" in err  # progress bars on stderr
+    assert "stabilize" in err and "48/48" in err  # the one pass's progress bar, on stderr
     assert path.read_bytes() == before         # the input is never modified
     code, stdout, err = run_cli("score", path, out, "--json")
     assert code == 0, err

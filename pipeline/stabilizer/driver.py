@@ -1,66 +1,95 @@
-"""The stabilizer: motion -> trajectory -> smoothing -> corrections -> warp + crop.
+"""The stabilizer: motion -> trajectory -> smoothing -> corrections -> warp + crop, in one pass.
 
-Two streaming passes over the video (frames are never all in memory):
+Each frame is decoded once, and the stages run side by side on separate threads, joined by
+small bounded queues:
 
-1. decode and estimate the pair motions (:mod:`pipeline.estimation`), measuring on the way how
-   alike consecutive frames look (:class:`pipeline.stabilizer.cuts.AppearanceMeter`: shot cuts);
-2. plan (:func:`pipeline.stabilizer.plan.plan_stabilization`: shots, target path, crop, the
-   path planned inside the crop window), then decode again, warp, crop and encode (audio
-   copied through).
-   A BT.709 yuv420p input is warped plane by plane as decoded
-   (:func:`pipeline.stabilizer.warp.warp_yuv420`), with no colour conversion; other inputs
-   go through BGR frames.
+1. **read**: demux and decode (audio and subtitle packets kept for the writer), the
+   estimator's per-frame work (``prepare``: grayscale, features, network image) and the
+   appearance thumbnail that finds shot cuts;
+2. **motion and plan**: the pair motion (``estimate``), fed to the
+   :class:`~pipeline.stabilizer.rolling.RollingPlanner`, which decides each frame's
+   correction once ``lookahead`` frames after it are known; frames wait here until then;
+3. **warp**: the decided frames warped plane by plane as decoded
+   (:func:`pipeline.stabilizer.warp.warp_planes`: no colour conversion, the input's levels
+   and colour tags kept);
+4. **encode** (this thread): x264 and the muxer, with the input's timestamps, pixel aspect
+   ratio, audio, subtitles, title and chapters.
+
+OpenCV, PyAV and x264 release the GIL in their C code, so the stages overlap on two cores.
+Memory is bounded by the lookahead: the frames between decode and decision, plus a few
+in each queue (``synthstab memory-benchmark``). With ``lookahead=None`` (the whole clip)
+the plan is exactly the whole-clip plan of :func:`pipeline.stabilizer.plan.plan_stabilization`,
+at the cost of holding every frame.
 
 :func:`prepare_stabilization` checks everything that can be checked before any work (the
-input is probed once, the crop parsed once, the output compared with the input once) and
-returns a :class:`StabilizationJob`; :func:`run_stabilization` runs it.
-:func:`stabilize_video` does both.
-
-Memory is bounded whatever the length: pass 1 keeps two prepared frames, one thumbnail and
-the (N-1, 4) pair motions; the planner solves windows of frames; pass 2 keeps a few frames
-in flight (``synthstab memory-benchmark``).
+input opened once, the crop parsed, the output compared with the input) and returns a
+:class:`StabilizationJob`; :func:`run_stabilization` runs it. :func:`stabilize_video` does
+both. Live use: the input may be a stream (standard input, ``-``) and the output too;
+then a short lookahead bounds the delay, x264 runs with ``zerolatency``, and every frame
+goes out as soon as it is decided.
 """
 
 from __future__ import annotations
 
 import csv
 import io
+import math
 import os
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, BinaryIO, Callable
+
+import numpy as np
 
 from pipeline.core import motion, video_io
 from pipeline.core.atomic import atomic_write_text
-from pipeline.core.errors import SynthstabError
+from pipeline.core.errors import SynthstabError, VideoError
 from pipeline.core.prefetch import prefetch
 from pipeline.core.threads import single_threaded_blas
 from pipeline.estimation.factory import DEFAULT_METHOD, make_estimator
-from pipeline.estimation.protocol import MotionTrack, estimate_motion
+from pipeline.estimation.protocol import MotionTrack
 from pipeline.stabilizer import warp
-from pipeline.stabilizer.cuts import AppearanceMeter
+from pipeline.stabilizer.cuts import pair_similarity, thumbnail
 from pipeline.stabilizer.plan import (
     DEFAULT_MIN_CROP,
     DEFAULT_SMOOTHING,
     STABILIZE_ZOOM,
     StabilizationPlan,
-    check_crop_ratio,
     check_zoom_option,
     parse_crop,
-    plan_stabilization,
+    check_crop_ratio,
 )
+from pipeline.stabilizer.rolling import RollingPlanner
 from pipeline.stabilizer.smoothing import SMOOTHERS
+
+#: Lookahead of a file's run, seconds: each frame is decided with this much of the clip
+#: after it known (measured: docs/benchmarks.md, residual shake against lookahead).
+DEFAULT_LOOKAHEAD_S = 2.0
+#: Lookahead of a live run (a stream on standard input): the delay a viewer sees.
+LIVE_LOOKAHEAD_S = 1.0
+#: Seconds of a file seen before its first frame is decided: the crop is chosen on them
+#: (a crop chosen on the first two seconds alone misses shake that comes later; measured
+#: in docs/benchmarks.md). A live run decides after its lookahead.
+CROP_WARMUP_S = 4.0
+#: Frames in flight between two stages.
+QUEUE_DEPTH = 4
 
 Progress = Callable[[str, int], Callable[[int], None]]
 
 
 @dataclass
 class StabilizationJob:
-    """A checked request: the probed input, the output path, the built estimator and the options."""
+    """A checked request: the opened input, the output, the built estimator and the options.
 
-    input_path: Path
-    output_path: Path
+    ``input_path`` / ``output_path`` are paths, or ``"-"`` for a stream (then
+    ``input_stream`` / ``output_stream`` hold it). ``lookahead_s`` is the delay before a
+    frame is decided (None: the whole clip). Close it (:meth:`close`) if it is not run.
+    """
+
+    input_path: Path | str
+    output_path: Path | str
     info: video_io.VideoInfo
     estimator: Any
     smoothing: str = DEFAULT_SMOOTHING
@@ -69,19 +98,43 @@ class StabilizationJob:
     min_crop: float = DEFAULT_MIN_CROP
     crf: int = 18
     stabilize_zoom: bool | str = STABILIZE_ZOOM
+    lookahead_s: float | None = DEFAULT_LOOKAHEAD_S
+    reader: video_io.VideoReader | None = None
+    output_stream: BinaryIO | None = None
+    live: bool = False
+
+    @property
+    def lookahead_frames(self) -> int | None:
+        if self.lookahead_s is None:
+            return None
+        return max(1, math.ceil(self.lookahead_s * self.info.fps - 1e-9))
+
+    @property
+    def warmup_frames(self) -> int:
+        return 0 if self.live else math.ceil(CROP_WARMUP_S * self.info.fps - 1e-9)
+
+    def close(self) -> None:
+        if self.reader is not None:
+            self.reader.close()
 
 
 @dataclass
 class StabilizationResult:
-    """What a run did: the motion track, the plan, timings in seconds, and how pass 2 ran
-    (``warp_path``: ``"yuv420"``, planes warped as decoded, or ``"bgr"``)."""
+    """What a run did: the motion track, the plan, timings in seconds, how frames were
+    warped (``warp_path``: the plane layout, e.g. ``"yuv420p"``), the lookahead in frames
+    (None: the whole clip), each frame's delay (``latency_s``: from its arrival at the
+    decoder to its hand-over to the encoder) and the reader's and writer's notes
+    (repaired timestamps, streams not kept)."""
 
     track: MotionTrack
     plan: StabilizationPlan
     info: video_io.VideoInfo
     estimator: str = ""  # the estimator's catalogue name
     timings: dict[str, float] = field(default_factory=dict)
-    warp_path: str = "bgr"
+    warp_path: str = "yuv420p"
+    lookahead: int | None = None
+    latency_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    notes: list[str] = field(default_factory=list)
 
     @property
     def n_frames(self) -> int:
@@ -92,7 +145,7 @@ class StabilizationResult:
                 "failed_pairs": self.track.n_failed, "cuts": int(self.plan.cuts.sum()),
                 "crop": round(self.plan.crop, 4), "zoom_stabilized": self.plan.zoom_stabilized,
                 "limited_frames": int((self.plan.alpha < 0.999).sum()),
-                "repaired_frames": int(self.plan.repaired_frames),
+                "repaired_frames": int(self.plan.repaired_frames), "lookahead_frames": self.lookahead,
                 **{f"{k}_s": round(v, 3) for k, v in self.timings.items()}}
 
 
@@ -125,113 +178,212 @@ def write_transforms_csv(path: str | os.PathLike, result: StabilizationResult) -
     atomic_write_text(path, buf.getvalue())
 
 
-def prepare_stabilization(input_path: str | os.PathLike, output_path: str | os.PathLike, *,
+def _lookahead_seconds(value) -> float | None:
+    """``lookahead`` as seconds > 0, or None for the whole clip (``"clip"``, ``None``)."""
+    if value is None or (isinstance(value, str) and value.strip().lower() in ("clip", "all", "whole")):
+        return None
+    try:
+        seconds = float(value)
+    except (TypeError, ValueError):
+        seconds = math.nan
+    if not (math.isfinite(seconds) and seconds > 0):
+        raise SynthstabError(f"lookahead must be a positive number of seconds or 'clip', got {value!r}")
+    return seconds
+
+
+def prepare_stabilization(input_path: str | os.PathLike | BinaryIO, output_path: str | os.PathLike | BinaryIO, *,
                           motion_method: str = DEFAULT_METHOD, weights: str | os.PathLike | None = None,
                           smoothing: str = DEFAULT_SMOOTHING, crop: str | float = "auto",
                           min_crop: float = DEFAULT_MIN_CROP, smoothing_options: dict | None = None,
-                          estimator=None, crf: int = 18, stabilize_zoom: bool | str = STABILIZE_ZOOM) -> StabilizationJob:
-    """Check a request before any work and build its estimator.
+                          estimator=None, crf: int = 18, stabilize_zoom: bool | str = STABILIZE_ZOOM,
+                          lookahead: float | str | None = "auto") -> StabilizationJob:
+    """Check a request before any work, open the input and build the estimator.
 
     Parameters
     ----------
-    input_path, output_path : paths; the output must not be the input (symlinks and hard
-        links included).
+    input_path : a video file, or a readable binary stream (a pipe: live use).
+    output_path : a path (not the input: symlinks and hard links included), or a writable
+        binary stream (Matroska is written to it).
     motion_method : an estimator of :data:`pipeline.core.catalogue.ESTIMATORS` (ignored when
         ``estimator`` is given); ``weights`` : its checkpoint folder, for learned ones.
     smoothing : a smoother of :data:`pipeline.stabilizer.smoothing.SMOOTHERS`.
     crop : ``"auto"`` or a ratio in [0.1, 1] (:data:`pipeline.stabilizer.plan.MIN_CROP_RATIO`); ``min_crop`` likewise.
-    stabilize_zoom : smooth the zoom too: ``"auto"``, True or False
-        (:data:`pipeline.stabilizer.plan.STABILIZE_ZOOM`).
+    stabilize_zoom : smooth the zoom too: ``"auto"``, True or False.
+    lookahead : seconds of video known after a frame before it is decided: ``"auto"``
+        (:data:`DEFAULT_LOOKAHEAD_S` for a file, :data:`LIVE_LOOKAHEAD_S` for a stream),
+        a number, or ``"clip"`` / None for the whole clip (every frame held in memory).
 
     Raises
     ------
     SynthstabError (one line) for a missing or unreadable input, an output that is the
-    input, an unknown estimator or smoother, a bad crop or missing weights.
+    input, an unknown estimator or smoother, a bad crop, lookahead or missing weights.
     """
-    input_path, output_path = Path(input_path), Path(output_path)
-    info = video_io.probe_video(input_path)
-    if video_io.same_file(input_path, output_path):
-        raise SynthstabError(f"output '{output_path}' is the input file; choose another path")
+    live = video_io.is_stream(input_path)
+    out_stream = video_io.is_stream(output_path)
     crop = parse_crop(crop)
     min_crop = check_crop_ratio(min_crop, "min_crop")
     zoom = check_zoom_option(stabilize_zoom)
     if smoothing not in SMOOTHERS:
         raise SynthstabError(f"unknown smoothing {smoothing!r}; choose one of {', '.join(SMOOTHERS)}")
+    auto = isinstance(lookahead, str) and lookahead.strip().lower() == "auto"
+    seconds = (LIVE_LOOKAHEAD_S if live else DEFAULT_LOOKAHEAD_S) if auto else _lookahead_seconds(lookahead)
+    if not live and not out_stream and video_io.same_file(input_path, output_path):
+        raise SynthstabError(f"output '{output_path}' is the input file; choose another path")
     if estimator is None:
         try:
             estimator = make_estimator(motion_method, weights=weights)
         except ValueError as err:
             raise SynthstabError(str(err)) from None
-    return StabilizationJob(input_path, output_path, info, estimator, smoothing, dict(smoothing_options or {}),
-                            crop, min_crop, crf, zoom)
+    reader = video_io.VideoReader(input_path, side_streams=True)
+    return StabilizationJob("-" if live else Path(input_path), "-" if out_stream else Path(output_path),
+                            reader.info, estimator, smoothing, dict(smoothing_options or {}), crop, min_crop, crf, zoom,
+                            seconds, reader, output_path if out_stream else None, live)
 
 
 def run_stabilization(job: StabilizationJob, *, progress: Progress | None = None) -> StabilizationResult:
-    """Run a :class:`StabilizationJob`: motion pass, plan, warp pass (output written atomically).
+    """Run a :class:`StabilizationJob`: the one pipelined pass (output written atomically to
+    a file; a stream is written as it goes and ends cleanly if its reader goes away).
 
     ``progress`` is a factory ``progress(stage, total) -> update(i)``, for progress bars.
     """
-    with single_threaded_blas():  # see pipeline.core.threads: the stages are the parallelism
-        return _run_stabilization(job, progress)
+    if job.reader is None:
+        raise ValueError("this job was already run or closed; prepare it again")
+    try:
+        with single_threaded_blas():  # see pipeline.core.threads: the stages are the parallelism
+            return _run(job, progress)
+    finally:
+        job.close()
+        job.reader = None
 
 
-def _run_stabilization(job: StabilizationJob, progress: Progress | None) -> StabilizationResult:
-    input_path, info, estimator = job.input_path, job.info, job.estimator
-    total = info.frame_count if info.frame_count > 0 else 0
-    timings: dict[str, float] = {}
+@dataclass
+class _Decoded:
+    """What the read stage hands on: the frame's planes, time, estimator state and similarity."""
 
-    t0 = time.perf_counter()
-    on_frame = progress("motion", total) if progress else None
-    if getattr(estimator, "accepts_gray", False):  # classical: decode small grayscale frames
-        frames = video_io.iter_gray_frames(input_path, max_side=estimator.max_side)
-    else:
-        frames = video_io.iter_frames(input_path)
-    appearance = AppearanceMeter()  # shot cuts: where consecutive frames stop looking alike
-    track = estimate_motion(appearance.wrap(frames), estimator, on_frame=on_frame,
-                            frame_size=(info.width, info.height))
-    timings["motion"] = time.perf_counter() - t0
-    if track.n_frames < 2:
-        raise SynthstabError(f"'{input_path}' has {track.n_frames} decodable frame(s); need at least 2")
+    index: int
+    time_s: float
+    planes: np.ndarray
+    state: Any
+    similarity: float
+    arrived: float
 
-    t0 = time.perf_counter()
-    similarity = appearance.similarity[:max(track.n_frames - 1, 0)]
-    plan = plan_stabilization(track, smoothing=job.smoothing, crop=job.crop, min_crop=job.min_crop,
-                              smoothing_options=job.smoothing_options, similarity=similarity,
-                              stabilize_zoom=job.stabilize_zoom)
-    timings["plan"] = time.perf_counter() - t0
 
-    t0 = time.perf_counter()
-    on_frame = progress("warp", track.n_frames) if progress else None
-    h, w = track.height, track.width
-    with video_io.VideoWriter(job.output_path, fps=info.fps_fraction, width=w, height=h, crf=job.crf,
-                              audio_from=str(input_path) if info.has_audio else None) as writer:
-        # BT.709 yuv420p input (what our writer produces, and most HD video): warp the decoded
-        # planes as they are, skipping two colour conversions per frame (~15 % of the CPU
-        # at 1080p) and swscale's round-trip bias; anything else goes through BGR.
-        if video_io.yuv420_passthrough(input_path):
-            frames, warp_one, write = (video_io.iter_yuv420_frames(input_path, max_frames=track.n_frames),
-                                       warp.warp_yuv420, writer.write_yuv420)
+def _read_stage(reader: video_io.VideoReader, estimator):
+    """Decode, the estimator's per-frame work and the appearance similarity (its own thread)."""
+    gray = getattr(estimator, "accepts_gray", False)
+    max_side = getattr(estimator, "max_side", 480)
+    previous = None
+    for frame in reader.frames():
+        arrived = time.perf_counter()
+        image = frame.gray(max_side) if gray else frame.bgr()
+        thumb = thumbnail(image)
+        if previous is None:
+            sim = 1.0
         else:
-            frames, warp_one, write = (video_io.iter_frames(input_path, max_frames=track.n_frames),
-                                       warp.warp_frame, writer.write)
-        # Decode + warp run ahead in a thread while this one encodes (both release the GIL).
-        warped = (warp_one(frame, plan.matrices[i]) for i, frame in enumerate(frames))
-        for i, frame in enumerate(prefetch(warped, depth=8)):
-            write(frame)
-            if on_frame:
-                on_frame(i)
-    timings["warp"] = time.perf_counter() - t0
-    return StabilizationResult(track=track, plan=plan, info=info, timings=timings,
-                               warp_path="yuv420" if warp_one is warp.warp_yuv420 else "bgr",
-                               estimator=getattr(estimator, "name", type(estimator).__name__))
+            sim = 0.0 if thumb.shape != previous.shape else pair_similarity(previous, thumb)
+        previous = thumb
+        state = estimator.prepare(image)
+        planes = frame.planes()
+        frame.release()
+        yield _Decoded(frame.index, frame.time_s, planes, state, sim, arrived)
+
+
+def _plan_stage(decoded, estimator, planner: RollingPlanner, held: dict):
+    """Pair motions into the rolling planner; frames wait in ``held`` until decided."""
+    prev = None
+    for item in decoded:
+        held[item.index] = item
+        if prev is not None:
+            pair = estimator.estimate(prev.state, item.state)
+            prev.state = None  # each state serves the pair before and the pair after it
+            for i in planner.add(pair, item.similarity):
+                yield _handover(held, i, planner)
+        prev = item
+    if planner.n_frames < 2:
+        return  # nothing to stabilize: the caller says so
+    for i in planner.finish():
+        yield _handover(held, i, planner)
+
+
+def _handover(held: dict, i: int, planner: RollingPlanner):
+    item = held.pop(i)
+    return item, planner.matrix(i)
+
+
+def _warp_stage(decided):
+    for item, matrix in decided:
+        yield item, warp.warp_planes(item.planes, matrix)
+        item.planes = None
+
+
+def _run(job: StabilizationJob, progress: Progress | None) -> StabilizationResult:
+    reader, info, estimator = job.reader, job.info, job.estimator
+    total = info.frame_count if info.frame_count > 0 else 0
+    t0 = time.perf_counter()
+    planner = RollingPlanner(info.width, info.height, lookahead=job.lookahead_frames, smoothing=job.smoothing,
+                             smoothing_options=job.smoothing_options, crop=job.crop, min_crop=job.min_crop,
+                             stabilize_zoom=job.stabilize_zoom, warmup=job.warmup_frames)
+    target = job.output_stream if job.output_stream is not None else job.output_path
+    writer = video_io.VideoWriter(target, fps=info.fps_fraction, width=info.width, height=info.height, crf=job.crf,
+                                  layout=reader.layout, colour=reader.colour, sar=info.sar, side=reader.side,
+                                  metadata=reader.container_metadata, chapters=reader.chapters,
+                                  tune="zerolatency" if job.live or job.output_stream is not None else None)
+    on_frame = progress("stabilize", total) if progress else None
+    held: dict[int, _Decoded] = {}
+    latency: list[float] = []
+    closed_early = False
+    halt = threading.Event()  # stops every stage at once (an error, a signal, a closed pipe)
+    decoded = prefetch(_read_stage(reader, estimator), depth=QUEUE_DEPTH, halt=halt)
+    decided = prefetch(_plan_stage(decoded, estimator, planner, held), depth=QUEUE_DEPTH, halt=halt)
+    warped = prefetch(_warp_stage(decided), depth=QUEUE_DEPTH, halt=halt)
+    try:
+        try:
+            for i, (item, frame) in enumerate(warped):
+                try:
+                    writer.write_planes(frame, item.time_s)
+                except VideoError as err:
+                    if writer.stream_output and _is_closed_pipe(err):
+                        closed_early = True  # the reader of our stream went away: keep what it got
+                        break
+                    raise
+                latency.append(time.perf_counter() - item.arrived)
+                if on_frame:
+                    on_frame(i)
+        finally:
+            halt.set()
+            for stage in (warped, decided, decoded):  # each close joins its thread
+                stage.close()
+        if planner.n_frames < 2 and not closed_early:
+            raise SynthstabError(f"'{job.input_path}' has {planner.n_frames} decodable frame(s); need at least 2")
+        if closed_early:
+            writer.abort()
+        else:
+            writer.close()
+    except BaseException:
+        writer.abort()
+        raise
+    notes = list(reader.clock.notes) + list(writer.notes)
+    if closed_early:
+        notes.append(f"the output stream closed after {writer.frames_written} frame(s)")
+    return StabilizationResult(track=planner.track(), plan=planner.plan(), info=info,
+                               estimator=getattr(estimator, "name", type(estimator).__name__),
+                               timings={"total": time.perf_counter() - t0}, warp_path=reader.layout.pix_fmt,
+                               lookahead=job.lookahead_frames, latency_s=np.array(latency), notes=notes)
+
+
+def _is_closed_pipe(err: BaseException) -> bool:
+    cause = err.__cause__
+    return isinstance(cause, BrokenPipeError) or "Broken pipe" in str(err) or getattr(cause, "errno", None) == 32
 
 
 def stabilize_video(input_path: str | os.PathLike, output_path: str | os.PathLike, *,
                     motion_method: str = DEFAULT_METHOD, weights: str | os.PathLike | None = None,
                     smoothing: str = DEFAULT_SMOOTHING, crop: str | float = "auto", min_crop: float = DEFAULT_MIN_CROP,
                     smoothing_options: dict | None = None, estimator=None, crf: int = 18,
-                    stabilize_zoom: bool | str = STABILIZE_ZOOM, progress: Progress | None = None) -> StabilizationResult:
-    """Stabilize a video file into ``output_path`` (H.264, audio copied, same fps and size).
+                    stabilize_zoom: bool | str = STABILIZE_ZOOM, lookahead: float | str | None = "auto",
+                    progress: Progress | None = None) -> StabilizationResult:
+    """Stabilize a video into ``output_path`` (H.264; the input's size, timing, aspect,
+    audio and subtitles).
 
     :func:`prepare_stabilization` (checks, estimator) then :func:`run_stabilization`; the
     input is never modified and nothing is left behind on failure.
@@ -243,5 +395,5 @@ def stabilize_video(input_path: str | os.PathLike, output_path: str | os.PathLik
     job = prepare_stabilization(input_path, output_path, motion_method=motion_method, weights=weights,
                                 smoothing=smoothing, crop=crop, min_crop=min_crop,
                                 smoothing_options=smoothing_options, estimator=estimator, crf=crf,
-                                stabilize_zoom=stabilize_zoom)
+                                stabilize_zoom=stabilize_zoom, lookahead=lookahead)
     return run_stabilization(job, progress=progress)

@@ -141,7 +141,7 @@ def inclusion_inequalities(crop: float, width: int, height: int) -> tuple[np.nda
     b : (8,) right-hand sides in pixels.
     """
     hx, hy = (width - 1) / 2.0, (height - 1) / 2.0
-    rho = corner_radius(width, height)
+    rho = corner_radius(width, height) or 1.0  # a 1x1 frame: every coefficient is 0 anyway
     r = float(crop)
     rows, rhs = [], []
     for s_t in (1.0, -1.0):
@@ -323,7 +323,7 @@ def window_starts(n: int, window: int, overlap: int) -> list[tuple[int, int, int
 
 def plan_path(raw: np.ndarray, target: np.ndarray | None, crop: float, width: int, height: int, *,
               weights=None, window: int = DEFAULT_WINDOW, overlap: int = DEFAULT_OVERLAP,
-              repair: bool = True) -> PathSolution:
+              repair: bool = True, head: np.ndarray | None = None) -> PathSolution:
     """The camera path closest to ``target`` (module doc) whose crop window stays inside.
 
     Parameters
@@ -339,6 +339,8 @@ def plan_path(raw: np.ndarray, target: np.ndarray | None, crop: float, width: in
     window, overlap : frames per programme and frames shared by consecutive ones.
     repair : check the exact window and tighten-and-resolve frames that slipped, then limit
         what is left; False returns the linearised solution as it is (for the crop scan).
+    head : (k, 4) path already shown for the first k frames (k <= 3), held fixed so value,
+        velocity and acceleration continue (the rolling planner's frames already written).
 
     Returns
     -------
@@ -355,8 +357,9 @@ def plan_path(raw: np.ndarray, target: np.ndarray | None, crop: float, width: in
         weights = QP_WEIGHTS if weights is None else weights
         target_px, offsets = np.asarray(target, dtype=np.float64).reshape(-1, 4) * scale, None
     g = target_px - raw * scale  # correction when following the target
-    if n < 2 or crop >= 1.0 - 1e-12:
-        # Nothing to plan: a single frame, or no room at all (the window is the frame).
+    if n < 2 or crop >= 1.0 - 1e-12 or min(width, height) < 2:
+        # Nothing to plan: a single frame, no room at all (the window is the frame), or a
+        # frame a pixel wide (no corner to keep inside).
         path = target_px / scale if crop < 1.0 - 1e-12 else raw.copy()
         sol = PathSolution(path=path.copy(), alpha=np.ones(n))
         return _finish(sol, raw, crop, width, height) if repair else sol
@@ -364,11 +367,15 @@ def plan_path(raw: np.ndarray, target: np.ndarray | None, crop: float, width: in
     lower, upper = _deviation_bounds(g, scale)
     tighten = np.zeros(n)
     e = np.zeros((n, 4))
+    base = raw if target is None else np.asarray(target, dtype=np.float64).reshape(-1, 4)
+    n_head = 0 if head is None else min(len(head), _HEAD, n)
+    if n_head:
+        e[:n_head] = (np.asarray(head, dtype=np.float64).reshape(-1, 4)[:n_head] - base[:n_head]) * scale
     solves, repaired_frames = 0, np.zeros(n, dtype=bool)
     todo = window_starts(n, window, overlap)
     for round_ in range(REPAIR_ROUNDS + 1 if repair else 1):
         for start, stop, keep in todo:
-            fixed = e[start:start + _HEAD] if start > 0 else None
+            fixed = e[start:start + _HEAD] if start > 0 else (e[:n_head] if n_head else None)
             sl = slice(start, stop)
             if target is None:
                 sol = _solve_window(g[sl], offsets[sl], weights, G, b, tighten[sl], lower[sl], upper[sl], fixed)

@@ -156,3 +156,21 @@ def warp_yuv420(frame: np.ndarray, matrix: np.ndarray) -> np.ndarray:
                        borderMode=cv2.BORDER_REPLICATE)
         offset += size
     return out.reshape(rows, w)
+
+
+def warp_planes(frame: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """:func:`warp_frame` for planes as the video I/O carries them
+    (:class:`pipeline.core.video_io.PlaneLayout`): I420 ``(H * 3/2, W)`` (8 or 16 bit),
+    warped by :func:`warp_yuv420`, or 4:4:4 ``(3, H, W)``, each plane with ``matrix``."""
+    arr = np.asarray(frame)
+    if arr.ndim == 2:
+        return warp_yuv420(arr, matrix)
+    if arr.ndim != 3 or arr.shape[0] != 3:
+        raise ValueError(f"expected I420 (H * 3/2, W) or 4:4:4 (3, H, W) planes, got shape {arr.shape}")
+    m = np.asarray(matrix, dtype=np.float64)
+    out = np.empty_like(arr)
+    h, w = arr.shape[1:]
+    for k in range(3):
+        cv2.warpAffine(np.ascontiguousarray(arr[k]), m, (w, h), dst=out[k], flags=cv2.INTER_LINEAR,
+                       borderMode=cv2.BORDER_REPLICATE)
+    return out

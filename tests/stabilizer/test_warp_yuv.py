@@ -47,7 +47,9 @@ def _untagged_clip(path, frames):
         out.mux(stream.encode(None))
 
 
-def test_path_follows_the_input_colour_tags(tmp_path):
+def test_planes_keep_the_input_colour_tags(tmp_path):
+    # Every input is warped as its decoded planes; the output carries the input's own colour
+    # tags (an untagged clip stays untagged, so players show it as they showed the input).
     tagged = tmp_path / "bt709.mp4"
     clip = write_shaky_clip(tagged, width=320, height=180, n_frames=30, seed=4)
     untagged = tmp_path / "untagged.mp4"
@@ -55,7 +57,9 @@ def test_path_follows_the_input_colour_tags(tmp_path):
     assert video_io.yuv420_passthrough(tagged) and not video_io.yuv420_passthrough(untagged)
     fast = stabilize.stabilize_video(tagged, tmp_path / "fast.mp4")
     slow = stabilize.stabilize_video(untagged, tmp_path / "slow.mp4")
-    assert (fast.warp_path, slow.warp_path) == ("yuv420", "bgr")
+    assert (fast.warp_path, slow.warp_path) == ("yuv420p", "yuv420p")
+    assert video_io.probe_video(tmp_path / "fast.mp4").colour.colorspace == 1  # BT.709
+    assert video_io.probe_video(tmp_path / "slow.mp4").colour.colorspace == 2  # unspecified, as the input
     a = np.stack(list(video_io.iter_frames(tmp_path / "fast.mp4"))).astype(float)
     b = np.stack(list(video_io.iter_frames(tmp_path / "slow.mp4"))).astype(float)
     assert a.shape == b.shape == (30, 180, 320, 3)

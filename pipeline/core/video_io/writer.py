@@ -1,0 +1,482 @@
+"""Writing H.264: atomically to a file, or as a stream to a pipe; with the input's other streams.
+
+:class:`VideoWriter` takes BGR frames (:meth:`~VideoWriter.write`) or planes in a
+:class:`~pipeline.core.video_io.PlaneLayout` (:meth:`~VideoWriter.write_planes`), each with
+its presentation time if the caller has one (a variable frame rate, frames lost to damage:
+the input's timing is kept). Audio and subtitle streams come from a
+:class:`~pipeline.core.video_io.VideoReader`'s side streams (read in the same pass) or from
+another file (``audio_from``): remuxed where the container takes the codec, audio
+transcoded to AAC where it does not (downmixed to stereo beyond 8 channels), a subtitle
+the container cannot hold left out with a warning. The title, other container tags and
+chapters are copied.
+"""
+
+from __future__ import annotations
+
+import io
+import logging
+import os
+from dataclasses import dataclass
+from fractions import Fraction
+
+import av
+import numpy as np
+
+from pipeline.core.atomic import release_temp, temp_path
+from pipeline.core.errors import VideoError
+from pipeline.core.video_io.common import (
+    CONTAINER_FORMATS,
+    STREAM_FORMATS,
+    ColourTags,
+    PathLike,
+    PlaneLayout,
+    local_url,
+    plane_layout,
+    quoted,
+    reason,
+)
+
+log = logging.getLogger("pipeline.core.video_io")
+
+#: Sample rates the AAC encoder takes; a transcoded track at another rate is resampled to 48 kHz.
+_AAC_RATES = (96000, 88200, 64000, 48000, 44100, 32000, 24000, 22050, 16000, 12000, 11025, 8000, 7350)
+#: Most channels FFmpeg's AAC encoder writes (7.1); more are downmixed to stereo.
+_AAC_MAX_CHANNELS = 8
+#: Container tags that describe the old file's muxer, not its content: not copied.
+_MUXER_TAGS = {"encoder", "major_brand", "minor_version", "compatible_brands", "creation_time", "duration"}
+#: Time base of the output video (ticks per second) for containers that keep any timestamp.
+_FINE_TIME_BASE = Fraction(1, 90000)
+
+
+def _can_copy(stream, container_format: str) -> bool:
+    """Whether ``container_format`` takes ``stream``'s packets as they are (a header with that
+    stream written into memory: the codec list alone is not enough; mov lists Opus but refuses it)."""
+    try:
+        probe = av.open(io.BytesIO(), "w", format=container_format)
+    except (av.FFmpegError, ValueError):
+        return False
+    try:
+        probe.add_stream_from_template(stream)
+        probe.start_encoding()
+        return True
+    except (av.FFmpegError, ValueError, TypeError):
+        return False
+    finally:
+        try:
+            probe.close()
+        except (av.FFmpegError, ValueError):
+            pass
+
+
+@dataclass
+class _Track:
+    """One source stream and its output stream (a remux, or an AAC transcode)."""
+
+    source: object
+    out: object
+    transcode: bool
+    resampler: object = None
+    samples: int = 0
+
+
+class _FileSide:
+    """The audio streams of another file, demuxed on demand (``audio_from``)."""
+
+    def __init__(self, path: PathLike):
+        from pipeline.core.video_io.reader import _open_input
+
+        self._container = _open_input(path)
+        self.streams = [a for a in self._container.streams.audio if a.codec_context is not None]
+        video = self._container.streams.video
+        start = video[0].start_time if video else None  # output frame 0 is the first video frame
+        self.shift_s = float(start * video[0].time_base) if start else 0.0
+        self._packets = self._container.demux(*self.streams) if self.streams else iter(())
+        self.finished = not self.streams
+
+    def take(self) -> list:
+        out = []
+        for _ in range(64):  # a bounded batch; called again until the writer has what it needs
+            try:
+                packet = next(self._packets, None)
+            except (av.FFmpegError, OSError):  # damaged audio tail: keep what we have
+                packet = None
+            if packet is None:
+                self.finished = True
+                break
+            if packet.dts is not None:
+                out.append(packet)
+        return out
+
+    def close(self) -> None:
+        self._container.close()
+
+
+class VideoWriter:
+    """Write an H.264 video, atomically, optionally with another source's audio and subtitles.
+
+    Parameters
+    ----------
+    path : str, os.PathLike or a writable binary stream
+        A file: the container follows the extension (.mp4, .mkv, .mov, .avi, .nut; anything
+        else is mp4), written to ``.<name>.partial-XXXX<ext>`` beside it and moved onto
+        ``path`` only by a clean :meth:`close` / ``with`` exit. A stream (standard output
+        for ``-``): Matroska unless ``container_format`` says ``"nut"``, written as it goes
+        and flushed after every frame (live use).
+    fps : float or Fraction
+        Nominal frame rate (the stream's rate tag, and the frame duration when a frame comes
+        without a time).
+    width, height : int
+        Display size of the frames.
+    layout : PlaneLayout, optional
+        What :meth:`write_planes` takes (default: :func:`plane_layout` of the size, 8 bits).
+    colour : ColourTags, optional
+        The tags the planes carry (default BT.709 TV range, what :meth:`write` converts to).
+    sar : Fraction
+        Sample aspect ratio to record (1: square pixels).
+    crf, preset, tune : libx264's quality, speed preset and tune (``"zerolatency"`` for live).
+    side : SideStreams, optional
+        A :class:`~pipeline.core.video_io.reader.SideStreams` (the reader's audio and
+        subtitles, demuxed in the same pass).
+    audio_from : str or os.PathLike, optional
+        Copy every audio stream of this file instead.
+    metadata, chapters : container tags and chapters to copy.
+
+    Raises
+    ------
+    VideoError
+        The output directory does not exist or is not writable, ``audio_from`` cannot be
+        read, or the container cannot be set up with these streams.
+    """
+
+    def __init__(self, path, *, fps: float | Fraction, width: int, height: int, crf: int = 18,
+                 preset: str = "veryfast", tune: str | None = None, layout: PlaneLayout | None = None,
+                 colour: ColourTags | None = None, sar: Fraction | float = 1, side=None,
+                 audio_from: PathLike | None = None, metadata: dict | None = None, chapters: list | None = None,
+                 container_format: str | None = None):
+        if int(width) <= 0 or int(height) <= 0:
+            raise ValueError(f"width and height must be positive, got {width}x{height}")
+        self.stream_output = hasattr(path, "write") and not isinstance(path, (str, bytes, os.PathLike))
+        self.path = "-" if self.stream_output else os.fspath(path)
+        self.fps = _as_fraction(fps)
+        self.width, self.height = int(width), int(height)
+        self.layout = layout or plane_layout(self.width, self.height)
+        if (self.layout.width, self.layout.height) != (self.width, self.height):
+            raise ValueError(f"layout {self.layout} does not match {width}x{height}")
+        self.pix_fmt = self.layout.pix_fmt
+        self.colour = colour or ColourTags()
+        self.frames_written = 0
+        self.notes: list[str] = []
+        self._closed = False
+        self._out = self._side = None
+        self._owned_side = None
+        self._tracks: dict[int, _Track] = {}
+        self._held: list = []  # side packets not yet due
+        self._last_pts = -1
+        self._end_s = 0.0
+        self._tmp = None
+        if self.stream_output:
+            self._format = container_format if container_format in STREAM_FORMATS else "matroska"
+        else:
+            self._tmp = self._temp_target()
+            self._format = container_format or CONTAINER_FORMATS.get(os.path.splitext(self.path)[1].lower(), "mp4")
+        try:
+            self._open(path, crf, preset, tune, sar)
+            if audio_from is not None:
+                self._owned_side = _FileSide(audio_from)
+                side = self._owned_side
+            self._setup_side(side)
+            self._copy_tags(metadata, chapters)
+            self._out.start_encoding()  # every stream's setup fails here, before any frame
+        except BaseException as err:
+            self.abort()
+            if isinstance(err, (av.FFmpegError, OSError)):
+                raise VideoError(f"cannot write {quoted(self.path)}: {reason(err)}") from err
+            raise
+
+    def _temp_target(self) -> str:
+        directory, name = os.path.split(os.path.abspath(self.path))
+        if os.path.isdir(self.path):
+            raise VideoError(f"cannot write {quoted(self.path)}: it is a directory")
+        if os.path.exists(self.path) and not os.path.isfile(self.path):
+            raise VideoError(f"cannot write {quoted(self.path)}: it exists and is not a regular file (a FIFO or "
+                             "device is never replaced; write a stream with '-o -')")
+        ext = os.path.splitext(name)[1]
+        try:  # FFmpeg picks the muxer from the name: an extension-less target gets a .mp4 temp
+            return os.fspath(temp_path(self.path if ext else self.path + ".mp4"))
+        except OSError as err:
+            raise VideoError(f"cannot write {quoted(self.path)}: {reason(err)} (in '{directory}')") from err
+
+    def _open(self, path, crf: int, preset: str, tune: str | None, sar) -> None:
+        if self.stream_output:
+            options = {"flush_packets": "1"}
+            if self._format == "matroska":
+                options["cluster_time_limit"] = "0"  # one cluster per frame: nothing waits in the muxer
+            self._out = av.open(path, "w", format=self._format, container_options=options)
+        else:
+            self._out = av.open(local_url(self._tmp), "w", format=self._format)
+        self._cfr = self._format == "avi"  # AVI stores a constant frame rate only
+        self._time_base = 1 / self.fps if self._cfr else _FINE_TIME_BASE
+        self._video = self._out.add_stream("libx264", rate=self.fps)
+        self._video.width, self._video.height = self.width, self.height
+        self._video.pix_fmt = self.pix_fmt
+        context = self._video.codec_context
+        c = self.colour
+        context.colorspace, context.color_primaries, context.color_trc = c.colorspace, c.primaries, c.transfer
+        context.color_range = c.range
+        context.time_base = self._time_base
+        sar = Fraction(sar) if sar else Fraction(1)
+        if sar != 1:
+            context.sample_aspect_ratio = sar
+            self._video.sample_aspect_ratio = sar
+        options = {"crf": str(crf), "preset": str(preset)}
+        if tune:
+            options["tune"] = str(tune)
+        self._video.options = options
+        # x264's own threads (0 = one per core): measured 1.7x faster than PyAV's default.
+        context.thread_type, context.thread_count = "AUTO", 0
+
+    def _copy_tags(self, metadata: dict | None, chapters: list | None) -> None:
+        for key, value in (metadata or {}).items():
+            if key.lower() not in _MUXER_TAGS and value:
+                self._out.metadata[key] = value
+        if chapters:
+            try:
+                self._out.set_chapters(chapters)
+            except (av.FFmpegError, AttributeError, TypeError, ValueError):
+                self.notes.append(f"{len(chapters)} chapter(s) not kept by the {self._format} container")
+
+    # -- side streams (audio, subtitles) -----------------------------------------------------
+    def _setup_side(self, side) -> None:
+        if side is None:
+            return
+        self._side = side
+        for source in side.streams:
+            if source.type == "subtitle":
+                if _can_copy(source, self._format):
+                    self._tracks[source.index] = _Track(source, self._out.add_stream_from_template(source), False)
+                else:
+                    self.notes.append(f"subtitle stream {source.index} ({source.codec_context.name if source.codec_context else '?'}) "
+                                      f"not kept: the {self._format} container cannot hold it")
+                continue
+            if _can_copy(source, self._format):
+                out, transcode, resampler = self._out.add_stream_from_template(source), False, None
+            else:  # e.g. Opus into .mov, PCM A-law into .mp4: AAC plays everywhere
+                rate = source.codec_context.sample_rate or 48000
+                rate = rate if rate in _AAC_RATES else 48000
+                channels = source.codec_context.channels or 2
+                layout = "mono" if channels == 1 else ("stereo" if channels > _AAC_MAX_CHANNELS or channels == 2
+                                                       else source.codec_context.layout.name)
+                if channels > _AAC_MAX_CHANNELS:
+                    self.notes.append(f"audio stream {source.index}: {channels} channels downmixed to stereo "
+                                      f"(AAC holds at most {_AAC_MAX_CHANNELS})")
+                out = self._out.add_stream("aac", rate=rate)
+                out.layout = layout
+                resampler = av.AudioResampler(format="fltp", layout=layout, rate=rate)
+                transcode = True
+            if source.metadata.get("language"):  # keep each track's language tag
+                out.metadata["language"] = source.metadata["language"]
+            self._tracks[source.index] = _Track(source, out, transcode, resampler)
+
+    def _pump_side(self, until_s: float, final: bool = False) -> None:
+        """Mux side packets that start before ``until_s`` seconds of output (all, at the end,
+        that start before the video's end)."""
+        if self._side is None or not self._tracks:
+            return
+        # A reader's side holds what it demuxed so far; a file's is pulled until a packet at or
+        # beyond until_s shows up (or, at the end, until it runs out).
+        while True:
+            fresh = self._side.take()
+            self._held.extend(fresh)
+            if not isinstance(self._side, _FileSide) or self._side.finished or not fresh:
+                break
+            if not final and any((self._packet_s(p) or 0.0) >= until_s for p in fresh):
+                break
+        keep = []
+        for packet in self._held:
+            t = self._packet_s(packet)
+            if t is None:
+                continue
+            if t < until_s:
+                self._emit(packet, t)
+            elif not final:
+                keep.append(packet)
+        self._held = keep
+        if final:
+            for track in self._tracks.values():
+                if track.transcode:
+                    self._flush_transcode(track)
+            self._tracks = {}
+
+    def _packet_s(self, packet) -> float | None:
+        ts = packet.pts if packet.pts is not None else packet.dts
+        if ts is None or packet.time_base is None:
+            return None
+        return float(ts * packet.time_base) - self._side.shift_s
+
+    def _emit(self, packet, t: float) -> None:
+        track = self._tracks.get(packet.stream.index)
+        if track is None:
+            return
+        if t < 0 and not track.transcode and packet.stream.type == "subtitle":
+            return
+        if not track.transcode:
+            shift = round(self._side.shift_s / packet.time_base) if self._side.shift_s else 0
+            if shift:
+                packet.pts = None if packet.pts is None else packet.pts - shift
+                packet.dts = None if packet.dts is None else packet.dts - shift
+            packet.stream = track.out
+            self._out.mux(packet)
+            return
+        try:
+            frames = packet.decode()
+        except (av.FFmpegError, ValueError):  # a damaged audio packet: skip it
+            self._note_once("damaged audio packets skipped")
+            return
+        for frame in frames:
+            frame.pts = None
+            for out_frame in track.resampler.resample(frame):
+                out_frame.pts, out_frame.time_base = track.samples, Fraction(1, out_frame.sample_rate)
+                track.samples += out_frame.samples
+                self._out.mux(track.out.encode(out_frame))
+
+    def _flush_transcode(self, track: _Track) -> None:
+        for out_frame in track.resampler.resample(None):
+            out_frame.pts, out_frame.time_base = track.samples, Fraction(1, out_frame.sample_rate)
+            track.samples += out_frame.samples
+            self._out.mux(track.out.encode(out_frame))
+        self._out.mux(track.out.encode(None))
+
+    def _note_once(self, text: str) -> None:
+        if text not in self.notes:
+            self.notes.append(text)
+
+    # -- video -------------------------------------------------------------------------------
+    def write(self, frame: np.ndarray, time_s: float | None = None) -> None:
+        """Append one BGR uint8 frame of shape (height, width, 3), shown at ``time_s``."""
+        self._check_open()
+        image = np.asarray(frame)
+        if image.dtype != np.uint8 or image.shape != (self.height, self.width, 3):
+            raise ValueError(f"expected a uint8 frame of shape {(self.height, self.width, 3)}, "
+                             f"got {image.dtype} {image.shape}")
+        # from_numpy_buffer wraps the array without a copy; reformat reads it before returning.
+        video_frame = av.VideoFrame.from_numpy_buffer(np.ascontiguousarray(image), format="bgr24").reformat(
+            format=self.pix_fmt, dst_colorspace="ITU709", dst_color_range="MPEG")
+        self._encode(video_frame, time_s)
+
+    def write_planes(self, planes: np.ndarray, time_s: float | None = None) -> None:
+        """Append one frame in :attr:`layout` (shape ``layout.shape``, its dtype), shown at ``time_s``."""
+        self._check_open()
+        image = np.asarray(planes)
+        if image.dtype != self.layout.dtype or image.shape != self.layout.shape:
+            what = "I420" if self.pix_fmt == "yuv420p" else self.pix_fmt
+            raise ValueError(f"expected a {np.dtype(self.layout.dtype).name} {what} frame of shape "
+                             f"{self.layout.shape}, got {image.dtype} {image.shape}")
+        self._encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format=self.pix_fmt), time_s)
+
+    def write_yuv420(self, frame: np.ndarray, time_s: float | None = None) -> None:
+        """Append one 8-bit I420 frame of shape (height * 3 / 2, width) (even sizes)."""
+        self._check_open()
+        if self.pix_fmt != "yuv420p":
+            raise ValueError(f"expected an even-sized uint8 I420 frame of shape "
+                             f"{(self.height * 3 // 2, self.width)}; this writer takes {self.pix_fmt}")
+        self.write_planes(frame, time_s)
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise ValueError("write on a closed VideoWriter")
+
+    def _encode(self, video_frame: av.VideoFrame, time_s: float | None) -> None:
+        frame_ticks = max(1, round(float((1 / self.fps) / self._time_base)))
+        if time_s is None or self._cfr:
+            pts = self.frames_written * frame_ticks
+        else:
+            pts = max(round(float(time_s) / float(self._time_base)), self._last_pts + 1)
+        video_frame.pts, video_frame.time_base = pts, self._time_base
+        video_frame.duration = frame_ticks
+        c = self.colour
+        video_frame.colorspace, video_frame.color_range = c.colorspace, c.range
+        try:
+            self._out.mux(self._video.encode(video_frame))
+            self.frames_written += 1
+            self._last_pts = pts
+            self._end_s = float((pts + frame_ticks) * self._time_base)
+            self._pump_side(float(pts * self._time_base) + float(frame_ticks * self._time_base))
+        except (av.FFmpegError, OSError) as err:
+            raise VideoError(f"cannot write {quoted(self.path)}: {reason(err)}") from err
+
+    def close(self) -> None:
+        """Flush, finish the file and move it onto ``path``. Idempotent."""
+        if self._closed:
+            return
+        try:
+            if self.frames_written == 0:
+                raise ValueError(f"no frames were written to {quoted(self.path)}")
+            self._out.mux(self._video.encode(None))
+            self._pump_side(self._end_s, final=True)
+            self._out.close()
+            if self._tmp is not None:
+                os.replace(self._tmp, self.path)
+                release_temp(self._tmp)
+        except (av.FFmpegError, OSError) as err:
+            self.abort()
+            raise VideoError(f"cannot write {quoted(self.path)}: {reason(err)}") from err
+        except BaseException:
+            self.abort()
+            raise
+        self._closed = True
+        self._close_side()
+        for note in self.notes:
+            log.warning("%s: %s", self.path, note)
+
+    def _close_side(self) -> None:
+        if self._owned_side is not None:
+            self._owned_side.close()
+            self._owned_side = None
+
+    def abort(self) -> None:
+        """Discard the partial output; an existing file at ``path`` is left untouched.
+
+        A stream output is closed as it stands (what was written stays written).
+        """
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self._out is not None:
+                self._out.close()
+        except Exception:  # already broken; the file is deleted anyway
+            pass
+        self._close_side()
+        if self._tmp is not None:
+            try:
+                os.unlink(self._tmp)
+            except FileNotFoundError:
+                pass
+            release_temp(self._tmp)
+
+    def __enter__(self) -> "VideoWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+
+def _as_fraction(fps: float | Fraction) -> Fraction:
+    rate = fps if isinstance(fps, Fraction) else Fraction(fps).limit_denominator(1001)
+    if rate <= 0:
+        raise ValueError(f"fps must be positive, got {fps}")
+    return rate
+
+
+def trim_video(src: PathLike, dst: PathLike, *, max_frames: int, crf: int = 12) -> None:
+    """The first ``max_frames`` frames of ``src`` re-encoded (near-lossless) into ``dst``,
+    so every method of a comparison sees exactly the same frames."""
+    from pipeline.core.video_io.reader import probe_video, iter_frames
+
+    info = probe_video(src)
+    with VideoWriter(dst, fps=info.fps_fraction, width=info.width, height=info.height, crf=crf) as writer:
+        for frame in iter_frames(src, max_frames=max_frames):
+            writer.write(frame)

@@ -1,0 +1,283 @@
+"""Planning as the motions arrive: a rolling window with bounded lookahead.
+
+:class:`RollingPlanner` takes the pair motions one by one (with the appearance similarity
+that finds shot cuts) and decides each frame's correction once the next ``lookahead``
+frames are known, so a frame can be warped and written while later ones are still being
+decoded: the stabilizer's single pass, and its live mode.
+
+Each time ``step`` more frames are known it plans a window, with the same pieces as the
+whole-clip plan (:func:`pipeline.stabilizer.plan.plan_stabilization`):
+
+- shot cuts from the similarity, each decided once enough pairs around it are known and
+  never changed after; failed pairs bridged inside their shot, from both sides;
+- the smoother's target path over the last ``history`` frames and the lookahead (a shot
+  that started later starts there);
+- the planner (:func:`pipeline.stabilizer.planner.plan_path`) from the last frames already
+  decided (held: the path continues with its value, velocity and acceleration) to the
+  newest, inside the crop window;
+- frames at least ``lookahead`` behind the newest are decided: their path, correction and
+  output matrix are final.
+
+The crop (``"auto"``: the knee of the shake-vs-crop curve) and whether the zoom is smoothed
+are decided on the first window, then kept: a crop that changed later would be a zoom.
+With ``lookahead=None`` nothing is decided before the end and the plan is exactly the
+whole-clip plan. Memory is that of the window: the per-frame numbers (a few floats each)
+are kept for the run's record, frames are not held here at all.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.core import motion
+from pipeline.estimation.protocol import MotionTrack, PairMotion
+from pipeline.stabilizer import planner, warp
+from pipeline.stabilizer.cuts import NEIGHBOURHOOD, find_cuts
+from pipeline.stabilizer.plan import (
+    DEFAULT_MIN_CROP,
+    DEFAULT_SMOOTHING,
+    STABILIZE_ZOOM,
+    StabilizationPlan,
+    _shot_params,
+    _target_layers,
+    check_crop_ratio,
+    check_zoom_option,
+    parse_crop,
+    plan_stabilization,
+    zoom_is_shake,
+)
+from pipeline.stabilizer.smoothing import SMOOTHERS
+
+#: Frames of smoothing context kept before the first undecided frame: twice the paper's
+#: Savitzky-Golay window (51), so the target there is the whole-clip target's.
+DEFAULT_HISTORY = 100
+#: Frames the planner holds fixed at the start of each window (continuity).
+HEAD = 3
+
+
+def default_step(lookahead: int) -> int:
+    """Frames decided per window: an eighth of the lookahead (at least 1, at most 8)."""
+    return int(np.clip(lookahead // 8, 1, 8))
+
+
+class RollingPlanner:
+    """Per-frame corrections of a stream of pair motions, decided ``lookahead`` frames late.
+
+    Parameters
+    ----------
+    width, height : frame size in pixels.
+    lookahead : frames that must follow a frame before it is decided (None: the whole clip,
+        exactly :func:`~pipeline.stabilizer.plan.plan_stabilization`). A frame is decided
+        with between ``lookahead - step + 1`` and ``lookahead`` frames after it known.
+    smoothing, smoothing_options, crop, min_crop, stabilize_zoom : as
+        :func:`~pipeline.stabilizer.plan.plan_stabilization`.
+    history : frames of smoothing context before the first undecided frame.
+    step : frames decided per window (default :func:`default_step`).
+    warmup : frames known before the first decision (at least ``lookahead``): the crop and
+        the zoom choice are made on them, so a longer warm-up sees more of the clip's shake.
+    """
+
+    def __init__(self, width: int, height: int, *, lookahead: int | None, smoothing: str = DEFAULT_SMOOTHING,
+                 smoothing_options: dict | None = None, crop: str | float = "auto",
+                 min_crop: float = DEFAULT_MIN_CROP, stabilize_zoom: bool | str = STABILIZE_ZOOM,
+                 history: int = DEFAULT_HISTORY, step: int | None = None, warmup: int = 0):
+        if smoothing not in SMOOTHERS:
+            raise ValueError(f"unknown smoothing {smoothing!r}")
+        if lookahead is not None and int(lookahead) < 1:
+            raise ValueError(f"lookahead must be at least 1 frame, got {lookahead}")
+        self.width, self.height = int(width), int(height)
+        self.lookahead = None if lookahead is None else int(lookahead)
+        self.smoothing, self.options = smoothing, dict(smoothing_options or {})
+        self.crop_option, self.min_crop = parse_crop(crop), check_crop_ratio(min_crop, "min_crop")
+        self.zoom_option = check_zoom_option(stabilize_zoom)
+        self.history = int(history)
+        self.step = default_step(self.lookahead) if step is None and self.lookahead else int(step or 1)
+        self.warmup = max(int(warmup), self.lookahead or 0)
+        self._params: list[np.ndarray] = []
+        self._ok: list[bool] = []
+        self._inliers: list[int] = []
+        self._similarity: list[float] = []
+        self._cuts = np.zeros(0, dtype=bool)  # decided cut flags of pairs [0, len)
+        self._raw = np.zeros((1, 4))          # decided raw path of frames [0, decided)
+        self._path = np.zeros((0, 4))
+        self._alpha = np.zeros(0)
+        self._layers: dict[str, np.ndarray] = {}
+        self._matrices = np.zeros((0, 2, 3))
+        self.crop: float | None = None
+        self.zoom: bool | None = None
+        self.crop_curve: list[tuple[float, float]] = []
+        self.repaired = 0
+        self._plan: StabilizationPlan | None = None
+
+    # -- input ---------------------------------------------------------------------------
+    @property
+    def n_frames(self) -> int:
+        """Frames known so far (one more than the pairs)."""
+        return len(self._params) + 1
+
+    @property
+    def decided(self) -> int:
+        """Frames whose correction is final (``[0, decided)``)."""
+        return len(self._matrices)
+
+    def add(self, pair: PairMotion, similarity: float = 1.0) -> range:
+        """The next pair motion (frame ``n_frames - 1`` -> ``n_frames``); returns the frames
+        decided by it (often none)."""
+        self._params.append(np.asarray(pair.params, dtype=np.float64).reshape(4))
+        self._ok.append(bool(pair.ok))
+        self._inliers.append(int(pair.n_inliers))
+        self._similarity.append(float(similarity))
+        if self.lookahead is None:
+            return range(0)
+        last = self.n_frames - 1
+        if last - (self.decided + self.step - 1) < self.lookahead or (self.decided == 0 and last < self.warmup):
+            return range(0)
+        return self._decide(last - self.lookahead + 1)
+
+    def finish(self) -> range:
+        """Decide every frame left (the stream ended); returns them."""
+        start = self.decided
+        if self.lookahead is None or self.decided == 0:
+            self._whole_clip()
+        elif self.decided < self.n_frames:
+            self._decide(self.n_frames)
+        return range(start, self.n_frames)
+
+    def matrix(self, frame: int) -> np.ndarray:
+        """The (2, 3) input -> output pixel map of a decided frame."""
+        return self._matrices[frame]
+
+    # -- the whole clip at once ----------------------------------------------------------------
+    def track(self) -> MotionTrack:
+        """The motions so far, failed pairs bridged over the whole clip (the run's record)."""
+        from pipeline.estimation.protocol import bridge_failures
+
+        raw = np.array(self._params).reshape(-1, 4)
+        ok = np.array(self._ok, dtype=bool)
+        return MotionTrack(params=bridge_failures(raw, ok), ok=ok, n_inliers=np.array(self._inliers, dtype=int),
+                           width=self.width, height=self.height)
+
+    def _whole_clip(self) -> None:
+        sim = np.array(self._similarity)
+        plan = plan_stabilization(self.track(), smoothing=self.smoothing, crop=self.crop_option,
+                                  min_crop=self.min_crop, smoothing_options=self.options, similarity=sim,
+                                  stabilize_zoom=self.zoom_option)
+        self._plan = plan
+        self._matrices = plan.matrices
+        self.crop, self.zoom, self.crop_curve = plan.crop, plan.zoom_stabilized, plan.crop_curve
+
+    def plan(self) -> StabilizationPlan:
+        """The record of what was decided (after :meth:`finish`): paths, corrections, crop, layers."""
+        if self._plan is not None:
+            return self._plan
+        raw, path = self._raw[:self.decided], self._path
+        delta = path - raw
+        return StabilizationPlan(raw_path=raw, smooth_path=path, delta=delta, alpha=self._alpha, crop=float(self.crop),
+                                 matrices=self._matrices, cuts=self._cuts[:max(self.decided - 1, 0)],
+                                 smoothing=self.smoothing, smoothing_options=self.options,
+                                 layers={k: v[:self.decided] for k, v in self._layers.items()},
+                                 crop_curve=self.crop_curve, similarity=np.array(self._similarity),
+                                 repaired_frames=self.repaired, zoom_stabilized=bool(self.zoom))
+
+    # -- one window ----------------------------------------------------------------------------
+    def _decide(self, until: int) -> range:
+        """Plan the window ending at the newest frame and decide frames ``[decided, until)``."""
+        c, n = self.decided, self.n_frames
+        self._settle_cuts(final=until >= n)
+        cuts = self._window_cuts()  # (n - 1,) decided + provisional
+        shot_start = int(np.flatnonzero(cuts[:c])[-1]) + 1 if c and cuts[:c].any() else 0
+        s = max(shot_start, c - self.history, 0)
+        sub_cuts = cuts[s:n - 1]
+        pairs = MotionTrack(params=np.array(self._params[s:n - 1]).reshape(-1, 4),
+                            ok=np.array(self._ok[s:n - 1], dtype=bool), n_inliers=np.zeros(n - 1 - s, dtype=int),
+                            width=self.width, height=self.height)
+        params = _shot_params(pairs, sub_cuts)
+        raw = self._window_raw(s, c, params)
+        first = self.crop is None
+        if first:  # the first window decides the crop and the zoom for the whole stream
+            self._first_decisions(raw, sub_cuts)
+        layers, target = self._targets(raw, sub_cuts)
+        path = np.empty_like(raw)
+        alpha = np.ones(len(raw))
+        for a, b in _shots(sub_cuts, len(raw)):
+            lo = max(a, c - s - HEAD) if a < c - s else a  # decided frames before c: only the last few
+            head = self._path[s + lo:c] if lo < c - s else None
+            sol = planner.plan_path(raw[lo:b], None if target is None else target[lo:b], self.crop, self.width,
+                                    self.height, weights=self._weights, head=head)
+            path[lo:b], alpha[lo:b] = sol.path, sol.alpha
+            self.repaired += sol.repaired
+        self._commit(s, c, until, raw, path, alpha, layers)
+        return range(c, until)
+
+    def _settle_cuts(self, final: bool) -> None:
+        """Decide the cut flag of every pair with :data:`NEIGHBOURHOOD` pairs known after it."""
+        n_pairs = len(self._similarity)
+        settle = n_pairs if final else max(n_pairs - NEIGHBOURHOOD, 0)
+        if settle <= len(self._cuts):
+            return
+        lo = max(len(self._cuts) - NEIGHBOURHOOD, 0)
+        flags = find_cuts(np.array(self._similarity[lo:n_pairs]))
+        self._cuts = np.r_[self._cuts, flags[len(self._cuts) - lo:settle - lo]]
+
+    def _window_cuts(self) -> np.ndarray:
+        n_pairs = len(self._similarity)
+        if len(self._cuts) >= n_pairs:
+            return self._cuts[:n_pairs]
+        lo = max(len(self._cuts) - NEIGHBOURHOOD, 0)
+        flags = find_cuts(np.array(self._similarity[lo:n_pairs]))
+        return np.r_[self._cuts, flags[len(self._cuts) - lo:]]
+
+    def _window_raw(self, s: int, c: int, params: np.ndarray) -> np.ndarray:
+        """Raw path of frames ``[s, n)``: the decided part as it was, the rest continued from it."""
+        raw = np.empty((len(params) + 1, 4))
+        known = c - s  # frames of the window already decided (their raw path is fixed)
+        raw[:max(known, 1)] = self._raw[s:s + max(known, 1)]
+        start = max(known - 1, 0)
+        raw[start + 1:] = raw[start] + np.cumsum(motion.to_additive(params[start:]), axis=0)
+        return raw
+
+    def _first_decisions(self, raw: np.ndarray, cuts: np.ndarray) -> None:
+        zoom = self.zoom_option
+        if self.smoothing == "l1":
+            zoom = True
+        elif zoom == "auto":
+            zoom = zoom_is_shake(raw, self.width, self.height)
+        self.zoom = bool(zoom)
+        self._weights = None
+        if self.smoothing == "l1":
+            l1 = self.options.get("weights", (10.0, 1.0, 100.0))
+            self._weights = (planner.L1_WEIGHTS[0], *l1)
+        if self.crop_option == "auto":
+            layers, target = self._targets(raw, cuts)
+            self.crop, self.crop_curve = planner.choose_crop(raw, target, _shots(cuts, len(raw)), self.width,
+                                                             self.height, min_crop=self.min_crop)
+        else:
+            self.crop = float(self.crop_option)
+
+    def _targets(self, raw: np.ndarray, cuts: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray | None]:
+        if self.smoothing == "l1":
+            return {}, None
+        layers = _target_layers(raw, cuts, self.smoothing, self.options)
+        target = layers.pop("smooth")
+        if not self.zoom:
+            target[:, 3] = raw[:, 3]
+        return {"target": target, **layers}, target
+
+    def _commit(self, s: int, c: int, until: int, raw: np.ndarray, path: np.ndarray, alpha: np.ndarray,
+                layers: dict[str, np.ndarray]) -> None:
+        new = slice(c - s, until - s)
+        # Decided raw path: one row beyond the decided frames is carried (the next window starts there).
+        self._raw = np.vstack([self._raw[:c], raw[new], raw[until - s:until - s + 1]])
+        self._path = np.vstack([self._path, path[new]])
+        self._alpha = np.r_[self._alpha, alpha[new]]
+        for key, value in layers.items():
+            self._layers[key] = np.vstack([self._layers.get(key, np.zeros((0, 4))), value[new]])
+        corrections = motion.additive_to_matrix(path[new] - raw[new], self.width, self.height)
+        self._matrices = np.concatenate([self._matrices,
+                                         warp.output_matrices(corrections, self.crop, self.width, self.height)])
+
+
+def _shots(cuts: np.ndarray, n_frames: int) -> list[tuple[int, int]]:
+    from pipeline.stabilizer.plan import shots
+
+    return shots(cuts, n_frames)
