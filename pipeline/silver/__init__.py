@@ -2,7 +2,8 @@
 and exact motion ground truth from hypothetical objects (paper, sections "Silver" and
 "Ground-truth Generation").
 
-Modules: ``recipe`` (seeded scene parameters), ``textures`` (procedural images),
+Modules: ``recipe`` (seeded scene parameters), ``textures`` (procedural images, one
+module per material family),
 ``world`` (shared data types and conventions), ``mesh`` (mesh-building primitives,
 transforms, per-material merging), ``city`` (the city's parts: texture atlases and
 materials, streets, buildings, props, vehicles, people, sky), ``scene`` (recipe -> world,

@@ -8,11 +8,13 @@ import hashlib
 import numpy as np
 import pytest
 
-from pipeline.silver import textures as tx
 from pipeline.silver.city.sky import SKIES, sun_shadows
 from pipeline.silver.mesh import MeshBuilder, rot_z, translate
 from pipeline.silver.recipe import NORMAL_WEATHERS, SceneRecipe
 from pipeline.silver.scene import build_world, posed_dynamic_parts
+from pipeline.silver.textures.atlas import GUTTER, pack_atlas
+from pipeline.silver.textures.basics import noise
+from pipeline.silver.textures.vehicles import plate
 from pipeline.silver.weather import WEATHER_PARAMS
 
 SMALL = dict(street_length_m=60.0, n_crossings=1, n_benches=4, n_trash_containers=3, n_trash_bags=4, n_trees=5,
@@ -158,7 +160,7 @@ def test_atlas_packs_without_overlap():
     rng = np.random.default_rng(0)
     tiles = {f"t{i}": rng.integers(0, 255, (int(rng.integers(5, 90)), int(rng.integers(5, 200)), 3), dtype=np.uint8)
              for i in range(40)}
-    atlas = tx.pack_atlas(tiles, width=512)
+    atlas = pack_atlas(tiles, width=512)
     H, W = atlas.image.shape[:2]
     boxes = atlas.pixel_boxes
     names = list(tiles)
@@ -172,18 +174,18 @@ def test_atlas_packs_without_overlap():
         assert x0 <= cu * W <= x1 and y0 <= (1 - cv) * H <= y1
         for b in names[i + 1:]:
             X0, Y0, X1, Y1 = boxes[b]
-            assert x1 + 2 * tx.GUTTER <= X0 or X1 + 2 * tx.GUTTER <= x0 or y1 + 2 * tx.GUTTER <= Y0 \
-                or Y1 + 2 * tx.GUTTER <= y0, (a, b)
+            assert x1 + 2 * GUTTER <= X0 or X1 + 2 * GUTTER <= x0 or y1 + 2 * GUTTER <= Y0 \
+                or Y1 + 2 * GUTTER <= y0, (a, b)
 
 
 def test_textures_are_seeded_and_periodic():
-    a = tx.noise(np.random.default_rng(1), 64, 96, 8.0)
-    b = tx.noise(np.random.default_rng(1), 64, 96, 8.0)
+    a = noise(np.random.default_rng(1), 64, 96, 8.0)
+    b = noise(np.random.default_rng(1), 64, 96, 8.0)
     assert np.array_equal(a, b) and abs(float(a.std()) - 1.0) < 1e-3
     # periodic: the wrap-around step is no larger than a typical neighbour step
     inner = np.abs(np.diff(a, axis=1)).mean()
     assert np.abs(a[:, 0] - a[:, -1]).mean() < 2 * inner
-    p = tx.plate(np.random.default_rng(2), "eu")
+    p = plate(np.random.default_rng(2), "eu")
     assert p.shape[1] > 3 * p.shape[0] and p.std() > 0.1
 
 

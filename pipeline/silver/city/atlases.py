@@ -16,7 +16,6 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from pipeline.silver import textures as tx
 from pipeline.silver.city.dimensions import (
     CAR_SPECS,
     CENTRE_STRIP,
@@ -27,6 +26,15 @@ from pipeline.silver.city.dimensions import (
     CarShape,
 )
 from pipeline.silver.recipe import SceneRecipe
+from pipeline.silver.textures.atlas import Atlas, pack_atlas
+from pipeline.silver.textures.basics import FACADE_PPM, GROUND_PPM, grain, jitter, modulate, solid, to_u8
+from pipeline.silver.textures.facades import facade_ground, facade_side, facade_upper, night_emission
+from pipeline.silver.textures.ground import asphalt, dirt, grass, kerb, paint, pavers, snow_tex, wet_look
+from pipeline.silver.textures.people import CLOTH_COLOURS, HAIR, SKIN, cloth, head
+from pipeline.silver.textures.plants import bark, foliage
+from pipeline.silver.textures.props import bag, metal, plastic, traffic_sign, wood
+from pipeline.silver.textures.vehicles import car_details, plate, wheel
+from pipeline.silver.textures.walls import WALL_KINDS, FacadeStyle, cornice, random_style, roof
 from pipeline.silver.world import Material
 
 #: Sign faces of the props atlas (tiles ``sign_<kind>``); "poster2" is a second poster.
@@ -37,15 +45,15 @@ SIGN_KINDS = ("no_entry", "speed", "stop", "warning", "parking", "blue", "street
 class SceneTextures:
     """Every atlas of one scene (``rects`` name -> UV rect) and the facade styles."""
 
-    facade: tx.Atlas
-    styles: list[tx.FacadeStyle]
-    ground: tx.Atlas
-    vegetation: tx.Atlas
-    props: tx.Atlas
-    bags: tx.Atlas
-    cars: tx.Atlas
-    car_body: tx.Atlas
-    people: tx.Atlas
+    facade: Atlas
+    styles: list[FacadeStyle]
+    ground: Atlas
+    vegetation: Atlas
+    props: Atlas
+    bags: Atlas
+    cars: Atlas
+    car_body: Atlas
+    people: Atlas
     n_heads: int
     n_cloth: int
     facade_emission: np.ndarray | None = None   # night only: lit windows, same layout as ``facade``
@@ -83,19 +91,19 @@ def make_textures(recipe: SceneRecipe, rng: np.random.Generator) -> SceneTexture
     snow = recipe.weather == "snow"
     wet = recipe.weather == "rain"
     styles, ftiles, glass = _facade_tiles(rng, snow)
-    facade = tx.pack_atlas(ftiles, width=2048)
-    ground = tx.pack_atlas(_ground_tiles(rng, snow, wet), width=1024)
-    vegetation = tx.pack_atlas(_vegetation_tiles(rng, snow), width=512)
-    props = tx.pack_atlas(_prop_tiles(rng), width=1024)
-    bags = tx.pack_atlas({f"bag{j}": tx.to_u8(tx.bag(rng, 96)) for j in range(3)}, width=512)
-    cars = tx.pack_atlas(_car_detail_tiles(rng, recipe.n_cars), width=1024)
-    car_body = tx.pack_atlas(_car_body_tiles(), width=512)
+    facade = pack_atlas(ftiles, width=2048)
+    ground = pack_atlas(_ground_tiles(rng, snow, wet), width=1024)
+    vegetation = pack_atlas(_vegetation_tiles(rng, snow), width=512)
+    props = pack_atlas(_prop_tiles(rng), width=1024)
+    bags = pack_atlas({f"bag{j}": to_u8(bag(rng, 96)) for j in range(3)}, width=512)
+    cars = pack_atlas(_car_detail_tiles(rng, recipe.n_cars), width=1024)
+    car_body = pack_atlas(_car_body_tiles(), width=512)
     n_heads, n_cloth = 10, 16
-    people = tx.pack_atlas(_people_tiles(rng, n_heads, n_cloth), width=512)
+    people = pack_atlas(_people_tiles(rng, n_heads, n_cloth), width=512)
     facade_emission = None
     if recipe.night:  # lit windows / shops / signs: same tile sizes and order -> same layout as ``facade``
-        et = {name: tx.to_u8(tx.night_emission(rng, img, glass.get(name, []))) for name, img in ftiles.items()}
-        em = tx.pack_atlas(et, width=2048, fill=(0, 0, 0))
+        et = {name: to_u8(night_emission(rng, img, glass.get(name, []))) for name, img in ftiles.items()}
+        em = pack_atlas(et, width=2048, fill=(0, 0, 0))
         assert em.rects == facade.rects
         facade_emission = em.image
     return SceneTextures(facade, styles, ground, vegetation, props, bags, cars, car_body, people, n_heads, n_cloth,
@@ -142,126 +150,126 @@ def scene_materials(tex: SceneTextures, recipe: SceneRecipe) -> SceneMaterials:
 
 def _facade_tiles(rng: np.random.Generator, snow: bool):
     """6 facade styles (at least 4 wall kinds), their tiles, and each tile's window-glass boxes."""
-    ppm = tx.FACADE_PPM
-    kinds = list(rng.choice(tx.WALL_KINDS, 4, replace=False)) + [None, None]
-    styles = [tx.random_style(rng, k) for k in kinds]
+    ppm = FACADE_PPM
+    kinds = list(rng.choice(WALL_KINDS, 4, replace=False)) + [None, None]
+    styles = [random_style(rng, k) for k in kinds]
     ftiles: dict[str, np.ndarray] = {}
     glass: dict[str, list] = {}
 
     def keep(name, fn, *args):
         glass[name] = []
-        ftiles[name] = tx.to_u8(fn(rng, *args, ppm, glass[name]))
+        ftiles[name] = to_u8(fn(rng, *args, ppm, glass[name]))
 
     for i, st in enumerate(styles):
-        keep(f"s{i}_up0", tx.facade_upper, st)
-        keep(f"s{i}_up1", tx.facade_upper, st)
-        keep(f"s{i}_side", tx.facade_side, st)
+        keep(f"s{i}_up0", facade_upper, st)
+        keep(f"s{i}_up1", facade_upper, st)
+        keep(f"s{i}_side", facade_side, st)
         for j in range(3):
-            keep(f"s{i}_shop{j}", tx.facade_ground, st, "shop")
-        keep(f"s{i}_door", tx.facade_ground, st, "door")
-        keep(f"s{i}_shutter", tx.facade_ground, st, "shutter")
-        ftiles[f"s{i}_cornice"] = tx.to_u8(tx.cornice(rng, st, ppm))
+            keep(f"s{i}_shop{j}", facade_ground, st, "shop")
+        keep(f"s{i}_door", facade_ground, st, "door")
+        keep(f"s{i}_shutter", facade_ground, st, "shutter")
+        ftiles[f"s{i}_cornice"] = to_u8(cornice(rng, st, ppm))
     for j in range(2):
-        ftiles[f"roof{j}"] = tx.to_u8(tx.roof(rng, 128, snow=snow))
-    ftiles["snow"] = tx.to_u8(tx.snow_tex(rng, 64, 64))
+        ftiles[f"roof{j}"] = to_u8(roof(rng, 128, snow=snow))
+    ftiles["snow"] = to_u8(snow_tex(rng, 64, 64))
     return styles, ftiles, glass
 
 
 def _ground_tiles(rng: np.random.Generator, snow: bool, wet: bool) -> dict[str, np.ndarray]:
     """Road, markings, sidewalks, kerbs, grass (snow-covered or wet with the weather)."""
-    gp = tx.GROUND_PPM
+    gp = GROUND_PPM
     rs = int(round(ROAD_TILE * gp))
     gt: dict[str, np.ndarray] = {}
     variants = ("plain", "plain", "cracked", "patched", "manhole", "drain")
     for j, var in enumerate(variants):
         if snow:
-            gt[f"asph{j}"] = tx.to_u8(tx.snow_tex(rng, rs, rs, gp, tracks=True))
+            gt[f"asph{j}"] = to_u8(snow_tex(rng, rs, rs, gp, tracks=True))
         else:
-            gt[f"asph{j}"] = tx.to_u8(tx.asphalt(rng, rs, gp, variant=var, wet=wet))
+            gt[f"asph{j}"] = to_u8(asphalt(rng, rs, gp, variant=var, wet=wet))
     sw = int(round(CENTRE_STRIP * gp))
     for name in ("dash", "line"):
-        base = tx.asphalt(rng, rs, gp)[:, :sw] if not snow else tx.snow_tex(rng, rs, sw, gp)
+        base = asphalt(rng, rs, gp)[:, :sw] if not snow else snow_tex(rng, rs, sw, gp)
         mask = np.zeros((rs, sw), np.float32)
         mask[:, 2:sw - 2] = 1.0
         if name == "dash":
             mask[: rs // 2] = 0.0  # painted over the lower half of the tile (v < 0.5)
-        img = tx.paint(rng, rs, sw, base, mask * (0.25 if snow else 1.0))
-        gt[name] = tx.to_u8(tx.wet_look(rng, img, gp) if wet else img)
-    zb = tx.asphalt(rng, rs, gp) if not snow else tx.snow_tex(rng, rs, rs, gp, tracks=True)
+        img = paint(rng, rs, sw, base, mask * (0.25 if snow else 1.0))
+        gt[name] = to_u8(wet_look(rng, img, gp) if wet else img)
+    zb = asphalt(rng, rs, gp) if not snow else snow_tex(rng, rs, rs, gp, tracks=True)
     xs = (np.arange(rs) + 0.5) / gp
     zm = (((xs % 1.0) > 0.25) & ((xs % 1.0) < 0.75)).astype(np.float32)[None, :] * np.ones((rs, 1), np.float32)
-    zimg = tx.paint(rng, rs, rs, zb, zm * (0.3 if snow else 1.0), wear=0.3)
-    gt["zebra"] = tx.to_u8(tx.wet_look(rng, zimg, gp) if wet else zimg)
+    zimg = paint(rng, rs, rs, zb, zm * (0.3 if snow else 1.0), wear=0.3)
+    gt["zebra"] = to_u8(wet_look(rng, zimg, gp) if wet else zimg)
     ps = int(round(PAVER_TILE * gp))
     pav_colour = np.asarray([(0.62, 0.6, 0.57), (0.55, 0.4, 0.35), (0.7, 0.66, 0.58), (0.48, 0.48, 0.5)]
                             [int(rng.integers(0, 4))], np.float32)
     pattern = str(rng.choice(["slabs", "bricks", "offset"]))
     for j in range(3):
         if snow:
-            gt[f"pave{j}"] = tx.to_u8(tx.snow_tex(rng, ps, ps, gp))
+            gt[f"pave{j}"] = to_u8(snow_tex(rng, ps, ps, gp))
         else:
             colour = pav_colour * float(rng.uniform(0.93, 1.07))
-            gt[f"pave{j}"] = tx.to_u8(tx.pavers(rng, ps, gp, pattern=pattern, colour=colour, wet=wet))
+            gt[f"pave{j}"] = to_u8(pavers(rng, ps, gp, pattern=pattern, colour=colour, wet=wet))
     kh_px = max(8, int(round(0.15 * gp)))
     ks = int(round(KERB_STRIP * gp))
     if snow:
-        gt["kerb"] = tx.to_u8(tx.snow_tex(rng, rs, ks, gp))
-        side = tx.kerb(rng, rs, kh_px, gp)
+        gt["kerb"] = to_u8(snow_tex(rng, rs, ks, gp))
+        side = kerb(rng, rs, kh_px, gp)
         side[:, : max(2, kh_px // 3)] = 0.9      # a snow crust on the kerb's edge
     else:
-        gt["kerb"] = tx.to_u8(tx.kerb(rng, rs, ks, gp, wet=wet))
-        side = tx.kerb(rng, rs, kh_px, gp, wet=wet)
-    gt["kerb_side"] = tx.to_u8(np.transpose(side, (1, 0, 2))[::-1])
+        gt["kerb"] = to_u8(kerb(rng, rs, ks, gp, wet=wet))
+        side = kerb(rng, rs, kh_px, gp, wet=wet)
+    gt["kerb_side"] = to_u8(np.transpose(side, (1, 0, 2))[::-1])
     ls = int(round(LOT_TILE * gp / 2))  # lots are seen from afar: half density
     if snow:
-        gt["grass"] = tx.to_u8(tx.snow_tex(rng, ls, ls, gp / 2))
-        gt["dirt"] = tx.to_u8(tx.snow_tex(rng, 128, 128, gp))
-        gt["lot"] = tx.to_u8(tx.snow_tex(rng, ls, ls, gp / 2))
+        gt["grass"] = to_u8(snow_tex(rng, ls, ls, gp / 2))
+        gt["dirt"] = to_u8(snow_tex(rng, 128, 128, gp))
+        gt["lot"] = to_u8(snow_tex(rng, ls, ls, gp / 2))
     else:
-        gt["grass"] = tx.to_u8(tx.grass(rng, ls, gp / 2, dirt=0.25))
-        gt["dirt"] = tx.to_u8(tx.dirt(rng, 128, gp))
-        gt["lot"] = tx.to_u8(tx.pavers(rng, ls, gp / 2, pattern="slabs", wet=wet))
+        gt["grass"] = to_u8(grass(rng, ls, gp / 2, dirt=0.25))
+        gt["dirt"] = to_u8(dirt(rng, 128, gp))
+        gt["lot"] = to_u8(pavers(rng, ls, gp / 2, pattern="slabs", wet=wet))
     return gt
 
 
 def _vegetation_tiles(rng: np.random.Generator, snow: bool) -> dict[str, np.ndarray]:
     """Two kinds of leaves and bark."""
-    return {"leaves0": tx.to_u8(tx.foliage(rng, 192, snow=snow)),
-            "leaves1": tx.to_u8(tx.foliage(rng, 192, snow=snow, autumn=float(rng.uniform(0, 0.5)))),
-            "bark": tx.to_u8(tx.bark(rng, 192, 96))}
+    return {"leaves0": to_u8(foliage(rng, 192, snow=snow)),
+            "leaves1": to_u8(foliage(rng, 192, snow=snow, autumn=float(rng.uniform(0, 0.5)))),
+            "bark": to_u8(bark(rng, 192, 96))}
 
 
 def _prop_tiles(rng: np.random.Generator) -> dict[str, np.ndarray]:
     """Street furniture: wood, metals, concrete, snow, lamp glass, bins, signs, railing, awnings."""
     pt: dict[str, np.ndarray] = {
-        "wood": tx.to_u8(tx.wood(rng, 64, 256)),
-        "wood2": tx.to_u8(tx.wood(rng, 64, 256, colour=(0.3, 0.18, 0.1))),
-        "metal": tx.to_u8(tx.metal(rng, 64, 64)),
-        "metal_dark": tx.to_u8(tx.metal(rng, 64, 64, colour=tx.jitter(rng, (0.12, 0.16, 0.14), 0.03), rust=0.2)),
-        "metal_black": tx.to_u8(tx.metal(rng, 64, 64, colour=(0.07, 0.07, 0.08), rust=0.05)),
-        "concrete": tx.to_u8(tx.modulate(tx.solid(64, 64, (0.62, 0.61, 0.58)), tx.grain(rng, 64, 64), 0.1)),
-        "snow": tx.to_u8(tx.snow_tex(rng, 64, 64)),
-        "lamp_glass_off": tx.to_u8(tx.solid(16, 16, (0.75, 0.75, 0.7))),
+        "wood": to_u8(wood(rng, 64, 256)),
+        "wood2": to_u8(wood(rng, 64, 256, colour=(0.3, 0.18, 0.1))),
+        "metal": to_u8(metal(rng, 64, 64)),
+        "metal_dark": to_u8(metal(rng, 64, 64, colour=jitter(rng, (0.12, 0.16, 0.14), 0.03), rust=0.2)),
+        "metal_black": to_u8(metal(rng, 64, 64, colour=(0.07, 0.07, 0.08), rust=0.05)),
+        "concrete": to_u8(modulate(solid(64, 64, (0.62, 0.61, 0.58)), grain(rng, 64, 64), 0.1)),
+        "snow": to_u8(snow_tex(rng, 64, 64)),
+        "lamp_glass_off": to_u8(solid(16, 16, (0.75, 0.75, 0.7))),
         "railing": None,
     }
     for j, col in enumerate([(0.15, 0.4, 0.2), (0.35, 0.36, 0.38), (0.15, 0.3, 0.6), (0.6, 0.35, 0.1)]):
-        pt[f"bin{j}"] = tx.to_u8(tx.plastic(rng, 96, 96, tx.jitter(rng, col, 0.03)))
+        pt[f"bin{j}"] = to_u8(plastic(rng, 96, 96, jitter(rng, col, 0.03)))
     for kind in SIGN_KINDS:
-        pt[f"sign_{kind}"] = tx.to_u8(tx.traffic_sign(rng, "poster" if kind == "poster2" else kind, 96))
-    rail = tx.solid(48, 128, (0.6, 0.62, 0.62))
+        pt[f"sign_{kind}"] = to_u8(traffic_sign(rng, "poster" if kind == "poster2" else kind, 96))
+    rail = solid(48, 128, (0.6, 0.62, 0.62))
     rail[:] = rail * 0.9
     rail[6:42, :] = np.asarray((0.35, 0.42, 0.45), np.float32) * 0.9   # glass/mesh infill
     for x in range(0, 128, 8):
         rail[:, x:x + 2] = (0.15, 0.15, 0.16)
     rail[:5] = (0.15, 0.15, 0.16)
-    pt["railing"] = tx.to_u8(rail)
+    pt["railing"] = to_u8(rail)
     for j in range(3):
-        a = tx.solid(64, 128, tx.jitter(rng, [(0.7, 0.1, 0.1), (0.1, 0.4, 0.2), (0.15, 0.25, 0.5), (0.9, 0.6, 0.1)]
+        a = solid(64, 128, jitter(rng, [(0.7, 0.1, 0.1), (0.1, 0.4, 0.2), (0.15, 0.25, 0.5), (0.9, 0.6, 0.1)]
                                        [int(rng.integers(0, 4))], 0.04))
         if rng.random() < 0.7:
             a[:, (np.arange(128) // 12) % 2 == 0] = (0.92, 0.9, 0.85)
         a[-10:] *= 0.8
-        pt[f"awning{j}"] = tx.to_u8(tx.modulate(a, tx.grain(rng, 64, 128), 0.05))
+        pt[f"awning{j}"] = to_u8(modulate(a, grain(rng, 64, 128), 0.05))
     return pt
 
 
@@ -269,11 +277,11 @@ def _car_detail_tiles(rng: np.random.Generator, n_cars: int) -> dict[str, np.nda
     """Number plates (one per car, on both ends), wheels, glass, lights, grille."""
     ct: dict[str, np.ndarray] = {}
     for i in range(max(1, n_cars)):
-        ct[f"plate{i}"] = tx.to_u8(tx.plate(rng, height_px=36))
+        ct[f"plate{i}"] = to_u8(plate(rng, height_px=36))
     for j in range(3):
-        ct[f"wheel{j}"] = tx.to_u8(tx.wheel(rng, 64))
-    for k, v in tx.car_details(rng).items():
-        ct[k] = tx.to_u8(v)
+        ct[f"wheel{j}"] = to_u8(wheel(rng, 64))
+    for k, v in car_details(rng).items():
+        ct[k] = to_u8(v)
     return ct
 
 
@@ -281,9 +289,9 @@ def _car_body_tiles() -> dict[str, np.ndarray]:
     """Greyscale body panels (tinted by the paint colour): a side per car shape, plain, front."""
     bt: dict[str, np.ndarray] = {}
     for shape, spec in CAR_SPECS.items():
-        bt[f"{shape}_side"] = tx.to_u8(_car_side_panel(spec))
-    bt["plain"] = tx.to_u8(tx.solid(16, 16, (0.92, 0.92, 0.92)))
-    bt["front"] = tx.to_u8(_car_front_panel())
+        bt[f"{shape}_side"] = to_u8(_car_side_panel(spec))
+    bt["plain"] = to_u8(solid(16, 16, (0.92, 0.92, 0.92)))
+    bt["front"] = to_u8(_car_front_panel())
     return bt
 
 
@@ -291,15 +299,15 @@ def _people_tiles(rng: np.random.Generator, n_heads: int, n_cloth: int) -> dict[
     """Heads, cloth, skin and shoes."""
     pe: dict[str, np.ndarray] = {}
     for j in range(n_heads):
-        pe[f"head{j}"] = tx.to_u8(tx.head(rng, tx.SKIN[int(rng.integers(0, len(tx.SKIN)))],
-                                          tx.HAIR[int(rng.integers(0, len(tx.HAIR)))]))
+        pe[f"head{j}"] = to_u8(head(rng, SKIN[int(rng.integers(0, len(SKIN)))],
+                                          HAIR[int(rng.integers(0, len(HAIR)))]))
     for j in range(n_cloth):
-        colour = tx.jitter(rng, tx.CLOTH_COLOURS[j % len(tx.CLOTH_COLOURS)], 0.04)
-        pe[f"cloth{j}"] = tx.to_u8(tx.cloth(rng, colour, size_px=48))
-    for j, s in enumerate(tx.SKIN):
-        pe[f"skin{j}"] = tx.to_u8(tx.solid(8, 8, s))
-    pe["shoe"] = tx.to_u8(tx.solid(8, 8, (0.08, 0.07, 0.07)))
-    pe["shoe_w"] = tx.to_u8(tx.solid(8, 8, (0.85, 0.85, 0.85)))
+        colour = jitter(rng, CLOTH_COLOURS[j % len(CLOTH_COLOURS)], 0.04)
+        pe[f"cloth{j}"] = to_u8(cloth(rng, colour, size_px=48))
+    for j, s in enumerate(SKIN):
+        pe[f"skin{j}"] = to_u8(solid(8, 8, s))
+    pe["shoe"] = to_u8(solid(8, 8, (0.08, 0.07, 0.07)))
+    pe["shoe_w"] = to_u8(solid(8, 8, (0.85, 0.85, 0.85)))
     return pe
 
 
@@ -308,7 +316,7 @@ def _car_side_panel(spec: CarShape, ppm: float = 40.0) -> np.ndarray:
     w = int(round(spec.length * ppm))
     z0, z1 = spec.body_z
     h = int(round((z1 - z0) * ppm))
-    img = tx.solid(h, w, (0.92, 0.92, 0.92))
+    img = solid(h, w, (0.92, 0.92, 0.92))
     grad = np.linspace(1.0, 0.7, h, dtype=np.float32)[:, None, None]
     img = img * grad
     ys = lambda y: int(round((y + spec.length / 2) * ppm))  # body y -> column (rear at u = 0)
@@ -327,7 +335,7 @@ def _car_side_panel(spec: CarShape, ppm: float = 40.0) -> np.ndarray:
 
 
 def _car_front_panel() -> np.ndarray:
-    img = tx.solid(32, 64, (0.9, 0.9, 0.9))
+    img = solid(32, 64, (0.9, 0.9, 0.9))
     img[-6:] *= 0.35
     return img
 

@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.silver import textures as tx
 from pipeline.silver.city.context import Building, City
 from pipeline.silver.mesh import BOX_FACES, tile_breaks
+from pipeline.silver.textures.atlas import sub_rect
 
 
 def plan_buildings(city: City) -> None:
@@ -105,7 +105,7 @@ def build_buildings(city: City) -> None:
         h = float(rng.uniform(0.9, 2.0))
         st = int(rng.integers(0, 6))
         x0, x1 = (fx, fx + 0.3) if sgn > 0 else (-fx - 0.3, -fx)
-        r = tx.sub_rect(city.frect(f"s{st}_side"), 0, 0, 1, min(1.0, h / city.tex.styles[st].tile_h))
+        r = sub_rect(city.frect(f"s{st}_side"), 0, 0, 1, min(1.0, h / city.tex.styles[st].tile_h))
         n = max(1, int(round((y1 - y0) / city.tex.styles[st].tile_w)))
         for i in range(n):
             a = y0 + (y1 - y0) * i / n
@@ -144,12 +144,12 @@ def _building(city: City, bld: Building) -> None:
             if front:
                 kind = ("shop" if rng.random() < st.shop_prob else str(rng.choice(["door", "shutter"])))
                 name = f"s{bld.style}_{kind}{int(rng.integers(0, 3))}" if kind == "shop" else f"s{bld.style}_{kind}"
-                b.quad(org, width, (0, 0, st.ground_h), tx.sub_rect(city.frect(name), 0, 0, fu, 1))
+                b.quad(org, width, (0, 0, st.ground_h), sub_rect(city.frect(name), 0, 0, fu, 1))
                 if kind == "shop" and rng.random() < 0.35 and not bld.back_row:
                     _awning(city, org, width, d, st.ground_h)
             else:
                 b.quad(org, width, (0, 0, st.ground_h),
-                       tx.sub_rect(city.frect(f"s{bld.style}_side"), 0, 0, fu, min(1.0, st.ground_h / st.tile_h)))
+                       sub_rect(city.frect(f"s{bld.style}_side"), 0, 0, fu, min(1.0, st.ground_h / st.tile_h)))
         # upper floors, two at a time
         fl = 0
         while fl < floors:
@@ -160,13 +160,13 @@ def _building(city: City, bld: Building) -> None:
                 org = p0 + d * (c0 * bay)
                 org = np.array([org[0], org[1], zb])
                 name = f"s{bld.style}_up{int(rng.integers(0, 2))}" if front else f"s{bld.style}_side"
-                b.quad(org, d * (nb * bay), (0, 0, nf * st.floor_h), tx.sub_rect(city.frect(name), 0, 0, fu, nf / 2.0))
+                b.quad(org, d * (nb * bay), (0, 0, nf * st.floor_h), sub_rect(city.frect(name), 0, 0, fu, nf / 2.0))
             fl += nf
         # cornice / parapet
         for c0, nb in cols:
             org = p0 + d * (c0 * bay)
             org = np.array([org[0], org[1], top])
-            cornice = tx.sub_rect(city.frect(f"s{bld.style}_cornice"), 0, 0, nb / 2.0, 1)
+            cornice = sub_rect(city.frect(f"s{bld.style}_cornice"), 0, 0, nb / 2.0, 1)
             b.quad(org, d * (nb * bay), (0, 0, 0.8), cornice)
         # balconies on fronts
         if front and st.balcony and not bld.back_row and floors >= 2:
@@ -216,7 +216,7 @@ def _balcony(city: City, org, d, normal, bay, z) -> None:
     ys = [c[1] for c in corners]
     lo = (min(xs), min(ys), z - th)
     hi = (max(xs), max(ys), z)
-    slab = tx.sub_rect(city.frect("s0_cornice"), 0, 0, 0.3, 0.3)
+    slab = sub_rect(city.frect("s0_cornice"), 0, 0, 0.3, 0.3)
     city.builders["facade"].box(lo, hi, {"x": slab, "X": slab, "y": slab, "Y": slab, "z": slab,
                                          "Z": city.top(slab, "facade")}, faces="xXyYZz")
     rail = city.prect("railing")

@@ -8,11 +8,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.silver import textures as tx
 from pipeline.silver.city.atlases import make_textures, scene_materials
 from pipeline.silver.city.dimensions import CROSS_LENGTH, ROAD_TILE, Y_AFTER, Y_BEFORE
 from pipeline.silver.mesh import MeshBuilder
 from pipeline.silver.recipe import SceneRecipe
+from pipeline.silver.textures.atlas import sub_rect
 from pipeline.silver.world import DynamicObject, Light
 
 
@@ -113,5 +113,5 @@ class City:
         rect = self.grect(name)
         dx, dy = x1 - x0, y1 - y0
         fu, fv = (dx / tile_u, dy / tile_v) if k % 2 == 0 else (dy / tile_u, dx / tile_v)
-        r = tx.sub_rect(rect, 0.0, 0.0, min(fu, 1.0), min(fv, 1.0))
+        r = sub_rect(rect, 0.0, 0.0, min(fu, 1.0), min(fv, 1.0))
         self.builders[builder].quad4((x0, y0, z), (x1, y0, z), (x1, y1, z), (x0, y1, z), r, k=k, mirror=mirror)

@@ -7,9 +7,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.silver import textures as tx
 from pipeline.silver.city.context import City
 from pipeline.silver.mesh import MeshBuilder, heading_to_yaw, rot_x, rot_y, rot_z, translate
+from pipeline.silver.textures.people import SKIN
 from pipeline.silver.world import DynamicObject, MeshPart
 
 
@@ -88,7 +88,7 @@ def _person(city: City, idx: int, mode: str, pose, speed: float = 1.2) -> Dynami
     top = pa[f"cloth{int(rng.integers(0, city.tex.n_cloth))}"]
     muted = rng.random() < 0.7   # trousers mostly in muted colours
     bottom = pa[f"cloth{int(rng.choice([0, 2, 6, 11, 5, 3]) if muted else rng.integers(0, city.tex.n_cloth))}"]
-    skin = pa[f"skin{int(rng.integers(0, len(tx.SKIN)))}"]
+    skin = pa[f"skin{int(rng.integers(0, len(SKIN)))}"]
     shoe = pa["shoe" if rng.random() < 0.75 else "shoe_w"]
     short_sleeves = rng.random() < 0.3
     wide = float(rng.uniform(0.9, 1.15))

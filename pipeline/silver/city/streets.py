@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.silver import textures as tx
 from pipeline.silver.city.context import City, Crossing
 from pipeline.silver.city.dimensions import CENTRE_STRIP, KERB_STRIP, LOT_TILE, PAVER_TILE, ROAD_TILE
 from pipeline.silver.mesh import BOX_FACES, tile_breaks
+from pipeline.silver.textures.atlas import sub_rect
 
 
 def plan_crossings(city: City) -> None:
@@ -128,7 +128,7 @@ def build_roads(city: City) -> None:
                     city.ground_cell(X0, X1, c.yc - cs, c.yc + cs, 0.0, "dash", k=1, tile_u=CENTRE_STRIP)
     # far ground plane under everything (seen beyond the built area)
     big = 400.0
-    r = tx.sub_rect(city.grect("grass" if not city.snow else "lot"), 0, 0, 1, 1)
+    r = sub_rect(city.grect("grass" if not city.snow else "lot"), 0, 0, 1, 1)
     for i in range(-4, 4):
         for j in range(-2, 6):
             x0, y0 = i * big / 4, city.y_lo + j * big / 4 - 100
@@ -194,7 +194,7 @@ def sidewalk_piece(city: City, x0: float, x1: float, y0: float, y1: float, kerb_
         n = max(1, int(np.ceil(length / ROAD_TILE)))
         du = np.asarray(du) / n
         for i in range(n):
-            b.quad(np.asarray(p0) + du * i, du, dv, tx.sub_rect(rect, 0, 0, min(1.0, length / n / ROAD_TILE), 1))
+            b.quad(np.asarray(p0) + du * i, du, dv, sub_rect(rect, 0, 0, min(1.0, length / n / ROAD_TILE), 1))
 
 
 def build_sidewalks_and_lots(city: City) -> None:

@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.silver import textures as tx
 from pipeline.silver.city.context import City
 from pipeline.silver.city.dimensions import CAR_SHAPES, CAR_SPECS
 from pipeline.silver.mesh import MeshBuilder, rot_y, rot_z, translate
+from pipeline.silver.textures.basics import jitter
 from pipeline.silver.world import DynamicObject, Light, Material, MeshPart
 
 PAINT_COLOURS = [(0.92, 0.92, 0.92), (0.05, 0.05, 0.06), (0.6, 0.62, 0.64), (0.35, 0.36, 0.38), (0.6, 0.05, 0.05),
@@ -88,7 +88,7 @@ def _car(city: City, idx: int, shape: str, pose, moving: bool) -> DynamicObject:
     """Car number ``idx`` of ``shape`` at ``pose(t)``; headlights on when moving at night."""
     rng = city.rng_cars
     spec = CAR_SPECS[shape]
-    colour = tx.jitter(rng, PAINT_COLOURS[int(rng.integers(0, len(PAINT_COLOURS)))], 0.03)
+    colour = jitter(rng, PAINT_COLOURS[int(rng.integers(0, len(PAINT_COLOURS)))], 0.03)
     paint = Material(f"car{idx}_paint", base_color=(*map(float, colour), 1.0), texture=city.tex.car_body.image,
                      metallic=float(rng.uniform(0.0, 0.9)), roughness=float(rng.uniform(0.15, 0.6)))
     body, glass, det = MeshBuilder(), MeshBuilder(), MeshBuilder()
