@@ -2,16 +2,18 @@
 import).
 
 One :class:`Renderer` per world: static parts become pyrender meshes once (one per part;
-``scene`` merges them per material, draw calls dominate), dynamic objects become nodes
-whose poses are updated per frame, lights are pooled (see below), and the camera is a
+``scene`` merges them per material, draw calls dominate), dynamic objects are merged per
+material and re-posed per frame, lights are pooled (see below), and the camera is a
 pyrender ``IntrinsicsCamera`` built from the OpenCV ``K`` of :mod:`.world`.
+:class:`RenderOptions` picks pyrender's own paths instead of the faster ones below (the
+tests' references); the shader edits are in :mod:`.gl_hooks`.
 
 Pixel convention. pyrender's ``IntrinsicsCamera`` puts pixel ``i``'s centre at ``i + 0.5``
 (pixel edges at integers); :mod:`.world` puts centres at integers. The camera is therefore
 given ``cx + 0.5, cy + 0.5``; then depth/colour pixel ``[v, u]`` is the ray through the
 OpenCV pixel centre ``(u, v)`` of :func:`.world.pixel_rays`.
 
-Anti-aliasing and depth (``msaa=False``, the default). Colour and depth come from one pass
+Anti-aliasing and depth (``RenderOptions.msaa=False``, the default). Colour and depth come from one pass
 into a single-sample framebuffer: every fragment is shaded and depth-tested at the pixel
 centre, so the depth is the depth at the pixel centre up to the 24-bit depth buffer's
 quantisation, and silhouettes are not anti-aliased. The colour then goes through a light
@@ -25,16 +27,15 @@ mean gradient within 3 %; docs/datasets.md, "Rendering").
 ``msaa=True`` is pyrender's path: colour from a 4x multisampled framebuffer (no blur). That
 framebuffer's depth is resolved with a nearest-sample blit, i.e. the depth at one
 *sub-sample* position (not the centre): on slanted surfaces it is off by a fraction of a
-pixel's footprint, and at silhouettes it can come from the wrong surface. With
-``exact_depth=True`` (the default) depth then comes from a second, cheap pass with
-multisampling off (pyrender's segmentation path); ``False`` returns the multisampled depth.
-:meth:`Renderer.render_depth` always takes that depth-only pass. Depth is metres along the
+pixel's footprint, and at silhouettes it can come from the wrong surface. Depth therefore
+comes from a second, cheap pass with multisampling off (pyrender's segmentation path), the
+depth-only pass :meth:`Renderer.render_depth` takes. Depth is metres along the
 optical axis, 0 where nothing was hit (sky).
 
 Sun shadows. pyrender fits the directional shadow map to the whole scene (a 200 m street
 gets ~25 cm texels and a depth range of kilometres, whose bias erases the shadows of
 anything lower than ~0.5 m). Here the shadow map covers a square of
-``2 * shadow_extent_m`` metres centred ahead of the camera, snapped to whole texels (no
+``2 * SHADOW_EXTENT_M`` metres centred ahead of the camera, snapped to whole texels (no
 shimmering as the camera moves), with a depth range of a few hundred metres; outside it
 nothing is shadowed (clamped to a border of "far"). Static parts that lie entirely below
 ``RECEIVER_ONLY_BELOW_M`` (roads, pavements) are left out of the shadow pass: they only
@@ -55,11 +56,11 @@ next): the same frame renders the same in any renderer, process or run.
 
 Lights. pyrender picks at most ``MAX_N_LIGHTS`` lights of each kind, and when there are
 more it sorts them by distance to each *mesh node* (meaningless for merged static geometry
-at the origin). Here point and spot lights go through a pool of ``max_lights`` nodes per
+at the origin). Here point and spot lights go through a pool of ``MAX_LIGHTS`` nodes per
 kind; each frame the pool takes the lamps nearest a point ``LAMP_REFERENCE_AHEAD_M`` ahead
 of the camera, each dimmed smoothly to zero
 between ``light_fade_m[0]`` and ``light_fade_m[1]`` metres (no popping as lamps enter or
-leave the pool, as long as fewer than ``max_lights`` lie within the outer radius). Lamps
+leave the pool, as long as fewer than ``MAX_LIGHTS`` lie within the outer radius). Lamps
 farther away show only their (emissive) bulbs. Intensities pass through unchanged
 (pyrender units: a sun of 3-5 with ambient ~0.3 by day; point/spot lights fall off as
 1/d^2, and street lamps of 15-40 at 5-6 m height light a street well at night with
@@ -69,8 +70,8 @@ ambient ~0.02; headlights as spots of ~40-80).
 from __future__ import annotations
 
 import os
-import re
 from collections.abc import Callable
+from dataclasses import dataclass
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
@@ -85,83 +86,32 @@ import pyrender.renderer as _pyr_renderer  # noqa: E402
 
 import trimesh  # noqa: E402
 
+from pipeline.silver.gl_hooks import (  # noqa: E402
+    copy_depth_texels,
+    gather_pcf_shader,
+    gl_major_version,
+    install_shader_edits,
+    install_uniform_cache,
+    new_depth_texture,
+    read_depth_texture,
+    world_space_vertex_shader,
+)
 from pipeline.silver.mesh import posed_dynamic_parts  # noqa: E402
-from pipeline.silver.world import DynamicObject, Light, Material, MeshPart, World  # noqa: E402
+from pipeline.silver.world import Light, Material, MeshPart, World  # noqa: E402
 
-_MAX_LIGHTS = 16
-_pyr_renderer.MAX_N_LIGHTS = max(_pyr_renderer.MAX_N_LIGHTS, _MAX_LIGHTS)
+MAX_LIGHTS = 16  # lamps of each kind in the scene at once (pools; see the module docstring)
+_pyr_renderer.MAX_N_LIGHTS = max(_pyr_renderer.MAX_N_LIGHTS, MAX_LIGHTS)
 SHADOW_MAP_SIZE = int(_pyr_renderer.SHADOW_TEX_SZ)  # pyrender's (2048); one size per process
 _LIVE: set[int] = set()  # open renderers (they share one EGL display)
 LAMP_REFERENCE_AHEAD_M = 6.0  # lamps are ranked by distance from this far ahead of the camera
 RECEIVER_ONLY_BELOW_M = 0.25  # static parts entirely below this height cast no sun shadows
 SHADOW_SNAP_M = 4.0  # with cached static shadows the sun's shadow map moves in steps of this
+SHADOW_EXTENT_M = 60.0  # the sun's shadow map covers a square of twice this, ahead of the camera
+ZNEAR_M = 0.1  # the camera's near plane
 _GL_FLOAT = 0x1406
 _IDENTITY = np.eye(4)
 OPTICS_SIGMA_PX = 0.42  # the Gaussian optics blur of single-sample renders (pixels)
 _GL_CLAMP_TO_BORDER = 33069  # the border of a depth texture is 1.0 = "not in shadow"
-
-
-# pyrender's PCF: the mean of 3x3 bilinearly interpolated comparisons, 36 nearest-texel
-# fetches per shaded fragment and sun, most of the sun-shadow cost on llvmpipe. The same
-# sum is a 4x4 texel block with separable weights (1 - f, 1, 1, f): four textureGather
-# calls (GLSL 4.00) fetch exactly those 16 texels (the border "far" included).
-_PYRENDER_PCF = re.compile(r"float PCF\(sampler2D depths, vec2 size, vec2 uv, float compare\)\{.*?\n\}\n", re.S)
-_GATHER_PCF = """float PCF(sampler2D depths, vec2 size, vec2 uv, float compare){
-    // = sum over x, y in -1..1 of texture2DShadowLerp(depths, size, uv + vec2(x, y) / size, compare) / 9
-    vec2 p = uv * size + 0.5;
-    vec2 f = fract(p);
-    vec2 k = floor(p);  // the centroid texel of texture2DShadowLerp (offset 0)
-    vec2 g = 1.0 - f;
-    vec4 c;
-    vec4 cmp = vec4(compare);
-    float result = 0.0;
-    // textureGather at (k + d) / size returns texels (k+d-1, k+d) in x and y as (x0 y1, x1 y1, x1 y0, x0 y0)
-    c = vec4(greaterThan(cmp, textureGather(depths, (k + vec2(0.0, 0.0)) / size, 0)));
-    result += dot(c, vec4(g.x, 1.0, g.y, g.x * g.y));
-    c = vec4(greaterThan(cmp, textureGather(depths, (k + vec2(2.0, 0.0)) / size, 0)));
-    result += dot(c, vec4(1.0, f.x, f.x * g.y, g.y));
-    c = vec4(greaterThan(cmp, textureGather(depths, (k + vec2(0.0, 2.0)) / size, 0)));
-    result += dot(c, vec4(g.x * f.y, f.y, 1.0, g.x));
-    c = vec4(greaterThan(cmp, textureGather(depths, (k + vec2(2.0, 2.0)) / size, 0)));
-    result += dot(c, vec4(f.y, f.x * f.y, f.x, 1.0));
-    return result / 9.0;
-}
-"""
-
-
-def _gather_pcf_shader(text: str) -> str:
-    """pyrender's ``mesh.frag`` with :data:`_GATHER_PCF` for its PCF (GLSL 4.00)."""
-    if "#version 330 core" not in text or not _PYRENDER_PCF.search(text):
-        raise RuntimeError("pyrender's mesh.frag changed: cannot swap in the gathered PCF")
-    return _PYRENDER_PCF.sub(lambda _: _GATHER_PCF, text.replace("#version 330 core", "#version 400 core", 1), 1)
-
-
-# pyrender's mesh.vert inverts the model matrix M times the instance matrix inst_m for
-# every vertex, for the normals. Where both are the identity (every node of a merged
-# renderer: the vertices are in world coordinates) the normal matrix is the identity too,
-# and dropping it changes no bit of the result (positions keep pyrender's expressions, so
-# depth and rasterisation are untouched) and saves a 4x4 inverse per vertex.
-_MODEL_TERMS = (
-    ("mat4 N = transpose(inverse(M * inst_m));", "const mat4 N = mat4(1.0);"),
-    ("frag_normal = normalize(vec3(N * vec4(normal, 0.0)));", "frag_normal = normalize(normal);"),
-)
-
-
-def _world_space_vertex_shader(text: str) -> str:
-    """pyrender's ``mesh.vert`` without the normal matrix, for nodes whose model and instance
-    matrices are the identity."""
-    for old, new in _MODEL_TERMS:
-        if old not in text:
-            raise RuntimeError("pyrender's mesh.vert changed: cannot drop its model matrix")
-        text = text.replace(old, new)
-    return text
-
-
-def _gl_major_version() -> int:
-    from OpenGL.GL import GL_VERSION, glGetString
-    raw = glGetString(GL_VERSION) or b"0"
-    m = re.match(rb"\s*(\d+)", raw)
-    return int(m.group(1)) if m else 0
 
 
 def _smoothstep(edge0: float, edge1: float, x: np.ndarray) -> np.ndarray:
@@ -239,98 +189,64 @@ def _pyr_light(light: Light):
     raise ValueError(f"unknown light kind {light.kind!r}")
 
 
+@dataclass(frozen=True)
+class RenderOptions:
+    """How a :class:`Renderer` draws. Every default is the production path; the other values
+    select pyrender's own paths, the references the tests compare the fast paths against.
+
+    Attributes
+    ----------
+    msaa : pyrender's 4x multisampled colour (no optics blur) instead of the single-sample pass.
+    optics_sigma_px : the optics blur (pixels); ``None``: :data:`OPTICS_SIGMA_PX`, or 0 with ``msaa``.
+    light_fade_m : lamps dim from full to nothing between these distances (metres).
+    gather_shadows : the sun's PCF by ``textureGather`` (:func:`.gl_hooks.gather_pcf_shader`; GL >= 4).
+    bind_lights_once : bind the lights once per program and pass, not per primitive.
+    cull_unlit_lamps : leave lamps dimmed to zero out of the scene.
+    rewrite_dynamic : rewrite the moving objects' vertex buffers instead of rebuilding their meshes.
+    cache_static_shadows : keep the static casters' sun-shadow depth between frames.
+    """
+
+    msaa: bool = False
+    optics_sigma_px: float | None = None
+    light_fade_m: tuple[float, float] = (16.0, 28.0)
+    gather_shadows: bool = True
+    bind_lights_once: bool = True
+    cull_unlit_lamps: bool = True
+    rewrite_dynamic: bool = True
+    cache_static_shadows: bool = True
+
+
 class Renderer:
     """Renders frames of one world. Use as a context manager (or call :meth:`close`).
 
     ``render(pose, t) -> (bgr uint8 (H, W, 3), depth float32 (H, W))``;
     ``render_depth(pose, t) -> depth``. ``pose`` is a 4x4 camera-to-world (OpenGL) matrix,
-    ``t`` the time in seconds (dynamic objects and moving lights).
+    ``t`` the time in seconds (dynamic objects and moving lights). ``shadows``: sun shadows
+    (where the world has a sun); ``options``: the drawing paths (:class:`RenderOptions`).
     """
 
-    def __init__(self, world: World, K: np.ndarray, width: int, height: int, *, znear: float = 0.1,
-                 zfar: float | None = None, shadows: bool = True, spot_shadows: bool = False,
-                 exact_depth: bool = True, max_lights: int = _MAX_LIGHTS,
-                 light_fade_m: tuple[float, float] = (16.0, 28.0), shadow_extent_m: float = 60.0,
-                 merge_dynamic: bool = True, gather_shadows: bool = True, bind_lights_once: bool = True,
-                 cull_unlit_lamps: bool = True, msaa: bool = False,
-                 optics_sigma_px: float | None = None, rewrite_dynamic: bool = True,
-                 cache_static_shadows: bool = True):
+    def __init__(self, world: World, K: np.ndarray, width: int, height: int, *, shadows: bool = True,
+                 options: RenderOptions = RenderOptions()):
         self.world, self.width, self.height = world, int(width), int(height)
         self.K = np.asarray(K, dtype=np.float64)
-        self.exact_depth = bool(exact_depth)
-        self.msaa = bool(msaa)
+        self.options = options
+        self.msaa = bool(options.msaa)
         # the blur stands in for multisampling: none on top of pyrender's 4x MSAA by default
-        self.optics_sigma_px = float((0.0 if self.msaa else OPTICS_SIGMA_PX) if optics_sigma_px is None
-                                     else optics_sigma_px)
-        self.light_fade_m = (float(light_fade_m[0]), float(light_fade_m[1]))
-        self.max_lights = int(min(max_lights, _pyr_renderer.MAX_N_LIGHTS))
-        self.cull_unlit_lamps = bool(cull_unlit_lamps)
+        self.optics_sigma_px = float((0.0 if self.msaa else OPTICS_SIGMA_PX) if options.optics_sigma_px is None
+                                     else options.optics_sigma_px)
+        self.light_fade_m = (float(options.light_fade_m[0]), float(options.light_fade_m[1]))
+        self.cull_unlit_lamps = bool(options.cull_unlit_lamps)
+        self.rewrite_dynamic = bool(options.rewrite_dynamic)
         self.scene = pyrender.Scene(bg_color=np.r_[np.asarray(world.background, float)[:3], 1.0],
                                     ambient_light=np.asarray(world.ambient, dtype=np.float64))
-        materials = _MaterialCache()
-        self._mesh_nodes: list[pyrender.Node] = []
-        self._static_meshes: list[tuple[pyrender.Node, bool]] = []
-        for part in world.static_parts:
-            node = self.scene.add(_pyr_mesh(part, materials), name=part.material.name)
-            self._mesh_nodes.append(node)
-            self._static_meshes.append((node, bool(part.mesh.bounds[1][2] < RECEIVER_ONLY_BELOW_M)))
-        # dynamic objects: either re-merged per frame and material (few draw calls: pyrender's
-        # per-primitive Python overhead dominated render time), or a node per part
-        self._materials = materials
-        self.merge_dynamic = bool(merge_dynamic)
-        self.rewrite_dynamic = bool(rewrite_dynamic) and self.merge_dynamic
-        self._merged_nodes: list[pyrender.Node] = []
-        self._merged_layout: list[dict] | None = None   # see _merged_dynamic_layout
-        self._merged_dirty = False
-        self._dynamic: list[tuple[DynamicObject, pyrender.Node, list[pyrender.Node]]] = []
-        for obj in ([] if self.merge_dynamic else world.dynamic):
-            parent = pyrender.Node(name=obj.name, matrix=np.asarray(obj.pose(0.0), dtype=np.float64))
-            self.scene.add_node(parent)
-            children = []
-            for part in obj.parts:
-                node = pyrender.Node(mesh=_pyr_mesh(part, materials), matrix=np.eye(4))
-                self.scene.add_node(node, parent_node=parent)
-                children.append(node)
-                self._mesh_nodes.append(node)
-            self._dynamic.append((obj, parent, children))
-        self._seg_map = {n: 255 for n in self._mesh_nodes}
-        self._static_nodes = {node for node, _ in self._static_meshes}
-        self._draw_rank: dict[pyrender.Node, int] = {n: i for i, n in enumerate(self._mesh_nodes)}
-        # lights: directional ones as they are; point/spot through per-kind pools
-        self._directional: list[tuple[Light, pyrender.Node]] = []
-        self._lamps = {"point": [], "spot": []}
-        for light in world.lights:
-            if light.kind == "directional":
-                node = self.scene.add(_pyr_light(light), pose=np.asarray(light.pose, float))
-                self._directional.append((light, node))
-            elif light.kind in self._lamps:
-                self._lamps[light.kind].append(light)
-            else:
-                raise ValueError(f"unknown light kind {light.kind!r}")
-        self._pools: dict[str, list[pyrender.Node]] = {}
-        for kind, lamps in self._lamps.items():
-            pool = []
-            for _ in range(min(len(lamps), self.max_lights)):
-                proto = Light(kind=kind, pose=np.eye(4), intensity=0.0)
-                pool.append(self.scene.add(_pyr_light(proto), pose=np.eye(4)))
-            self._pools[kind] = pool
-        # camera
-        if zfar is None:
-            lo, hi = self.scene.bounds if self._mesh_nodes else (np.zeros(3), np.ones(3))
-            zfar = float(max(2.0 * np.linalg.norm(np.asarray(hi) - np.asarray(lo)), 50.0))
-        self.znear, self.zfar = float(znear), float(zfar)
-        fx, fy, cx, cy = self.K[0, 0], self.K[1, 1], self.K[0, 2], self.K[1, 2]
-        cam = pyrender.IntrinsicsCamera(fx=fx, fy=fy, cx=cx + 0.5, cy=cy + 0.5, znear=self.znear,
-                                        zfar=self.zfar)
-        self._cam_node = self.scene.add(cam, pose=np.eye(4))
+        self._add_static_meshes()
+        self._add_lights()
+        self._add_camera()
         self._flags = pyrender.RenderFlags.NONE
         if shadows and self._directional:
             self._flags |= pyrender.RenderFlags.SHADOWS_DIRECTIONAL
-        if spot_shadows and self._pools.get("spot"):
-            self._flags |= pyrender.RenderFlags.SHADOWS_SPOT
-        self.shadow_extent_m = float(shadow_extent_m)
-        self.cache_static_shadows = (bool(cache_static_shadows)
-                                     and bool(self._flags & pyrender.RenderFlags.SHADOWS_DIRECTIONAL))
+        sun_shadows = bool(self._flags & pyrender.RenderFlags.SHADOWS_DIRECTIONAL)
+        self.cache_static_shadows = bool(options.cache_static_shadows) and sun_shadows
         # the shadow map's steps (metres; None: single texels): cached static shadows need it
         # to stay put for a while
         self.shadow_snap_m: float | None = SHADOW_SNAP_M if self.cache_static_shadows else None
@@ -341,131 +257,171 @@ class Renderer:
         self._dynamic_boxes: np.ndarray | None = None   # (objects, 2, 3) world boxes of the posed movers
         self._r = pyrender.OffscreenRenderer(self.width, self.height)
         _LIVE.add(id(self))
-        inner = self._r._renderer
+        self._install_hooks(self._r._renderer)
+        if sun_shadows:
+            self._install_sun_shadows(self._r._renderer)
+
+    # ------------------------------------------------------------------ the scene
+    def _add_static_meshes(self) -> None:
+        """One pyrender mesh per static part; the moving objects are merged per material at
+        their first frame (:meth:`_replace_merged_dynamic`: few draw calls, because pyrender's
+        per-primitive Python overhead dominated render time)."""
+        self._materials = _MaterialCache()
+        self._static_meshes: list[tuple[pyrender.Node, bool]] = []   # (node, receives shadows only)
+        for part in self.world.static_parts:
+            node = self.scene.add(_pyr_mesh(part, self._materials), name=part.material.name)
+            self._static_meshes.append((node, bool(part.mesh.bounds[1][2] < RECEIVER_ONLY_BELOW_M)))
+        self._merged_nodes: list[pyrender.Node] = []
+        self._merged_layout: list[dict] | None = None   # see _merged_dynamic_layout
+        self._merged_dirty = False
+        self._seg_map = {node: 255 for node, _ in self._static_meshes}
+        self._static_nodes = {node for node, _ in self._static_meshes}
+        self._draw_rank: dict[pyrender.Node, int] = {node: i for i, (node, _) in enumerate(self._static_meshes)}
+
+    def _add_lights(self) -> None:
+        """Directional lights as they are; point and spot lights through per-kind pools of
+        at most :data:`MAX_LIGHTS` nodes (:meth:`_update` fills them per frame)."""
+        self._directional: list[tuple[Light, pyrender.Node]] = []
+        self._lamps: dict[str, list[Light]] = {"point": [], "spot": []}
+        for light in self.world.lights:
+            if light.kind == "directional":
+                node = self.scene.add(_pyr_light(light), pose=np.asarray(light.pose, float))
+                self._directional.append((light, node))
+            elif light.kind in self._lamps:
+                self._lamps[light.kind].append(light)
+            else:
+                raise ValueError(f"unknown light kind {light.kind!r}")
+        self._pools: dict[str, list[pyrender.Node]] = {}
+        for kind, lamps in self._lamps.items():
+            pool = []
+            for _ in range(min(len(lamps), MAX_LIGHTS)):
+                proto = Light(kind=kind, pose=np.eye(4), intensity=0.0)
+                pool.append(self.scene.add(_pyr_light(proto), pose=np.eye(4)))
+            self._pools[kind] = pool
+
+    def _add_camera(self) -> None:
+        """pyrender's camera from ``K`` (pixel centres at ``+ 0.5``, see the module docstring),
+        its far plane twice the static scene's diagonal (at least 50 m)."""
+        lo, hi = self.scene.bounds if self._static_meshes else (np.zeros(3), np.ones(3))
+        self.znear = ZNEAR_M
+        self.zfar = float(max(2.0 * np.linalg.norm(np.asarray(hi) - np.asarray(lo)), 50.0))
+        fx, fy, cx, cy = self.K[0, 0], self.K[1, 1], self.K[0, 2], self.K[1, 2]
+        cam = pyrender.IntrinsicsCamera(fx=fx, fy=fy, cx=cx + 0.5, cy=cy + 0.5, znear=self.znear,
+                                        zfar=self.zfar)
+        self._cam_node = self.scene.add(cam, pose=np.eye(4))
+
+    def _install_hooks(self, inner) -> None:
+        """This module's fast paths in pyrender's renderer (each one's method says what it does)."""
         if not self.msaa:
             self._install_single_sample(inner)
-        self.gather_shadows = bool(gather_shadows) and _gl_major_version() >= 4
-        # merged meshes only: every mesh node sits at the origin (its vertices are in world
-        # coordinates), so the vertex shader can skip the normal matrix
-        self.identity_models = self.merge_dynamic
-        edits: dict[str, Callable[[str], str]] = {}
+        self.gather_shadows = bool(self.options.gather_shadows) and gl_major_version() >= 4
+        # every mesh node sits at the origin (its vertices are in world coordinates), so the
+        # vertex shader can skip the normal matrix
+        edits: dict[str, Callable[[str], str]] = {"mesh.vert": world_space_vertex_shader}
         if self.gather_shadows:
-            edits["mesh.frag"] = _gather_pcf_shader
-        if self.identity_models:
-            edits["mesh.vert"] = _world_space_vertex_shader
-        if edits:
-            self._install_shader_edits(inner, edits)
-        self._lighting_bound: dict[int, int] | None = {} if bind_lights_once else None
-        if bind_lights_once:
+            edits["mesh.frag"] = gather_pcf_shader
+        install_shader_edits(inner, edits)
+        self._lighting_bound: dict[int, int] | None = {} if self.options.bind_lights_once else None
+        if self.options.bind_lights_once:
             self._install_light_binding_once(inner)
         if self.rewrite_dynamic:
             self._install_dynamic_upload(inner)
         self._install_stable_draw_order(inner)
-        self._install_uniform_cache(inner)
-        if self._flags & pyrender.RenderFlags.SHADOWS_DIRECTIONAL:
-            border = pyrender.Sampler(wrapS=_GL_CLAMP_TO_BORDER, wrapT=_GL_CLAMP_TO_BORDER)
-            for _, node in self._directional:
-                node.light.shadow_texture = pyrender.Texture(
-                    width=SHADOW_MAP_SIZE, height=SHADOW_MAP_SIZE, source_channels="D",
-                    data_format=_GL_FLOAT, sampler=border)
-            inner = self._r._renderer
-            original = inner._get_light_cam_matrices
+        install_uniform_cache(inner)
 
-            def light_cam_matrices(scene, light_node, flags):
-                if isinstance(light_node.light, pyrender.DirectionalLight):
-                    return self._sun_matrices(scene.get_pose(light_node))
-                return original(scene, light_node, flags)
+    def _install_sun_shadows(self, inner) -> None:
+        """The sun's shadow map: fitted around the view (:meth:`_sun_matrices`), without the
+        ground-level receivers, and with the static casters' depth cached
+        (``cache_static_shadows``; see the module docstring)."""
+        border = pyrender.Sampler(wrapS=_GL_CLAMP_TO_BORDER, wrapT=_GL_CLAMP_TO_BORDER)
+        for _, node in self._directional:
+            node.light.shadow_texture = pyrender.Texture(
+                width=SHADOW_MAP_SIZE, height=SHADOW_MAP_SIZE, source_channels="D",
+                data_format=_GL_FLOAT, sampler=border)
+        original = inner._get_light_cam_matrices
 
-            inner._get_light_cam_matrices = light_cam_matrices
-            # flat ground-level parts (roads, pavements) only receive shadows: leaving them out
-            # of the shadow pass saves most of its fill
-            receivers = [node for node, receiver in self._static_meshes if receiver]
-            static_casters = [node for node, receiver in self._static_meshes if not receiver]
-            original_pass = inner._shadow_mapping_pass
+        def light_cam_matrices(scene, light_node, flags):
+            if isinstance(light_node.light, pyrender.DirectionalLight):
+                return self._sun_matrices(scene.get_pose(light_node))
+            return original(scene, light_node, flags)
 
-            def pass_without(scene, light_node, flags, hidden):
+        inner._get_light_cam_matrices = light_cam_matrices
+        # flat ground-level parts (roads, pavements) only receive shadows: leaving them out
+        # of the shadow pass saves most of its fill
+        receivers = [node for node, receiver in self._static_meshes if receiver]
+        static_casters = [node for node, receiver in self._static_meshes if not receiver]
+        original_pass = inner._shadow_mapping_pass
+
+        def pass_without(scene, light_node, flags, hidden):
+            for node in hidden:
+                node.mesh.is_visible = False
+            try:
+                return original_pass(scene, light_node, flags)
+            finally:
                 for node in hidden:
-                    node.mesh.is_visible = False
-                try:
-                    return original_pass(scene, light_node, flags)
-                finally:
-                    for node in hidden:
-                        node.mesh.is_visible = True
+                    node.mesh.is_visible = True
 
-            def shadow_pass(scene, light_node, flags):
-                if not (self.cache_static_shadows and isinstance(light_node.light, pyrender.DirectionalLight)):
-                    return pass_without(scene, light_node, flags, receivers)
-                # The static casters' depth is kept in a second texture while the shadow map
-                # stays put (it moves in SHADOW_SNAP_M steps): each frame restores it and
-                # draws only the moving casters over it. The depth test keeps the nearest of
-                # both, the depth a single pass over every caster leaves.
-                # Only the texels the moving casters covered last frame are restored (their
-                # boxes' footprints): the rest of the map still holds the static depth.
-                V, P = self._sun_matrices(scene.get_pose(light_node))
-                entry = self._static_shadow_entry(light_node)
-                moving = [n for n in scene.mesh_nodes if n.mesh.is_visible and n not in self._static_nodes]
-                shadow_map = light_node.light.shadow_texture._texid
-                if entry[1] != self._sun_key:
-                    pass_without(scene, light_node, flags, receivers + moving)
-                    self._copy_depth(shadow_map, entry[0])
-                    entry[1] = self._sun_key
-                    stale: list | None = []  # the map holds exactly the static depth
-                else:
-                    stale = self._moving_footprint.get(id(light_node))  # None: all of it
-                self._restore_shadow = (entry[0], shadow_map, stale)
-                try:
-                    return pass_without(scene, light_node, flags, receivers + static_casters)
-                finally:
-                    self._restore_shadow = None
-                    self._moving_footprint[id(light_node)] = self._caster_rects(V, P)
+        def shadow_pass(scene, light_node, flags):
+            if not (self.cache_static_shadows and isinstance(light_node.light, pyrender.DirectionalLight)):
+                return pass_without(scene, light_node, flags, receivers)
+            # The static casters' depth is kept in a second texture while the shadow map
+            # stays put (it moves in SHADOW_SNAP_M steps): each frame restores it and
+            # draws only the moving casters over it. The depth test keeps the nearest of
+            # both, the depth a single pass over every caster leaves.
+            # Only the texels the moving casters covered last frame are restored (their
+            # boxes' footprints): the rest of the map still holds the static depth.
+            V, P = self._sun_matrices(scene.get_pose(light_node))
+            entry = self._static_shadow_entry(light_node)
+            moving = [n for n in scene.mesh_nodes if n.mesh.is_visible and n not in self._static_nodes]
+            shadow_map = light_node.light.shadow_texture._texid
+            if entry[1] != self._sun_key:
+                pass_without(scene, light_node, flags, receivers + moving)
+                self._copy_depth(shadow_map, entry[0])
+                entry[1] = self._sun_key
+                stale: list | None = []  # the map holds exactly the static depth
+            else:
+                stale = self._moving_footprint.get(id(light_node))  # None: all of it
+            self._restore_shadow = (entry[0], shadow_map, stale)
+            try:
+                return pass_without(scene, light_node, flags, receivers + static_casters)
+            finally:
+                self._restore_shadow = None
+                self._moving_footprint[id(light_node)] = self._caster_rects(V, P)
 
-            inner._shadow_mapping_pass = shadow_pass
-            original_viewport = inner._configure_shadow_mapping_viewport
+        inner._shadow_mapping_pass = shadow_pass
+        original_viewport = inner._configure_shadow_mapping_viewport
 
-            def configure_shadow_mapping_viewport(light, flags):
-                if self._restore_shadow is None or self._restore_shadow[2] is None:
-                    original_viewport(light, flags)  # (binds and clears the shadow map)
-                    if self._restore_shadow is not None:
-                        self._copy_depth(*self._restore_shadow[:2])
-                    return
-                from OpenGL.GL import GL_SCISSOR_TEST, glDisable, glEnable, glScissor
-                static, shadow_map, stale = self._restore_shadow
-                glEnable(GL_SCISSOR_TEST)  # an empty scissor box: pyrender's clear clears nothing
-                glScissor(0, 0, 0, 0)
-                try:
-                    original_viewport(light, flags)
-                finally:
-                    glDisable(GL_SCISSOR_TEST)
-                for rect in stale:
-                    self._copy_depth(static, shadow_map, rect)
+        def configure_shadow_mapping_viewport(light, flags):
+            if self._restore_shadow is None or self._restore_shadow[2] is None:
+                original_viewport(light, flags)  # (binds and clears the shadow map)
+                if self._restore_shadow is not None:
+                    self._copy_depth(*self._restore_shadow[:2])
+                return
+            from OpenGL.GL import GL_SCISSOR_TEST, glDisable, glEnable, glScissor
+            static, shadow_map, stale = self._restore_shadow
+            glEnable(GL_SCISSOR_TEST)  # an empty scissor box: pyrender's clear clears nothing
+            glScissor(0, 0, 0, 0)
+            try:
+                original_viewport(light, flags)
+            finally:
+                glDisable(GL_SCISSOR_TEST)
+            for rect in stale:
+                self._copy_depth(static, shadow_map, rect)
 
-            inner._configure_shadow_mapping_viewport = configure_shadow_mapping_viewport
-
+        inner._configure_shadow_mapping_viewport = configure_shadow_mapping_viewport
 
     # ------------------------------------------------------------------ pyrender hooks
     def _static_shadow_entry(self, light_node) -> list:
         """[texture, key] holding the static casters' shadow depth of one sun (made once)."""
         entry = self._static_shadow.get(id(light_node))
         if entry is None:
-            from OpenGL.GL import GL_DEPTH_COMPONENT, GL_NEAREST, GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, \
-                GL_TEXTURE_MIN_FILTER, glBindTexture, glGenTextures, glTexImage2D, glTexParameteri
-            tex = int(glGenTextures(1))
-            glBindTexture(GL_TEXTURE_2D, tex)  # the shadow map's own format (pyrender's call)
-            glTexImage2D(GL_TEXTURE_2D, 0, GL_DEPTH_COMPONENT, SHADOW_MAP_SIZE, SHADOW_MAP_SIZE, 0,
-                         GL_DEPTH_COMPONENT, _GL_FLOAT, None)
-            glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_NEAREST)  # complete: copyable
-            glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_NEAREST)
-            glBindTexture(GL_TEXTURE_2D, 0)
-            entry = self._static_shadow[id(light_node)] = [tex, None]
+            entry = self._static_shadow[id(light_node)] = [new_depth_texture(SHADOW_MAP_SIZE), None]
         return entry
 
     @staticmethod
     def _copy_depth(src: int, dst: int, rect: tuple[int, int, int, int] | None = None) -> None:
         """Copy a shadow map's texels ``[x0, x1) x [y0, y1)`` (all of them by default)."""
-        from OpenGL.GL import GL_TEXTURE_2D, glCopyImageSubData
-        x0, y0, x1, y1 = rect or (0, 0, SHADOW_MAP_SIZE, SHADOW_MAP_SIZE)
-        glCopyImageSubData(src, GL_TEXTURE_2D, 0, x0, y0, 0, dst, GL_TEXTURE_2D, 0, x0, y0, 0,
-                           x1 - x0, y1 - y0, 1)
+        copy_depth_texels(src, dst, rect or (0, 0, SHADOW_MAP_SIZE, SHADOW_MAP_SIZE))
 
     def _caster_rects(self, V: np.ndarray, P: np.ndarray) -> list[tuple[int, int, int, int]] | None:
         """Shadow-map texel rectangles ``(x0, y0, x1, y1)`` that hold every texel the moving
@@ -533,74 +489,6 @@ class Renderer:
         bgr = cv2.cvtColor(cv2.flip(bgra.reshape(h, w, 4), 0), cv2.COLOR_BGRA2BGR)
         return bgr, depth
 
-    @staticmethod
-    def _install_uniform_cache(inner) -> None:
-        """Each program's uniform locations looked up once, not on every ``set_uniform``
-        (pyrender asks GL for the location of ~200 uniforms a frame). Values are passed as
-        pyrender passes them; uniforms a program lacks are skipped, as pyrender skips them."""
-        from OpenGL.GL import GL_TRUE, glGetUniformLocation, glUniform1f, glUniform1i, glUniform1ui
-
-        cache = inner._program_cache
-        original_get = cache.get_program
-
-        def fast_set_uniform(program):
-            locations: dict[tuple[int, str], int] = {}
-            table = program._FUNC_MAP
-
-            def set_uniform(name, value, unsigned=False):
-                key = (program._program_id, name)
-                loc = locations.get(key)
-                if loc is None:
-                    loc = locations[key] = int(glGetUniformLocation(program._program_id, name))
-                if loc == -1:
-                    return
-                if isinstance(value, np.ndarray):
-                    if value.ndim == 1:
-                        if unsigned or np.issubdtype(value.dtype, np.unsignedinteger):
-                            table[(value.shape[0], "u")](loc, 1, value.astype(np.uint32))
-                        elif np.issubdtype(value.dtype, np.integer):
-                            table[(value.shape[0], "i")](loc, 1, value.astype(np.int32))
-                        else:
-                            table[(value.shape[0], "f")](loc, 1, value.astype(np.float32))
-                    elif value.shape in table:
-                        table[value.shape](loc, 1, GL_TRUE, value)
-                elif isinstance(value, float):
-                    glUniform1f(loc, value)
-                elif isinstance(value, int):  # (bools too)
-                    (glUniform1ui if unsigned else glUniform1i)(loc, int(value))
-
-            return set_uniform
-
-        def get_program(vertex_shader, fragment_shader, geometry_shader=None, defines=None):
-            program = original_get(vertex_shader, fragment_shader, geometry_shader=geometry_shader, defines=defines)
-            if "set_uniform" not in vars(program):
-                program.set_uniform = fast_set_uniform(program)
-            return program
-
-        cache.get_program = get_program
-
-    @staticmethod
-    def _install_shader_edits(inner, edits: dict[str, Callable[[str], str]]) -> None:
-        """Compile pyrender's shader files through ``edits`` (file name -> text -> text)."""
-        cache = inner._program_cache
-        original_get = cache.get_program
-
-        def get_program(vertex_shader, fragment_shader, geometry_shader=None, defines=None):
-            program = original_get(vertex_shader, fragment_shader, geometry_shader=geometry_shader, defines=defines)
-            if not program._in_context() and not getattr(program, "_synthstab_edits", False):
-                load = program._load
-
-                def edited_load(fn, _load=load):
-                    text = _load(fn)
-                    edit = edits.get(os.path.basename(fn))
-                    return edit(text) if edit else text
-
-                program._load = edited_load
-                program._synthstab_edits = True
-            return program
-
-        cache.get_program = get_program
-
     def _install_stable_draw_order(self, inner) -> None:
         """pyrender draws opaque meshes back to front by their node's position, then the
         transparent ones, iterating over a set of nodes: the merged static meshes all sit at
@@ -612,7 +500,7 @@ class Renderer:
         def sorted_mesh_nodes(scene):
             cam = scene.get_pose(scene.main_camera_node)[:3, 3]
             poses = {n: scene.get_pose(n) for n in scene.mesh_nodes}
-            if self.identity_models and not all(
+            if not all(
                     np.array_equal(p, _IDENTITY) and all(q.poses is None for q in n.mesh.primitives)
                     for n, p in poses.items()):
                 raise RuntimeError("a mesh node is not at the origin: the world-space vertex shader cannot draw it")
@@ -718,9 +606,9 @@ class Renderer:
         fwd[2] = 0.0
         n = np.linalg.norm(fwd)
         fwd = fwd / n if n > 1e-6 else np.zeros(3)
-        centre = cam[:3, 3] + fwd * (0.6 * self.shadow_extent_m)
+        centre = cam[:3, 3] + fwd * (0.6 * SHADOW_EXTENT_M)
         centre[2] = 0.0
-        texel = 2.0 * self.shadow_extent_m / SHADOW_MAP_SIZE
+        texel = 2.0 * SHADOW_EXTENT_M / SHADOW_MAP_SIZE
         local = R.T @ centre                       # snap in the light's own axes
         if self.shadow_snap_m:  # whole steps of texels, and the depth range too
             step = texel * max(1.0, round(self.shadow_snap_m / texel))
@@ -734,7 +622,7 @@ class Renderer:
         pose[:3, :3] = R
         pose[:3, 3] = R @ local + R[:, 2] * back  # light looks down its -z
         V = np.linalg.inv(pose)
-        e, far = self.shadow_extent_m, 2.0 * back
+        e, far = SHADOW_EXTENT_M, 2.0 * back
         P = np.array([[1.0 / e, 0, 0, 0], [0, 1.0 / e, 0, 0],
                       [0, 0, -2.0 / (far - 1.0), -(far + 1.0) / (far - 1.0)], [0, 0, 0, 1.0]])
         return V, P
@@ -743,13 +631,7 @@ class Renderer:
     def _update(self, pose: np.ndarray, t: float, lights: bool) -> None:
         pose = np.asarray(pose, dtype=np.float64)
         self.scene.set_pose(self._cam_node, pose)
-        if self.merge_dynamic:
-            self._replace_merged_dynamic(t)
-        for obj, parent, children in self._dynamic:
-            self.scene.set_pose(parent, np.asarray(obj.pose(t), dtype=np.float64))
-            local = obj.articulated(t) if obj.articulated is not None else None
-            for i, node in enumerate(children):
-                self.scene.set_pose(node, np.asarray(local[i], float) if local is not None else np.eye(4))
+        self._replace_merged_dynamic(t)
         if not lights:
             return
         for light, node in self._directional:
@@ -811,7 +693,7 @@ class Renderer:
                               for part in parts]
         for node in self._merged_nodes:
             self._seg_map[node] = 255
-            self._draw_rank[node] = len(self._mesh_nodes) + len(self._draw_rank)  # after the static ones
+            self._draw_rank[node] = len(self._static_meshes) + len(self._draw_rank)  # after the static ones
         if self.rewrite_dynamic:
             self._merged_layout = self._merged_dynamic_layout(parts)
         self._merged_t = t
@@ -883,8 +765,7 @@ class Renderer:
         colour, depth = self._r.render(self.scene, flags=self._flags)
         if self.msaa:
             bgr = np.ascontiguousarray(colour[..., 2::-1])  # pyrender's RGB
-            if self.exact_depth:
-                depth = self._exact_depth()
+            depth = self._exact_depth()  # (the multisampled depth is one sub-sample's)
         else:
             bgr = colour  # single-sample: this depth is already at the pixel centres
         if self.optics_sigma_px > 0:
@@ -899,12 +780,8 @@ class Renderer:
         texture = self._directional[0][1].light.shadow_texture
         if texture is None or texture._texid is None:
             return None
-        from OpenGL.GL import GL_DEPTH_COMPONENT, GL_TEXTURE_2D, glBindTexture, glGetTexImage
         self._r._platform.make_current()
-        glBindTexture(GL_TEXTURE_2D, texture._texid)
-        data = glGetTexImage(GL_TEXTURE_2D, 0, GL_DEPTH_COMPONENT, _GL_FLOAT)
-        glBindTexture(GL_TEXTURE_2D, 0)
-        return np.frombuffer(data, np.float32).reshape(SHADOW_MAP_SIZE, SHADOW_MAP_SIZE).copy()
+        return read_depth_texture(texture._texid, SHADOW_MAP_SIZE)
 
     def render_depth(self, pose: np.ndarray, t: float = 0.0) -> np.ndarray:
         """Depth only (much faster): exact pixel-centre depth, float32 metres, 0 = sky."""
@@ -916,9 +793,3 @@ class Renderer:
         flags = pyrender.RenderFlags.DEPTH_ONLY | pyrender.RenderFlags.SEG
         depth = self._r.render(self.scene, flags=flags, seg_node_map=self._seg_map)
         return np.ascontiguousarray(depth, dtype=np.float32)
-
-    def _multisampled_depth(self, pose: np.ndarray, t: float = 0.0) -> np.ndarray:
-        """pyrender's own depth-only path (4x multisampled, resolved by one sub-sample)."""
-        self._update(pose, t, lights=False)
-        return np.ascontiguousarray(self._r.render(self.scene, flags=pyrender.RenderFlags.DEPTH_ONLY),
-                                    dtype=np.float32)

@@ -217,7 +217,7 @@ def test_single_sample_render_is_the_blurred_pass_and_deterministic(renderer):
     """The default: one single-sample pass (its depth is the exact depth), then the optics blur."""
     import cv2
 
-    from pipeline.silver.render import OPTICS_SIGMA_PX, Renderer
+    from pipeline.silver.render import OPTICS_SIGMA_PX, Renderer, RenderOptions
     world, r = renderer
     assert not r.msaa and r.optics_sigma_px == OPTICS_SIGMA_PX > 0
     bgr, depth = r.render(POSE, 0.5)
@@ -225,7 +225,7 @@ def test_single_sample_render_is_the_blurred_pass_and_deterministic(renderer):
     np.testing.assert_array_equal(bgr, again)
     np.testing.assert_array_equal(depth, depth_again)
     np.testing.assert_array_equal(r.render_depth(POSE, 0.5), depth)
-    with Renderer(world, K, W, H, optics_sigma_px=0.0) as sharp:
+    with Renderer(world, K, W, H, options=RenderOptions(optics_sigma_px=0.0)) as sharp:
         raw, depth_raw = sharp.render(POSE, 0.5)
     np.testing.assert_array_equal(depth_raw, depth)
     np.testing.assert_array_equal(cv2.GaussianBlur(raw, (0, 0), OPTICS_SIGMA_PX, borderType=cv2.BORDER_REPLICATE),
@@ -237,10 +237,10 @@ def test_single_sample_render_is_the_blurred_pass_and_deterministic(renderer):
 def test_msaa_render_is_close_to_the_single_sample_one(renderer):
     """pyrender's 4x MSAA (``msaa=True``, no blur) against the default: the same exact depth
     and, on average, about the same image (they differ at edges; under a grey level)."""
-    from pipeline.silver.render import Renderer
+    from pipeline.silver.render import Renderer, RenderOptions
     world, r = renderer
     bgr, depth = r.render(POSE, 0.5)
-    with Renderer(world, K, W, H, msaa=True) as ms:
+    with Renderer(world, K, W, H, options=RenderOptions(msaa=True)) as ms:
         assert ms.msaa and ms.optics_sigma_px == 0.0
         bgr_ms, depth_ms = ms.render(POSE, 0.5)
     # the same pixel-centre depth, up to the depth buffer's last bit (~5e-6 relative here)
@@ -420,12 +420,12 @@ def _max_and_fraction(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
 def test_fast_paths_render_what_pyrender_renders(night):
     """Gathered PCF, lights bound once per program and unlit lamps left out give pyrender's
     own images (llvmpipe itself differs run to run in a few pixels) and identical depth."""
-    from pipeline.silver.render import Renderer
+    from pipeline.silver.render import Renderer, RenderOptions
     world = tiny_world(night=night)
     pose = look_at((0.0, -1.0, 1.6), (20.0, 2.0, 0.5))
-    slow = dict(gather_shadows=False, bind_lights_once=False, cull_unlit_lamps=False)
+    slow = RenderOptions(gather_shadows=False, bind_lights_once=False, cull_unlit_lamps=False)
     with Renderer(world, K, W, H, shadows=not night) as fast, Renderer(world, K, W, H, shadows=not night,
-                                                                         **slow) as ref:
+                                                                         options=slow) as ref:
         assert fast.gather_shadows  # GL >= 4 (llvmpipe and GPUs)
         for t in (0.0, 1.0):
             bgr, depth = fast.render(pose, t)
@@ -442,9 +442,10 @@ def test_fast_paths_render_what_pyrender_renders(night):
 def test_cached_static_shadows_are_a_full_shadow_pass():
     """The static casters' shadow depth kept while the shadow map stays put, plus the moving
     car drawn over it each frame, gives the images of a full shadow pass over every caster."""
-    from pipeline.silver.render import SHADOW_SNAP_M, Renderer
+    from pipeline.silver.render import SHADOW_SNAP_M, Renderer, RenderOptions
     world = tiny_world()
-    with Renderer(world, K, W, H) as fast, Renderer(world, K, W, H, cache_static_shadows=False) as ref:
+    reference = RenderOptions(cache_static_shadows=False)
+    with Renderer(world, K, W, H) as fast, Renderer(world, K, W, H, options=reference) as ref:
         assert fast.cache_static_shadows and fast.shadow_snap_m == SHADOW_SNAP_M
         ref.shadow_snap_m = SHADOW_SNAP_M  # the same shadow-map placement
         keys = set()
@@ -466,9 +467,9 @@ def test_cached_static_shadows_are_a_full_shadow_pass():
 
 
 def test_night_pool_leaves_unlit_lamps_out():
-    from pipeline.silver.render import Renderer
+    from pipeline.silver.render import Renderer, RenderOptions
     world = tiny_world(night=True)
-    with Renderer(world, K, W, H, shadows=False, light_fade_m=(4.0, 6.0)) as r:
+    with Renderer(world, K, W, H, shadows=False, options=RenderOptions(light_fade_m=(4.0, 6.0))) as r:
         r.render(look_at((-40.0, 0.0, 1.6), (-60.0, 0.0, 1.0)), 0.0)   # far from every lamp
         assert len(r.scene.point_light_nodes) == 0
         r.render(POSE, 0.0)
@@ -479,9 +480,10 @@ def test_night_pool_leaves_unlit_lamps_out():
 def test_rewritten_dynamic_buffers_render_what_rebuilt_meshes_render():
     """The posed car written into its mesh's vertex buffer each frame gives the images of
     meshes rebuilt (and re-uploaded) each frame."""
-    from pipeline.silver.render import Renderer
+    from pipeline.silver.render import Renderer, RenderOptions
     world = tiny_world()
-    with Renderer(world, K, W, H) as fast, Renderer(world, K, W, H, rewrite_dynamic=False) as ref:
+    reference = RenderOptions(rewrite_dynamic=False)
+    with Renderer(world, K, W, H) as fast, Renderer(world, K, W, H, options=reference) as ref:
         for t in (0.0, 0.7, 1.5, 0.7):
             bgr, depth = fast.render(POSE, t)
             bgr_ref, depth_ref = ref.render(POSE, t)
