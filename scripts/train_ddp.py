@@ -2,9 +2,9 @@
 
 Run it with torchrun, one process per GPU (or per CPU socket, with gloo)::
 
-    .venv/bin/torchrun --nproc_per_node 4 scripts/train_ddp.py --head tr --profile paper \\
+    .venv/bin/torchrun --nproc_per_node 4 scripts/train_ddp.py --head tr --schedule paper \\
         --data data/synthetic/paper/vsnc35-*/flow_cache --out data/models/ddp/f_tr.pt
-    .venv/bin/torchrun --nproc_per_node 4 scripts/train_ddp.py --head fit --profile paper \\
+    .venv/bin/torchrun --nproc_per_node 4 scripts/train_ddp.py --head fit --schedule paper \\
         --data data/synthetic/paper/vsnc35-*/flow_cache_full --out data/models/ddp/f_fit.pt
 
 ``--data`` names flow-cache folders (:func:`pipeline.training.data.save_video_pairs`), as
@@ -13,7 +13,7 @@ the ``flow_cache_synthetic`` asset writes them for every synthetic video:
 ``.../flow_cache_full`` (full frames, head ``fit``), see :mod:`pipeline.core.layout`.
 
 This is only a launcher: it initialises the process group (NCCL on CUDA, else gloo), picks
-``PROFILES[profile][head]`` with the overrides given, and every process calls
+``SCHEDULES[schedule][head]`` with the overrides given, and every process calls
 :func:`pipeline.training.loop.train_head`, which shards the epochs, averages the gradients,
 lets rank 0 validate and write the checkpoint after every epoch, and resumes from it
 (``--no-resume`` starts over). ``--batch-size`` is the global batch. The checkpoint loads with
@@ -37,15 +37,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a check
 from pipeline.core.errors import SynthstabError  # noqa: E402
 from pipeline.core.layout import CROP_CACHE, FULL_FRAME_CACHE  # noqa: E402
 from pipeline.estimation.model import FlowFitConfig, ModelConfig  # noqa: E402
-from pipeline.training import PROFILES, PairDataset, train_head  # noqa: E402
+from pipeline.training import SCHEDULES, PairDataset, train_head  # noqa: E402
 
 
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--data", nargs="+", required=True, help="flow-cache folders (grays.npy, flows.npy, params.npy)")
     p.add_argument("--head", default="tr", choices=("tr", "rs", "all", "fit"))
-    p.add_argument("--profile", default="default", choices=sorted(PROFILES), help="TrainConfig profile")
-    p.add_argument("--epochs", type=int, default=None, help="override the profile's epochs")
+    p.add_argument("--schedule", "--profile", dest="schedule", default="default", choices=sorted(SCHEDULES),
+                   help="training schedule (pipeline.training.config.SCHEDULES; --profile is its old name)")
+    p.add_argument("--epochs", type=int, default=None, help="override the schedule's epochs")
     p.add_argument("--batch-size", type=int, default=None, help="global batch (all processes together)")
     p.add_argument("--lr", type=float, default=None)
     p.add_argument("--seed", type=int, default=None)
@@ -93,7 +94,7 @@ def train(args: argparse.Namespace, device: torch.device) -> None:
         raise SynthstabError(f"head {args.head!r} trains on {need}, got {wrong} folders")
     overrides = {k: v for k, v in (("epochs", args.epochs), ("batch_size", args.batch_size), ("lr", args.lr),
                                    ("seed", args.seed)) if v is not None}
-    config = replace(PROFILES[args.profile][args.head], **overrides, device=str(device))
+    config = replace(SCHEDULES[args.schedule][args.head], **overrides, device=str(device))
     dataset = PairDataset(folders, use_flow=not args.no_flow)
     data = {**dataset.describe(), "videos": [_video_name(f) for f in folders]}
 

@@ -1,6 +1,6 @@
 """Training the motion networks on Silver (paper, "Motion Estimation" and "Implementation Details").
 
-- :mod:`~pipeline.training.config`: schedules (:class:`TrainConfig`, :data:`PROFILES`);
+- :mod:`~pipeline.training.config`: schedules (:class:`TrainConfig`, :data:`SCHEDULES`);
 - :mod:`~pipeline.training.data`: flow caches and the pair dataset;
 - :mod:`~pipeline.training.loop`: :func:`train_head`, the one training loop, in one process
   (the Dagster training assets) or on every rank of a torchrun job (``scripts/train_ddp.py``);
@@ -9,7 +9,7 @@
 Checkpoints (format, loading, export) belong to inference: :mod:`pipeline.estimation.checkpoints`.
 """
 
-from pipeline.training.config import PROFILES, TrainConfig, schedule_name
+from pipeline.training.config import SCHEDULES, TrainConfig, schedule_name
 from pipeline.training.data import (
     PairDataset,
     VideoPairs,
@@ -22,6 +22,6 @@ from pipeline.training.data import (
 from pipeline.training.loop import TrainResult, corner_loss, train_head
 from pipeline.training.plots import plot_history
 
-__all__ = ["PROFILES", "TrainConfig", "schedule_name", "PairDataset", "VideoPairs", "build_flow_cache", "load_video_pairs",
+__all__ = ["SCHEDULES", "TrainConfig", "schedule_name", "PairDataset", "VideoPairs", "build_flow_cache", "load_video_pairs",
            "save_video_pairs", "split_indices", "video_pairs_from_frames", "TrainResult", "corner_loss", "train_head",
            "plot_history"]

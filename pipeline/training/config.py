@@ -1,8 +1,8 @@
 """Training schedules of the motion networks (paper, "Implementation Details").
 
 Each head (``"tr"`` -> (tx, ty), ``"rs"`` -> (theta, s), ``"all"`` for the single-network
-ablation, ``"fit"`` for FlowFitNet) has a :class:`TrainConfig` per profile
-(:data:`PROFILES`). The paper trains ``f_tr`` 65 epochs (lr 1e-4 -> 1e-5 after epoch 10) and
+ablation, ``"fit"`` for FlowFitNet) has a :class:`TrainConfig` per schedule
+(:data:`SCHEDULES`). The paper trains ``f_tr`` 65 epochs (lr 1e-4 -> 1e-5 after epoch 10) and
 ``f_rs`` 2 epochs, Adam (betas (0.9, 0.999), eps 1e-8), batches of 40, MSE on the
 normalised targets of :mod:`pipeline.estimation.network_input`.
 """
@@ -76,7 +76,8 @@ def _paper(epochs: int, drop: int | None) -> TrainConfig:
                        max_pairs=None, val_fraction=0.05)
 
 
-#: Training profiles: ``PROFILES[profile][head]``.
+#: Training schedules: ``SCHEDULES[schedule][head]``; a data profile (:data:`pipeline.silver.datasets.PROFILES`)
+#: trains on the schedule of its own name unless ``SYNTHSTAB_SCHEDULE`` names another (:func:`schedule_name`).
 #:
 #: - ``"paper"``: the paper's schedule (f_tr 65 epochs, lr 1e-4 -> 1e-5 after 10; f_rs 2
 #:   epochs; the single network gets f_tr's schedule). Meant for a GPU and the full data.
@@ -88,7 +89,7 @@ def _paper(epochs: int, drop: int | None) -> TrainConfig:
 #:   make_shaky_frames pairs, 60 steps at 1e-3 vs 1e-4 reached validation MSE 0.021 vs
 #:   0.018 for tr (a tie) and 0.111 vs 0.156 for rs, whose 1e-4 run had barely started.
 #: - ``"tiny"``: seconds, for tests and smoke runs.
-PROFILES: dict[str, dict[str, TrainConfig]] = {
+SCHEDULES: dict[str, dict[str, TrainConfig]] = {
     "paper": {"tr": _paper(65, 10), "rs": _paper(2, None), "all": _paper(65, 10)},
     "default": {head: TrainConfig(epochs=20, lr=1e-3, lr_drop_epoch=15, lr_after_drop=1e-4, max_pairs=1000,
                                   val_fraction=0.1) for head in ("tr", "rs", "all")},
@@ -100,7 +101,7 @@ PROFILES: dict[str, dict[str, TrainConfig]] = {
 #: CPU core, so it gets 40 epochs (lr drop for the last quarter; ~2 min). Mirrored pairs
 #: double the data; the corner loss is the benchmark's error.
 for _name, _epochs in (("paper", 60), ("default", 40)):
-    PROFILES[_name]["fit"] = TrainConfig(epochs=_epochs, batch_size=16, lr=3e-4, lr_drop_epoch=_epochs * 3 // 4,
+    SCHEDULES[_name]["fit"] = TrainConfig(epochs=_epochs, batch_size=16, lr=3e-4, lr_drop_epoch=_epochs * 3 // 4,
                                          lr_after_drop=3e-5, max_pairs=None, val_fraction=0.1, hflip=True,
                                          loss="corner")
 
@@ -116,7 +117,7 @@ for _name, _epochs in (("paper", 60), ("default", 40)):
 #: that it gets the same number of steps, not the same epochs; FlowFitNet 10 epochs.
 #: Every epoch is a checkpoint, so an interrupted run resumes (``make train`` again).
 _PAPER_VSNC35_PAIRS = 35 * 399
-PROFILES["paper-cpu"] = {
+SCHEDULES["paper-cpu"] = {
     "tr": TrainConfig(epochs=3, batch_size=40, lr=1e-3, lr_drop_epoch=2, lr_after_drop=1e-4,
                       max_pairs=_PAPER_VSNC35_PAIRS, val_fraction=0.05),
     "rs": TrainConfig(epochs=2, batch_size=40, lr=1e-3, lr_drop_epoch=1, lr_after_drop=1e-4,
@@ -132,13 +133,13 @@ def schedule_name(profile: str) -> str:
     """The training schedule of a data profile: ``SYNTHSTAB_SCHEDULE`` when set (e.g.
     ``paper-cpu`` for the paper-profile data on a CPU), else the profile's own name."""
     name = os.environ.get("SYNTHSTAB_SCHEDULE", "").strip() or profile
-    if name not in PROFILES:
-        raise ValueError(f"unknown training schedule {name!r}; choose one of {', '.join(PROFILES)}")
+    if name not in SCHEDULES:
+        raise ValueError(f"unknown training schedule {name!r}; choose one of {', '.join(SCHEDULES)}")
     return name
 
 
 def schedule_of(head: str, train_config: dict) -> str | None:
-    """The name of the schedule (:data:`PROFILES`) whose ``head`` configuration is
+    """The name of the schedule (:data:`SCHEDULES`) whose ``head`` configuration is
     ``train_config`` (a checkpoint's ``train_config``), ignoring the device; ``None`` if none is."""
     from dataclasses import asdict
 
@@ -148,7 +149,7 @@ def schedule_of(head: str, train_config: dict) -> str | None:
         return {k: v for k, v in plain_values(cfg).items() if k != "device"}
 
     want = stored(dict(train_config))
-    for name, heads in PROFILES.items():
+    for name, heads in SCHEDULES.items():
         if head in heads and stored(asdict(heads[head])) == want:
             return name
     return None

@@ -196,7 +196,7 @@ def train_head(head: str, dataset: PairDataset, config: TrainConfig, *,
     head : ``"tr"`` (tx, ty), ``"rs"`` (theta, s), ``"all"`` (single-network ablation) or
         ``"fit"`` (:class:`FlowFitNet`, needs flow).
     dataset : the pairs; split into train / validation by ``config`` (:func:`split_indices`).
-    config : optimisation settings (e.g. ``PROFILES["default"][head]``); ``batch_size`` is the
+    config : optimisation settings (e.g. ``SCHEDULES["default"][head]``); ``batch_size`` is the
         global batch of all processes together. In a distributed job on CUDA, ``"auto"`` /
         ``"cuda"`` mean each process's current device (``torch.cuda.set_device``).
     model_config : architecture; default ``ModelConfig`` with ``in_channels`` from the dataset,
@@ -226,6 +226,76 @@ def train_head(head: str, dataset: PairDataset, config: TrainConfig, *,
     """
     cols = head_columns(head)
     n_out = len(range(4)[cols])
+    model_config = _model_config_for(head, dataset, model_config, n_out)
+    data = dict(data or {})
+    path = Path(checkpoint_path)
+    rank, world = _world()
+    device = resolve_device(config.device)
+    if world > 1 and device.type == "cuda" and device.index is None:
+        device = torch.device("cuda", torch.cuda.current_device())
+
+    torch.manual_seed(config.seed)  # the same initial weights on every rank (DDP also broadcasts rank 0's)
+    model = build_model(head, model_config).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, betas=config.betas, eps=config.eps)
+    history: list[dict[str, Any]] = []
+    start = 0
+    resumed_from = None
+    if resume and path.exists():
+        ckpt = read_checkpoint(path, map_location=device)
+        _check_resume(ckpt, path, head, model_config, config, data)
+        model.load_state_dict(ckpt["model"])
+        optimizer.load_state_dict(ckpt["optimizer"])
+        history = list(ckpt["history"])
+        start = resumed_from = int(ckpt["epoch"]) + 1
+    if world > 1 and not _same_on_every_rank(start, device):
+        raise SynthstabError(f"the processes found different checkpoints at {path}: a distributed job needs a "
+                             f"filesystem that every process shares")
+
+    train_idx, val_idx = split_indices(dataset, config)  # deterministic: the same on every rank
+    if len(train_idx) == 0:
+        raise SynthstabError(f"no training pairs (dataset has {len(dataset)} usable pairs)")
+    val_loader = DataLoader(Subset(dataset, val_idx.tolist()), batch_size=config.batch_size, shuffle=False)
+
+    def result(epochs_run: int) -> TrainResult:
+        model.eval()
+        return TrainResult(model.cpu(), head, history, path, epochs_run, resumed_from, len(train_idx), len(val_idx))
+
+    if start >= config.epochs:
+        return result(0)
+    if config.loss == "corner" and n_out != 4:
+        raise ValueError(f"loss 'corner' needs all four outputs; head {head!r} predicts {n_out}")
+    run = _EpochRunner(model, optimizer, dataset, train_idx, config, cols, device, head, rank, world)
+    saved = {"model_config": model_config, "data": data, "n_train": len(train_idx), "n_val": len(val_idx)}
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=(config.epochs - start) * run.steps_per_epoch, desc=f"train {head}", unit="step",
+               disable=not progress or rank != 0, leave=False)
+    try:
+        for epoch in range(start, config.epochs):
+            t0 = time.perf_counter()
+            lr = config.lr_at(epoch)
+            total, count = run.epoch(epoch, lr, bar)
+            record = None
+            if rank == 0:
+                val_loss, val_rmse = _evaluate(model, val_loader, cols, device)
+                record = {"epoch": epoch, "lr": lr, "train_loss": total / count, "val_loss": val_loss,
+                          "val_rmse": val_rmse, "seconds": time.perf_counter() - t0}
+                history.append(record)
+                _save_epoch(path, model, optimizer, epoch, history, head, config, world, **saved)
+            if world > 1:  # the others wait here until rank 0 has written the checkpoint
+                record = _from_rank0(record, device)
+                if rank != 0:
+                    history.append(record)
+            if on_epoch is not None:
+                on_epoch(record)
+    finally:
+        bar.close()
+    return result(config.epochs - start)
+
+
+def _model_config_for(head: str, dataset: PairDataset, model_config: ModelConfig | FlowFitConfig | None,
+                      n_out: int) -> ModelConfig | FlowFitConfig:
+    """``model_config`` (or the default one for ``head`` and ``dataset``), checked against both."""
     if head == "fit":
         model_config = model_config or FlowFitConfig(input_size=dataset.size)
         if not dataset.use_flow:
@@ -244,133 +314,96 @@ def train_head(head: str, dataset: PairDataset, config: TrainConfig, *,
     if model_config.input_size != dataset.size:
         raise ValueError(f"model_config.input_size={model_config.input_size} but the dataset's images are "
                          f"{dataset.size}x{dataset.size}")
-    data = dict(data or {})
-    path = Path(checkpoint_path)
-    rank, world = _world()
-    distributed = world > 1
-    device = resolve_device(config.device)
-    if distributed and device.type == "cuda" and device.index is None:
-        device = torch.device("cuda", torch.cuda.current_device())
+    return model_config
 
-    torch.manual_seed(config.seed)  # the same initial weights on every rank (DDP also broadcasts rank 0's)
-    model = build_model(head, model_config).to(device)
-    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, betas=config.betas, eps=config.eps)
-    history: list[dict[str, Any]] = []
-    start = 0
-    resumed_from = None
-    if resume and path.exists():
-        ckpt = read_checkpoint(path, map_location=device)
-        _check_resume(ckpt, path, head, model_config, config, data)
-        model.load_state_dict(ckpt["model"])
-        optimizer.load_state_dict(ckpt["optimizer"])
-        history = list(ckpt["history"])
-        start = resumed_from = int(ckpt["epoch"]) + 1
-    if distributed and not _same_on_every_rank(start, device):
-        raise SynthstabError(f"the processes found different checkpoints at {path}: a distributed job needs a "
-                             f"filesystem that every process shares")
 
-    train_idx, val_idx = split_indices(dataset, config)  # deterministic: the same on every rank
-    if len(train_idx) == 0:
-        raise SynthstabError(f"no training pairs (dataset has {len(dataset)} usable pairs)")
-    val_loader = DataLoader(Subset(dataset, val_idx.tolist()), batch_size=config.batch_size, shuffle=False)
+class _EpochRunner:
+    """One epoch of training steps, in one process or on one rank of a distributed job:
+    the loader (a fresh seeded shuffle per epoch, or this rank's shard), dropout and
+    mirroring seeds, the optimizer steps and the divergence check."""
 
-    def result(epochs_run: int) -> TrainResult:
-        model.eval()
-        return TrainResult(model.cpu(), head, history, path, epochs_run, resumed_from, len(train_idx), len(val_idx))
+    def __init__(self, model: nn.Module, optimizer: torch.optim.Optimizer, dataset: PairDataset,
+                 train_idx: np.ndarray, config: TrainConfig, cols: slice, device: torch.device, head: str,
+                 rank: int, world: int):
+        self.model, self.optimizer, self.config, self.cols, self.device = model, optimizer, config, cols, device
+        self.head, self.rank, self.world = head, rank, world
+        self.train_set = Subset(dataset, train_idx.tolist())
+        self.loss_fn = corner_loss if config.loss == "corner" else nn.MSELoss()
+        if world > 1:
+            self.net: nn.Module = DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda"
+                                                          else None)
+            batch_size = math.ceil(config.batch_size / world)
+            if batch_size * world != config.batch_size and rank == 0:
+                warnings.warn(f"batch_size {config.batch_size} does not split evenly over {world} processes: "
+                              f"the global batch is {batch_size * world}", stacklevel=3)
+            self.sampler = DistributedSampler(self.train_set, num_replicas=world, rank=rank, shuffle=True,
+                                              seed=config.seed)
+            self.shard_loader = DataLoader(self.train_set, batch_size=batch_size, sampler=self.sampler)
+            self.steps_per_epoch = len(self.shard_loader)
+        else:
+            self.net = model
+            self.steps_per_epoch = math.ceil(len(train_idx) / config.batch_size)
 
-    if start >= config.epochs:
-        return result(0)
+    def epoch(self, epoch: int, lr: float, bar) -> tuple[float, int]:
+        """Train one epoch at ``lr``; the summed loss and the pairs seen (all processes)."""
+        config, device = self.config, self.device
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
+        epoch_seed = config.seed * 1_000_003 + epoch
+        if self.world > 1:
+            seed = _rank_seed(epoch_seed, self.rank)
+            torch.manual_seed(seed)  # dropout
+            gen = torch.Generator().manual_seed(seed)  # mirroring
+            self.sampler.set_epoch(epoch)  # a new permutation per epoch, the same on every rank
+            loader = self.shard_loader
+        else:
+            torch.manual_seed(epoch_seed)  # dropout
+            gen = torch.Generator().manual_seed(epoch_seed)  # shuffling, mirroring
+            loader = DataLoader(self.train_set, batch_size=config.batch_size, shuffle=True, generator=gen)
+        self.net.train()
+        total, count = 0.0, 0
+        for x, y in loader:
+            if config.hflip:
+                x, y = _mirror_half(x, y, gen)
+            x, y = x.to(device), y[:, self.cols].to(device)
+            self.optimizer.zero_grad(set_to_none=True)
+            loss = self.loss_fn(self.net(x), y)
+            diverged = not torch.isfinite(loss)
+            if self.world > 1:
+                diverged = _any_rank(diverged, device)
+            if diverged:
+                where = f"loss {loss.item()}" if not torch.isfinite(loss) else "on another process"
+                raise SynthstabError(f"training of head {self.head!r} diverged ({where}) at epoch {epoch}; "
+                                     f"lower the learning rate")
+            loss.backward()  # DistributedDataParallel averages the gradients over the processes here
+            self.optimizer.step()
+            total += loss.item() * len(x)
+            count += len(x)
+            bar.update(1)
+            bar.set_postfix(epoch=epoch, loss=f"{loss.item():.4f}")
+        if self.world > 1:
+            sums = torch.tensor([total, count], dtype=torch.float64, device=device)
+            dist.all_reduce(sums)
+            total, count = float(sums[0]), int(sums[1])
+        return total, count
 
-    from tqdm.auto import tqdm
 
-    if distributed:
-        net: nn.Module = DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
-        batch_size = math.ceil(config.batch_size / world)
-        if batch_size * world != config.batch_size and rank == 0:
-            warnings.warn(f"batch_size {config.batch_size} does not split evenly over {world} processes: "
-                          f"the global batch is {batch_size * world}", stacklevel=2)
-        train_set = Subset(dataset, train_idx.tolist())
-        sampler = DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True, seed=config.seed)
-        shard_loader = DataLoader(train_set, batch_size=batch_size, sampler=sampler)
-        steps_per_epoch = len(shard_loader)
-    else:
-        net = model
-        steps_per_epoch = math.ceil(len(train_idx) / config.batch_size)
-    bar = tqdm(total=(config.epochs - start) * steps_per_epoch, desc=f"train {head}", unit="step",
-               disable=not progress or rank != 0, leave=False)
-    if config.loss == "corner" and n_out != 4:
-        raise ValueError(f"loss 'corner' needs all four outputs; head {head!r} predicts {n_out}")
-    loss_fn = corner_loss if config.loss == "corner" else nn.MSELoss()
-    try:
-        for epoch in range(start, config.epochs):
-            t0 = time.perf_counter()
-            lr = config.lr_at(epoch)
-            for group in optimizer.param_groups:
-                group["lr"] = lr
-            epoch_seed = config.seed * 1_000_003 + epoch
-            if distributed:
-                seed = _rank_seed(epoch_seed, rank)
-                torch.manual_seed(seed)  # dropout
-                gen = torch.Generator().manual_seed(seed)  # mirroring
-                sampler.set_epoch(epoch)  # a new permutation per epoch, the same on every rank
-                loader = shard_loader
-            else:
-                torch.manual_seed(epoch_seed)  # dropout
-                gen = torch.Generator().manual_seed(epoch_seed)  # shuffling, mirroring
-                loader = DataLoader(Subset(dataset, train_idx.tolist()), batch_size=config.batch_size,
-                                    shuffle=True, generator=gen)
-            net.train()
-            total, count = 0.0, 0
-            for x, y in loader:
-                if config.hflip:
-                    x, y = _mirror_half(x, y, gen)
-                x, y = x.to(device), y[:, cols].to(device)
-                optimizer.zero_grad(set_to_none=True)
-                loss = loss_fn(net(x), y)
-                diverged = not torch.isfinite(loss)
-                if distributed:
-                    diverged = _any_rank(diverged, device)
-                if diverged:
-                    where = f"loss {loss.item()}" if not torch.isfinite(loss) else "on another process"
-                    raise SynthstabError(f"training of head {head!r} diverged ({where}) at epoch {epoch}; "
-                                         f"lower the learning rate")
-                loss.backward()  # DistributedDataParallel averages the gradients over the processes here
-                optimizer.step()
-                total += loss.item() * len(x)
-                count += len(x)
-                bar.update(1)
-                bar.set_postfix(epoch=epoch, loss=f"{loss.item():.4f}")
-            if distributed:
-                sums = torch.tensor([total, count], dtype=torch.float64, device=device)
-                dist.all_reduce(sums)
-                total, count = float(sums[0]), int(sums[1])
-            record = None
-            if rank == 0:
-                val_loss, val_rmse = _evaluate(model, val_loader, cols, device)
-                record = {"epoch": epoch, "lr": lr, "train_loss": total / count, "val_loss": val_loss,
-                          "val_rmse": val_rmse, "seconds": time.perf_counter() - t0}
-                history.append(record)
-                save_checkpoint({
-                    "format": CHECKPOINT_FORMAT,
-                    "model": model.state_dict(),
-                    "optimizer": optimizer.state_dict(),
-                    "epoch": epoch,
-                    "history": plain_values(history),
-                    "model_config": plain_values(asdict(model_config)),
-                    "train_config": plain_values(asdict(config)),
-                    "data": plain_values(data),
-                    "head": head,
-                    "n_train": len(train_idx),
-                    "n_val": len(val_idx),
-                    "world_size": world,
-                    "torch_version": str(torch.__version__),
-                }, path)
-            if distributed:  # the others wait here until rank 0 has written the checkpoint
-                record = _from_rank0(record, device)
-                if rank != 0:
-                    history.append(record)
-            if on_epoch is not None:
-                on_epoch(record)
-    finally:
-        bar.close()
-    return result(config.epochs - start)
+def _save_epoch(path: Path, model: nn.Module, optimizer: torch.optim.Optimizer, epoch: int,
+                history: list[dict[str, Any]], head: str, config: TrainConfig, world: int, *,
+                model_config: ModelConfig | FlowFitConfig, data: dict[str, Any], n_train: int, n_val: int) -> None:
+    """The checkpoint after ``epoch`` (:func:`pipeline.estimation.checkpoints.save_checkpoint`)."""
+    save_checkpoint({
+        "format": CHECKPOINT_FORMAT,
+        "model": model.state_dict(),
+        "optimizer": optimizer.state_dict(),
+        "epoch": epoch,
+        "history": plain_values(history),
+        "model_config": plain_values(asdict(model_config)),
+        "train_config": plain_values(asdict(config)),
+        "data": plain_values(data),
+        "head": head,
+        "n_train": n_train,
+        "n_val": n_val,
+        "world_size": world,
+        "torch_version": str(torch.__version__),
+    }, path)

@@ -20,7 +20,7 @@ from pipeline.estimation.learned import LearnedEstimator
 from pipeline.estimation.model import ModelConfig
 from pipeline.evaluation.sample import make_shaky_frames
 from pipeline.silver import ground_truth as gt
-from pipeline.training.config import PROFILES
+from pipeline.training.config import SCHEDULES
 from pipeline.training.data import PairDataset, video_pairs_from_frames
 from pipeline.training.loop import train_head
 
@@ -109,7 +109,7 @@ def checkpoints(tmp_path_factory):
     d = tmp_path_factory.mktemp("ckpt")
     clip = make_shaky_frames(width=96, height=64, n_frames=6, seed=4)
     vp = video_pairs_from_frames(clip.frames, clip.pair_params, size=64)
-    cfg = dataclasses.replace(PROFILES["tiny"]["tr"], epochs=1)
+    cfg = dataclasses.replace(SCHEDULES["tiny"]["tr"], epochs=1)
     paths = {}
     for head in ("tr", "rs"):
         paths[head] = d / f"f_{head}.pt"

@@ -13,7 +13,7 @@ from pipeline.estimation.network_input import (FLOW_SCALE, FLOWFIT_SIZE, flow_im
                                                targets_to_params)
 from pipeline.evaluation.affine_benchmark import corner_error_px
 from pipeline.evaluation.sample import make_shaky_frames
-from pipeline.training.config import PROFILES
+from pipeline.training.config import SCHEDULES
 from pipeline.training.data import PairDataset, video_pairs_from_frames
 from pipeline.training.loop import _mirror_half, train_head
 
@@ -105,7 +105,7 @@ def pairs():
 
 def test_fit_head_trains_resumes_and_loads(pairs, tmp_path):
     ds = PairDataset([pairs])
-    cfg = PROFILES["tiny"]["fit"]
+    cfg = SCHEDULES["tiny"]["fit"]
     path = tmp_path / "f_fit.pt"
     res = train_head("fit", ds, cfg, model_config=TINY, checkpoint_path=path, progress=False)
     assert len(res.history) == cfg.epochs and np.isfinite(res.history[-1]["train_loss"])

@@ -9,7 +9,7 @@ from pipeline.estimation.learned import LearnedEstimator
 from pipeline.estimation.model import AffineNet, ModelConfig, count_parameters
 from pipeline.estimation.protocol import estimate_motion
 from pipeline.evaluation.sample import make_shaky_frames
-from pipeline.training.config import PROFILES
+from pipeline.training.config import SCHEDULES
 from pipeline.training.data import PairDataset, video_pairs_from_frames
 from pipeline.training.loop import train_head
 
@@ -79,7 +79,7 @@ def test_learned_estimator_from_models_returns_finite_params(frames):
 
 def test_learned_estimator_from_checkpoints(tmp_path, frames):
     vp = video_pairs_from_frames(frames.frames, frames.pair_params, size=64)
-    cfg = PROFILES["tiny"]["tr"]
+    cfg = SCHEDULES["tiny"]["tr"]
     paths = {}
     for head, use_flow in [("tr", True), ("rs", False), ("all", True)]:
         ds = PairDataset([vp], use_flow=use_flow)

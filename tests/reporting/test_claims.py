@@ -158,13 +158,13 @@ def test_best_average_is_refuted_by_a_better_competitor_not_by_an_ablation():
 
 
 def test_training_schedules_in_the_scale_match_the_training_profiles():
-    from pipeline.training.config import PROFILES
+    from pipeline.training.config import SCHEDULES
 
     def lr(x):
         return f"{x:.0e}".replace("e-0", "e-")  # 1e-3
 
-    default, paper = PROFILES["default"]["tr"], PROFILES["paper"]
-    assert all(PROFILES["default"][h] == default for h in ("rs", "all"))
+    default, paper = SCHEDULES["default"]["tr"], SCHEDULES["paper"]
+    assert all(SCHEDULES["default"][h] == default for h in ("rs", "all"))
     text = claims.TRAINING["default"]
     assert f"{default.epochs} epochs" in text and f"epoch {default.lr_drop_epoch}" in text
     assert f"Adam {lr(default.lr)} dropping to {lr(default.lr_after_drop)}" in text

@@ -3,13 +3,13 @@
 def test_schedule_defaults_to_the_profile_and_the_environment_picks_another(monkeypatch):
     import pytest
 
-    from pipeline.training.config import PROFILES, schedule_name
+    from pipeline.training.config import SCHEDULES, schedule_name
 
     monkeypatch.delenv("SYNTHSTAB_SCHEDULE", raising=False)
     assert schedule_name("default") == "default"
     monkeypatch.setenv("SYNTHSTAB_SCHEDULE", "paper-cpu")
     assert schedule_name("paper") == "paper-cpu"
-    assert set(PROFILES["paper-cpu"]) == {"tr", "rs", "all", "fit"}
+    assert set(SCHEDULES["paper-cpu"]) == {"tr", "rs", "all", "fit"}
     monkeypatch.setenv("SYNTHSTAB_SCHEDULE", "weekend")
     with pytest.raises(ValueError, match="unknown training schedule 'weekend'"):
         schedule_name("paper")
@@ -19,9 +19,9 @@ def test_paper_cpu_schedule_fits_its_budget():
     """~0.7 s per AffineNet step of 40 and ~3 ms per FlowFitNet pair (the numbers the
     schedule's comment gives): the eight checkpoints of the paper profile in under 2 h."""
     from pipeline.core import catalogue
-    from pipeline.training.config import PROFILES
+    from pipeline.training.config import SCHEDULES
 
-    sched = PROFILES["paper-cpu"]
+    sched = SCHEDULES["paper-cpu"]
     vsnc35, both = 35 * 400, 100 * 400  # pairs of the paper profile's datasets
     seconds = 0.0
     for spec in catalogue.CHECKPOINTS.values():
@@ -35,12 +35,12 @@ def test_paper_cpu_schedule_fits_its_budget():
 def test_a_checkpoint_config_names_its_schedule():
     from dataclasses import asdict
 
-    from pipeline.training.config import PROFILES, schedule_of
+    from pipeline.training.config import SCHEDULES, schedule_of
 
     for name in ("default", "paper-cpu", "paper", "tiny"):
-        cfg = asdict(PROFILES[name]["tr"])
+        cfg = asdict(SCHEDULES[name]["tr"])
         cfg["betas"] = list(cfg["betas"])   # as a checkpoint stores it
         cfg["device"] = "cuda"              # the device does not matter
         assert schedule_of("tr", cfg) == name
-    assert schedule_of("tr", {**asdict(PROFILES["default"]["tr"]), "epochs": 7}) is None
-    assert schedule_of("nonsense", asdict(PROFILES["default"]["tr"])) is None
+    assert schedule_of("tr", {**asdict(SCHEDULES["default"]["tr"]), "epochs": 7}) is None
+    assert schedule_of("nonsense", asdict(SCHEDULES["default"]["tr"])) is None

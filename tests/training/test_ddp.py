@@ -21,7 +21,7 @@ from pipeline.core.errors import SynthstabError
 from pipeline.estimation.checkpoints import load_model
 from pipeline.estimation.model import FlowFitNet, ModelConfig
 from pipeline.evaluation.sample import make_shaky_frames
-from pipeline.training.config import PROFILES
+from pipeline.training.config import SCHEDULES
 from pipeline.training.data import PairDataset, save_video_pairs, video_pairs_from_frames
 from pipeline.training.loop import train_head
 
@@ -140,7 +140,7 @@ def test_the_launcher_without_torchrun_is_train_head(crop_caches, tmp_path, monk
                           "--device", "cpu", *TINY_AFFINE, "--out", str(out)]) == 0
     model, head, ckpt = load_model(out)
     assert head == "rs" and ckpt["world_size"] == 1
-    config = dataclasses.replace(PROFILES["tiny"]["rs"], epochs=1)
+    config = dataclasses.replace(SCHEDULES["tiny"]["rs"], epochs=1)
     direct = train_head("rs", PairDataset(crop_caches), config, checkpoint_path=tmp_path / "direct.pt",
                         model_config=ModelConfig(input_size=64, conv_channels=(8, 8, 16, 16), hidden=(32, 16)),
                         progress=False)

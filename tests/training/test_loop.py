@@ -10,7 +10,7 @@ from pipeline.core.errors import SynthstabError
 from pipeline.estimation.checkpoints import load_model
 from pipeline.estimation.model import ModelConfig
 from pipeline.evaluation.sample import make_shaky_frames
-from pipeline.training.config import PROFILES, TrainConfig
+from pipeline.training.config import SCHEDULES, TrainConfig
 from pipeline.estimation.network_input import fit_flow, network_flow
 from pipeline.training.data import (
     PairDataset,
@@ -36,12 +36,12 @@ def pairs():
 
 
 def test_profiles_follow_the_paper():
-    tr, rs = PROFILES["paper"]["tr"], PROFILES["paper"]["rs"]
+    tr, rs = SCHEDULES["paper"]["tr"], SCHEDULES["paper"]["rs"]
     assert (tr.epochs, tr.batch_size, tr.lr, tr.betas, tr.eps) == (65, 40, 1e-4, (0.9, 0.999), 1e-8)
     assert tr.lr_at(9) == 1e-4 and tr.lr_at(10) == 1e-5
     assert rs.epochs == 2 and rs.lr_at(1) == 1e-4
-    assert set(PROFILES) == {"paper", "paper-cpu", "default", "tiny"}
-    assert all(set(p) == {"tr", "rs", "all", "fit"} for p in PROFILES.values())
+    assert set(SCHEDULES) == {"paper", "paper-cpu", "default", "tiny"}
+    assert all(set(p) == {"tr", "rs", "all", "fit"} for p in SCHEDULES.values())
 
 
 def test_dataset_items_skip_and_cache(pairs, tmp_path):
@@ -103,7 +103,7 @@ def _weights_equal(a, b):
 def test_checkpoint_round_trip(pairs, tmp_path):
     ds = PairDataset([pairs])
     path = tmp_path / "rs.pt"
-    result = train_head("rs", ds, PROFILES["tiny"]["rs"], model_config=TINY, checkpoint_path=path,
+    result = train_head("rs", ds, SCHEDULES["tiny"]["rs"], model_config=TINY, checkpoint_path=path,
                         data={"videos": ["clip5"], "flow": "dis"}, progress=False)
     raw = torch.load(path, map_location="cpu", weights_only=True)
     assert {"model", "optimizer", "epoch", "history", "model_config", "train_config", "data", "head"} <= set(raw)
@@ -161,7 +161,7 @@ def test_load_model_errors_are_one_line(pairs, tmp_path):
     with pytest.raises(SynthstabError, match="not a synthstab model checkpoint"):
         load_model(tmp_path / "foreign.pt")
     path = tmp_path / "tr.pt"
-    train_head("tr", PairDataset([pairs]), dataclasses.replace(PROFILES["tiny"]["tr"], epochs=1), model_config=TINY,
+    train_head("tr", PairDataset([pairs]), dataclasses.replace(SCHEDULES["tiny"]["tr"], epochs=1), model_config=TINY,
                checkpoint_path=path, progress=False)
     ckpt = torch.load(path, weights_only=True)
     ckpt["model_config"]["conv_channels"] = [4, 4, 4, 4]
@@ -174,9 +174,9 @@ def test_load_model_errors_are_one_line(pairs, tmp_path):
 def test_train_head_checks_the_model_against_the_data(pairs, tmp_path):
     ds = PairDataset([pairs], use_flow=False)
     with pytest.raises(ValueError, match="in_channels"):
-        train_head("tr", ds, PROFILES["tiny"]["tr"], model_config=TINY, checkpoint_path=tmp_path / "x.pt")
+        train_head("tr", ds, SCHEDULES["tiny"]["tr"], model_config=TINY, checkpoint_path=tmp_path / "x.pt")
     with pytest.raises(ValueError, match="out_features"):
-        train_head("all", PairDataset([pairs]), PROFILES["tiny"]["all"], model_config=TINY,
+        train_head("all", PairDataset([pairs]), SCHEDULES["tiny"]["all"], model_config=TINY,
                    checkpoint_path=tmp_path / "x.pt")
 
 
@@ -187,7 +187,7 @@ def test_exported_weights_load_and_match(tmp_path):
                                       make_shaky_frames(width=96, height=64, n_frames=6, seed=4).pair_params,
                                       size=32)]
     dataset = PairDataset(videos)
-    cfg = PROFILES["tiny"]["tr"]
+    cfg = SCHEDULES["tiny"]["tr"]
     mc = ModelConfig(input_size=32)
     ckpt = tmp_path / "f_tr.pt"
     train_head("tr", dataset, cfg, model_config=mc, checkpoint_path=ckpt, progress=False)

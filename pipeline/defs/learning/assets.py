@@ -76,7 +76,7 @@ def build_learning_assets(profile: datasets.Profile | None = None):
             schedule = training.schedule_name(profile.name)
         except ValueError as err:
             raise dg.Failure(str(err)) from None
-        train_cfg = training.PROFILES[schedule][spec.head]
+        train_cfg = training.SCHEDULES[schedule][spec.head]
         ckpt = storage.layout().checkpoint(profile.name, spec.name)
         model_config = None if spec.head == "fit" else ModelConfig(
             in_channels=4 if spec.use_flow else 2, out_features=4 if spec.head == "all" else 2)
