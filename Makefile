@@ -1,4 +1,9 @@
 # synthstab: `make demo` runs the main job on the embedded sample; `make test` runs the tests.
+# Configuration comes from the environment (pipeline/core/settings.py): SYNTHSTAB_DATA (the storage
+# root, default ./data), SYNTHSTAB_REAL_VIDEOS (a folder of real clips; unset: the embedded sample,
+# assets/sample), SYNTHSTAB_PROFILE (tiny / default / paper), SYNTHSTAB_SCHEDULE (training schedule).
+# The real-clip targets (benchmark, affine-benchmark, evaluate's report, scripts/materialize_real.sh)
+# read SYNTHSTAB_REAL_VIDEOS, e.g. `SYNTHSTAB_REAL_VIDEOS=/path/to/clips make benchmark`.
 SHELL := /bin/bash
 VENV ?= .venv
 PY := $(VENV)/bin/python
@@ -18,7 +23,7 @@ setup:
 demo: setup
 	SYNTHSTAB_REAL_VIDEOS=$(CURDIR)/assets/sample ./scripts/materialize_real.sh
 	SYNTHSTAB_REAL_VIDEOS=$(CURDIR)/assets/sample $(DAGSTER) asset materialize -m pipeline.definitions --select report
-	@echo "report: $(SYNTHSTAB_DATA)/reports/report.html"
+	@$(PY) -c "from pipeline.core.layout import Layout; print('report:', Layout.at().report_html)"
 
 test: setup
 	$(PY) -m pytest

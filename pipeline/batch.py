@@ -24,10 +24,11 @@ from __future__ import annotations
 
 import argparse
 import multiprocessing as mp
-import os
 import sys
 import time
 from collections.abc import Sequence
+
+from pipeline.core import settings
 
 #: The per-video chain, in dependency order (one Dagster run per partition covers all of it).
 VIDEO_ASSETS = ("scene_recipes", "rendered_videos", "gt_xml", "gt_motion", "flow_cache_synthetic")
@@ -105,9 +106,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("keys", nargs="*", help="video partition keys (e.g. vsnc35-000)")
     parser.add_argument("--every", type=int, metavar="N",
                         help="instead of KEYS: every N-th video of the profile, and a projection of the whole")
-    parser.add_argument("--jobs", type=int, default=int(os.environ.get("JOBS", "2") or 2),
-                        help="worker processes (default: $JOBS or 2)")
+    parser.add_argument("--jobs", type=int, default=None, help="worker processes (default: $JOBS or 2)")
     args = parser.parse_args(argv)
+    if args.jobs is None:
+        try:
+            args.jobs = int(settings.current().jobs)
+        except ValueError:
+            parser.error(f"JOBS must be a whole number, got {settings.current().jobs!r}")
     if args.jobs < 1:
         parser.error("--jobs must be at least 1")
     from pipeline.silver import datasets

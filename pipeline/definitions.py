@@ -1,7 +1,8 @@
 """The Dagster code location: ``dagster asset materialize -m pipeline.definitions ...``.
 
-The executor is chosen by the environment when the definitions load (so the same module
-runs on one machine or on a Dask cluster):
+The executor is chosen by the configuration (:mod:`pipeline.core.settings`, from the
+environment) when the definitions load, so the same module runs on one machine or on a
+Dask cluster:
 
 - ``SYNTHSTAB_EXECUTOR`` unset or ``multiprocess``: Dagster's default (multiprocess for
   runs launched from the CLI / UI, in-process for ``materialize`` in tests);
@@ -17,12 +18,12 @@ runs on one machine or on a Dask cluster):
 
 from __future__ import annotations
 
-import os
 from collections.abc import Mapping
 from pathlib import Path
 
 import dagster as dg
 
+from pipeline.core import settings
 from pipeline.core.errors import SynthstabError
 from pipeline.defs.common.resources import StorageRoot
 from pipeline.defs.evaluation.assets import build_evaluation_assets
@@ -33,28 +34,28 @@ from pipeline.defs.synthetic.assets import build_synthetic_assets
 from pipeline.silver import datasets
 
 EXECUTOR_ENV = "SYNTHSTAB_EXECUTOR"
-SCHEDULER_ENV = "SYNTHSTAB_DASK_SCHEDULER"
 WORKERS_ENV = "SYNTHSTAB_DASK_WORKERS"
 EXECUTORS = ("multiprocess", "in_process", "dask")
 
 
 def make_executor(name: str | None = None, *, scheduler: str | None = None,
                   n_workers: int | None = None, env: Mapping[str, str] | None = None) -> dg.ExecutorDefinition | None:
-    """The executor named by the arguments or, where they are ``None``, the environment.
+    """The executor named by the arguments or, where they are ``None``, the configuration.
 
     Parameters
     ----------
     name : ``"multiprocess"`` (default), ``"in_process"`` or ``"dask"``.
     scheduler : Dask scheduler address (``tcp://host:8786``); ``None`` starts a local cluster.
     n_workers : workers of that local cluster.
-    env : where unset arguments are read from (default ``os.environ``).
+    env : environment variables to read unset arguments from (default: this process's
+        settings, :func:`pipeline.core.settings.current`).
 
     Returns
     -------
     ExecutorDefinition, or ``None`` for Dagster's default (multiprocess / in-process).
     """
-    env = os.environ if env is None else env
-    name = (name or env.get(EXECUTOR_ENV, "") or "multiprocess").strip().lower().replace("-", "_")
+    config = settings.current() if env is None else settings.Settings.from_environment(env)
+    name = (name or config.executor).strip().lower().replace("-", "_")
     if name == "multiprocess":
         return None
     if name == "in_process":
@@ -67,8 +68,8 @@ def make_executor(name: str | None = None, *, scheduler: str | None = None,
         raise SynthstabError("the dask executor needs dagster-dask: pip install dagster-dask") from None
     from pipeline.defs.common.dask_executor import dask_executor
 
-    scheduler = scheduler or env.get(SCHEDULER_ENV, "").strip() or None
-    raw = n_workers if n_workers is not None else env.get(WORKERS_ENV, "2")
+    scheduler = scheduler or config.dask_scheduler
+    raw = n_workers if n_workers is not None else config.dask_workers
     try:
         workers = int(raw)
     except ValueError:

@@ -34,4 +34,4 @@ done
 "${dagster[@]}" --select synthetic_metric_tables >/dev/null
 if [ "${AFFINE:-1}" != 0 ]; then "${dagster[@]}" --select affine_accuracy >/dev/null; fi
 "${dagster[@]}" --select report >/dev/null
-echo "report: $("$PY" -c "from pipeline.core.layout import Layout; print(Layout.at().reports / 'report.html')")"
+echo "report: $("$PY" -c "from pipeline.core.layout import Layout; print(Layout.at().report_html)")"

@@ -8,20 +8,20 @@ source "$(dirname "$0")/_env.sh"
 JOBS=${JOBS:-2}
 datasets=("$@")
 # Resumable: a video whose two flow caches are already written is skipped (FORCE=1 redoes all).
-keys=$(FORCE=${FORCE:-0} "$PY" -c "
-import os, sys
-from pipeline.core.layout import Layout, default_storage_root
+keys=$("$PY" -c "
+import sys
+from pipeline.core.layout import FlowCache, Layout
 from pipeline.silver import datasets as d
-names = sys.argv[1:] or list(d.DATASET_CONDITIONS)
+force, names = sys.argv[1] == '1', sys.argv[2:] or list(d.DATASET_CONDITIONS)
 profile = d.active_profile()
-layout = Layout(default_storage_root())
+layout = Layout.at()
 def done(key):
     v = layout.synthetic_video(profile.name, key)
-    return all((v.flow_cache(full_frame=f) / 'params.npy').is_file() for f in (False, True))
+    return all(FlowCache(v.flow_cache(full_frame=f)).params.is_file() for f in (False, True))
 keys = [k for n in names for k in d.dataset_keys(n)]
-todo = keys if os.environ['FORCE'] == '1' else [k for k in keys if not done(k)]
+todo = keys if force else [k for k in keys if not done(k)]
 print(f'{len(keys) - len(todo)} of {len(keys)} videos already done', file=sys.stderr)
-print(' '.join(todo))" "${datasets[@]}")
+print(' '.join(todo))" "${FORCE:-0}" "${datasets[@]}")
 # One Dagster run per video, in JOBS long-lived worker processes: a fresh
 # 'dagster asset materialize' per video would re-import the code location each time
 # (about 6 CPU s, as much as rendering 80 frames).

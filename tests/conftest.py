@@ -6,9 +6,23 @@ from pathlib import Path
 
 import pytest
 
+from pipeline.core import settings
 from pipeline.evaluation.sample import make_shaky_frames, write_shaky_clip
 
-REAL_VIDEOS = Path(__file__).resolve().parents[1].parent / "shared" / "videos" / "real"
+
+def _real_clip_folder() -> Path | None:
+    """The real clips the tests may read: ``SYNTHSTAB_REAL_VIDEOS`` when it is set, else the
+    folder a development checkout has beside it (``../shared/videos/real``) when it exists.
+    None: the tests that need real clips skip (the pipeline itself never looks beside the
+    checkout: without the variable it uses the embedded sample)."""
+    configured = settings.current().real_videos
+    if configured is not None:
+        return configured if configured.is_dir() else None
+    beside = Path(__file__).resolve().parents[1].parent / "shared" / "videos" / "real"
+    return beside if beside.is_dir() else None
+
+
+REAL_VIDEOS = _real_clip_folder()
 
 
 @pytest.fixture(scope="session")
@@ -27,6 +41,6 @@ def shaky_video(tmp_path_factory):
 
 @pytest.fixture
 def real_videos():
-    if not REAL_VIDEOS.is_dir():
-        pytest.skip(f"real clips not available ({REAL_VIDEOS} is absent)")
+    if REAL_VIDEOS is None:
+        pytest.skip("real clips not available (set SYNTHSTAB_REAL_VIDEOS to a clip folder)")
     return REAL_VIDEOS

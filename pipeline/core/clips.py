@@ -1,9 +1,9 @@
 """Video collections on disk: a folder of clips and its optional ``manifest.csv``.
 
 The real evaluation clips live outside the repository (licences); they are read in place
-from ``SYNTHSTAB_REAL_VIDEOS`` or the optional clip folder beside the checkout
-(:data:`pipeline.core.layout.SHARED_REAL_VIDEOS`). When neither exists,
-the embedded synthetic sample in ``assets/sample`` is used.
+from the folder the configuration names (``SYNTHSTAB_REAL_VIDEOS``,
+:mod:`pipeline.core.settings`). Without one, the embedded synthetic sample in
+``assets/sample`` is used.
 """
 
 from __future__ import annotations
@@ -14,10 +14,11 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.core.layout import SAMPLE_VIDEOS, SHARED_REAL_VIDEOS
+from pipeline.core import settings
+from pipeline.core.conditions import NORMAL
+from pipeline.core.layout import SAMPLE_VIDEOS
 
 VIDEO_SUFFIXES = (".mp4", ".mkv", ".mov", ".avi")
-CONDITIONS = ("normal", "fog", "rain", "snow", "night")
 
 
 @dataclass(frozen=True)
@@ -31,13 +32,8 @@ class Clip:
 
 
 def default_video_folder() -> Path:
-    """The configured real-video folder, else the shared one, else the embedded sample."""
-    env = os.environ.get("SYNTHSTAB_REAL_VIDEOS")
-    if env:
-        return Path(env).expanduser().resolve()
-    if SHARED_REAL_VIDEOS.is_dir():
-        return SHARED_REAL_VIDEOS
-    return SAMPLE_VIDEOS
+    """The configured real-clip folder (``SYNTHSTAB_REAL_VIDEOS``), else the embedded sample."""
+    return settings.current().real_videos or SAMPLE_VIDEOS
 
 
 def clip_key(filename: str) -> str:
@@ -48,8 +44,9 @@ def clip_key(filename: str) -> str:
 def list_clips(folder: str | os.PathLike | None = None) -> list[Clip]:
     """Clips of ``folder`` sorted by name, labelled from ``manifest.csv`` when present.
 
-    Files missing from the manifest get the condition ``"normal"``; manifest rows whose
-    file is missing are ignored. Hidden files (names starting with ``.``, such as the
+    Files missing from the manifest get the condition ``"normal"``
+    (:data:`~pipeline.core.conditions.NORMAL`); manifest rows whose file is missing are
+    ignored. Hidden files (names starting with ``.``, such as the
     ``.<name>.partial-XXXXXXXX.mp4`` a killed writer leaves) are not clips. A missing folder
     gives an empty list.
     """
@@ -62,10 +59,10 @@ def list_clips(folder: str | os.PathLike | None = None) -> list[Clip]:
         with manifest.open(newline="") as fh:
             for row in csv.DictReader(fh):
                 if row.get("file"):
-                    labels[row["file"]] = ((row.get("condition") or "normal").strip(), (row.get("notes") or "").strip())
+                    labels[row["file"]] = ((row.get("condition") or NORMAL).strip(), (row.get("notes") or "").strip())
     clips = []
     for path in sorted(root.iterdir()):
         if not path.name.startswith(".") and path.suffix.lower() in VIDEO_SUFFIXES and path.is_file():
-            condition, notes = labels.get(path.name, ("normal", ""))
+            condition, notes = labels.get(path.name, (NORMAL, ""))
             clips.append(Clip(key=clip_key(path.name), path=path, condition=condition, notes=notes))
     return clips

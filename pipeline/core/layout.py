@@ -3,17 +3,22 @@
 Repository paths (read-only inputs shipped with the code):
 
 - :data:`REPO_ROOT`, :data:`SHIPPED_WEIGHTS` (``assets/models``), :data:`SAMPLE_VIDEOS`
-  (``assets/sample``), :data:`REPORT_NOTEBOOK` (``notebooks/report.py``),
-  :data:`SHARED_REAL_VIDEOS` (the optional clip folder beside the checkout).
+  (``assets/sample``, the clips used when no real-clip folder is configured),
+  :data:`REPORT_NOTEBOOK` (``notebooks/report.py``).
+
+No path points outside the repository: the real clips' folder comes only from the
+configuration (``SYNTHSTAB_REAL_VIDEOS``, :mod:`pipeline.core.settings`).
 
 Everything generated lives under one storage root (``SYNTHSTAB_DATA``, default
 ``<repo>/data``; :func:`default_storage_root`), laid out as::
 
     synthetic/<profile>/<key>/          one Silver video (SyntheticVideo)
-        recipe.json frames.mp4 preview.mp4 depth.npz camera.npz xml/ gt_motion.npz
-        flow_cache/ flow_cache_full/    network images + flow (crop / full frame)
+        recipe.json frames.mp4 preview.mp4 depth.npz camera.npz static_mesh.npz xml/ gt_motion.npz
+        flow_cache/ flow_cache_full/    network images + flow (crop / full frame; FlowCache)
+            grays.npy flows.npy params.npy
     synthetic/<profile>/contact_<dataset>.png
     models/<profile>/<checkpoint>.pt    trained networks (resumable checkpoints)
+    models/<profile>/<checkpoint>.npz   FlowFitNet's numpy export (what the default estimator loads)
     real_videos/index.json              the clip collection
     stabilized/<clip>/                  every method's output, transforms, recordings, scores.json
     evaluation/synthetic/<profile>/<key>/   the same for a held-out synthetic video
@@ -29,11 +34,12 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from pipeline.core import settings
+
 REPO_ROOT = Path(__file__).resolve().parents[2]
 SHIPPED_WEIGHTS = REPO_ROOT / "assets" / "models"
 SAMPLE_VIDEOS = REPO_ROOT / "assets" / "sample"
 REPORT_NOTEBOOK = REPO_ROOT / "notebooks" / "report.py"
-SHARED_REAL_VIDEOS = REPO_ROOT.parent / "shared" / "videos" / "real"
 
 #: Metric tables written under ``metrics/``.
 METRIC_TABLES = ("real_scores", "real_summary", "synthetic_scores", "synthetic_summary", "affine_accuracy",
@@ -44,8 +50,40 @@ CROP_CACHE, FULL_FRAME_CACHE = "flow_cache", "flow_cache_full"
 
 def default_storage_root() -> Path:
     """``SYNTHSTAB_DATA`` when set, else ``<repo>/data`` (never the current directory)."""
-    env = os.environ.get("SYNTHSTAB_DATA")
-    return Path(env).expanduser().resolve() if env else REPO_ROOT / "data"
+    return settings.current().data_root or REPO_ROOT / "data"
+
+
+def inference_weights(checkpoint: str | os.PathLike) -> Path:
+    """The numpy export beside a FlowFitNet checkpoint (``f_fit.pt`` -> ``f_fit.npz``)."""
+    return Path(checkpoint).with_suffix(".npz")
+
+
+@dataclass(frozen=True)
+class FlowCache:
+    """The arrays of one flow-cache folder (:mod:`pipeline.training.data` writes and reads them)."""
+
+    folder: Path
+
+    #: The arrays, in the order they are written.
+    ARRAYS = ("grays", "flows", "params")
+
+    def array(self, name: str) -> Path:
+        if name not in self.ARRAYS:
+            raise ValueError(f"unknown flow-cache array {name!r}; one of {', '.join(self.ARRAYS)}")
+        return self.folder / f"{name}.npy"
+
+    @property
+    def grays(self) -> Path:
+        return self.array("grays")
+
+    @property
+    def flows(self) -> Path:
+        return self.array("flows")
+
+    @property
+    def params(self) -> Path:
+        """Written last: its presence marks a complete cache."""
+        return self.array("params")
 
 
 @dataclass(frozen=True)
@@ -75,6 +113,11 @@ class SyntheticVideo:
         return self.folder / "camera.npz"
 
     @property
+    def static_mesh(self) -> Path:
+        """The static geometry that was rendered (:func:`pipeline.silver.generate.load_static_mesh`)."""
+        return self.folder / "static_mesh.npz"
+
+    @property
     def xml(self) -> Path:
         """Algorithm 1's XML set (file names: :data:`pipeline.silver.ground_truth.FRAME_FILE_PATTERN`)."""
         return self.folder / "xml"
@@ -84,6 +127,7 @@ class SyntheticVideo:
         return self.folder / "gt_motion.npz"
 
     def flow_cache(self, *, full_frame: bool = False) -> Path:
+        """The flow-cache folder (its arrays: :class:`FlowCache`)."""
         return self.folder / (FULL_FRAME_CACHE if full_frame else CROP_CACHE)
 
 
@@ -142,6 +186,10 @@ class Layout:
     def checkpoint(self, profile: str, name: str) -> Path:
         return self.models(profile) / f"{name}.pt"
 
+    def checkpoint_inference(self, profile: str, name: str) -> Path:
+        """A checkpoint's numpy export (:func:`inference_weights`)."""
+        return inference_weights(self.checkpoint(profile, name))
+
     # --- real clips and evaluation
     @property
     def real_index(self) -> Path:
@@ -166,3 +214,13 @@ class Layout:
     @property
     def reports(self) -> Path:
         return self.root / "reports"
+
+    @property
+    def report_html(self) -> Path:
+        """The report notebook, executed and exported (``report`` asset)."""
+        return self.reports / "report.html"
+
+    @property
+    def report_tables(self) -> Path:
+        """Every table of the report as strict JSON."""
+        return self.reports / "report_tables.json"

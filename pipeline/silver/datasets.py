@@ -13,11 +13,11 @@ CPU), ``paper`` (35 / 65 videos of ~400 frames). The active profile comes from
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.core import settings
 from pipeline.silver.recipe import SceneRecipe, sample_recipe
 
 
@@ -52,7 +52,7 @@ DATASET_SEED_BASE = {"vsnc35": 100_000, "vsac65": 200_000, "adverse_test": 900_0
 
 def active_profile() -> Profile:
     """The profile named by ``SYNTHSTAB_PROFILE`` (default ``default``)."""
-    name = os.environ.get("SYNTHSTAB_PROFILE", "default")
+    name = settings.current().profile
     if name not in PROFILES:
         raise ValueError(f"SYNTHSTAB_PROFILE={name!r} is not one of {', '.join(PROFILES)}")
     return PROFILES[name]

@@ -8,7 +8,7 @@ Files of one video (under its own folder; names from :class:`pipeline.core.layou
 - ``depth.npz``: ``depth`` (N, H, W) float16 metres along the optical axis (0 = sky).
 - ``camera.npz``: ``poses`` (N, 4, 4) camera-to-world (OpenGL), ``smooth_poses`` (shake-free),
   ``K`` (3, 3), ``times`` (N,).
-- ``static_mesh.npz`` (:data:`STATIC_MESH_FILE`): ``vertices`` (V, 3) float64, ``faces`` (F, 3),
+- ``static_mesh.npz``: ``vertices`` (V, 3) float64, ``faces`` (F, 3),
   ``recipe`` (its JSON): the static geometry that was rendered, for Algorithm 1 (which
   otherwise rebuilds the world, textures included, to get it).
 - ``xml/frame_000000.xml`` ...: Algorithm 1's per-frame hypothetical objects.
@@ -32,8 +32,6 @@ from pipeline.core.layout import SyntheticVideo
 from pipeline.core.video_io import VideoWriter, iter_frames
 from pipeline.silver.recipe import SceneRecipe
 
-#: The rendered static geometry, next to ``frames.mp4`` (see the module docstring).
-STATIC_MESH_FILE = "static_mesh.npz"
 #: libx264 settings of ``frames.mp4``, which only the pipeline reads (flow caches, previews,
 #: evaluation inputs). At CRF 14 "ultrafast" measured 2.5-3 ms a frame at 456x256 against
 #: 8-9 ms for "veryfast", at a slightly higher PSNR (36.3 against 35.8 dB on a normal-weather
@@ -74,7 +72,7 @@ def render_video(recipe: SceneRecipe, out_dir: str | os.PathLike, *,
     atomic_save_npz(files.depth, depth=depth)
     atomic_save_npz(files.camera, poses=track.poses, smooth_poses=track.smooth_poses, K=track.K, times=track.times)
     mesh = world.static_mesh()
-    atomic_save_npz(out / STATIC_MESH_FILE, compressed=False, vertices=mesh.vertices, faces=mesh.faces,
+    atomic_save_npz(files.static_mesh, compressed=False, vertices=mesh.vertices, faces=mesh.faces,
                     recipe=np.array(recipe.to_json()))
     atomic_write_text(files.recipe, recipe.to_json())
     return {"frames": n, "width": w, "height": h, "build_s": round(t_build, 2), "render_s": round(t_render, 2),
@@ -110,11 +108,12 @@ def load_depth(render_dir: str | os.PathLike) -> np.ndarray:
 
 
 def load_static_mesh(recipe: SceneRecipe, render_dir: str | os.PathLike):
-    """The static geometry rendered for ``recipe``: from :data:`STATIC_MESH_FILE` when the
-    render folder has one of this recipe, else rebuilt (``build_world`` is deterministic)."""
+    """The static geometry rendered for ``recipe``: from the render folder's
+    ``static_mesh.npz`` when it is one of this recipe, else rebuilt (``build_world`` is
+    deterministic)."""
     import trimesh
 
-    path = Path(render_dir) / STATIC_MESH_FILE
+    path = SyntheticVideo(Path(render_dir)).static_mesh
     if path.is_file():
         try:
             with np.load(path) as data:
@@ -162,7 +161,7 @@ def compute_gt_motion(recipe: SceneRecipe, render_dir: str | os.PathLike, xml_di
     """Per-pair 4-DoF fit from shared UIDs (and the exact-flow reference); returns arrays."""
     from pipeline.silver import ground_truth
 
-    files = sorted(Path(xml_dir).glob("frame_*.xml"))
+    files = sorted(Path(xml_dir).glob(ground_truth.FRAME_FILE_GLOB))
     records = [ground_truth.read_frame_xml(f) for f in files]
     params, rms, n_points = ground_truth.fit_pair_motions(records, recipe.width, recipe.height)
     cam = load_camera(render_dir)

@@ -81,10 +81,12 @@ from pipeline.silver.world import pixel_rays, project
 
 SCHEMA = "synthstab-gt/1"
 FRAME_FILE_PATTERN = "frame_{:06d}.xml"
+FRAME_FILE_GLOB = "frame_*.xml"
 
 __all__ = [
     "SCHEMA",
     "FRAME_FILE_PATTERN",
+    "FRAME_FILE_GLOB",
     "GroundTruthError",
     "FrameRecord",
     "track_hypothetical_objects",
@@ -434,7 +436,7 @@ def read_frame_xml(path: str | os.PathLike) -> FrameRecord:
 
 def read_frames_xml(folder: str | os.PathLike) -> list[FrameRecord]:
     """Read every ``frame_*.xml`` of a folder, sorted by frame index."""
-    files = sorted(Path(folder).glob("frame_*.xml"))
+    files = sorted(Path(folder).glob(FRAME_FILE_GLOB))
     if not files:
         raise GroundTruthError(f"no frame_*.xml files in '{folder}'")
     return sorted((read_frame_xml(f) for f in files), key=lambda r: r.index)

@@ -9,8 +9,9 @@ normalised targets of :mod:`pipeline.estimation.network_input`.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
+
+from pipeline.core import settings
 
 # --------------------------------------------------------------------------- configuration
 
@@ -132,7 +133,7 @@ SCHEDULES["paper-cpu"] = {
 def schedule_name(profile: str) -> str:
     """The training schedule of a data profile: ``SYNTHSTAB_SCHEDULE`` when set (e.g.
     ``paper-cpu`` for the paper-profile data on a CPU), else the profile's own name."""
-    name = os.environ.get("SYNTHSTAB_SCHEDULE", "").strip() or profile
+    name = settings.current().schedule or profile
     if name not in SCHEDULES:
         raise ValueError(f"unknown training schedule {name!r}; choose one of {', '.join(SCHEDULES)}")
     return name

@@ -27,6 +27,7 @@ from torch.utils.data import Dataset
 
 from pipeline.core.atomic import atomic_save_npy
 from pipeline.core.errors import SynthstabError
+from pipeline.core.layout import FlowCache
 from pipeline.estimation.dense_flow import DEFAULT_FLOW_METHOD
 from pipeline.estimation.network_input import (
     FLOWFIT_SIZE,
@@ -92,29 +93,28 @@ def video_pairs_from_frames(frames_bgr: Sequence[np.ndarray], pair_params: np.nd
     return VideoPairs(grays, flows, np.asarray(pair_params, dtype=np.float64).reshape(-1, 4), name)
 
 
-_CACHE_FILES = ("grays", "flows", "params")
-
-
 def save_video_pairs(directory: str | os.PathLike, pairs: VideoPairs) -> Path:
-    """Write ``grays.npy``, ``flows.npy`` (if any), ``params.npy`` into ``directory`` (each atomically)."""
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    for key in _CACHE_FILES:
+    """Write ``grays.npy``, ``flows.npy`` (if any), ``params.npy`` into ``directory`` (each
+    atomically, in that order; :class:`pipeline.core.layout.FlowCache`)."""
+    cache = FlowCache(Path(directory))
+    cache.folder.mkdir(parents=True, exist_ok=True)
+    for key in FlowCache.ARRAYS:
         arr = getattr(pairs, key)
         if arr is None:
             continue
-        atomic_save_npy(directory / f"{key}.npy", np.ascontiguousarray(arr))
-    return directory
+        atomic_save_npy(cache.array(key), np.ascontiguousarray(arr))
+    return cache.folder
 
 
 def load_video_pairs(directory: str | os.PathLike, *, mmap: bool = True, use_flow: bool = True) -> VideoPairs:
     """Read a :func:`save_video_pairs` directory (memory-mapped by default)."""
     directory = Path(directory)
+    cache = FlowCache(directory)
     mode = "r" if mmap else None
     try:
-        grays = np.load(directory / "grays.npy", mmap_mode=mode)
-        params = np.load(directory / "params.npy")
-        flows = np.load(directory / "flows.npy", mmap_mode=mode) if use_flow else None
+        grays = np.load(cache.grays, mmap_mode=mode)
+        params = np.load(cache.params)
+        flows = np.load(cache.flows, mmap_mode=mode) if use_flow else None
     except (OSError, ValueError) as exc:
         raise SynthstabError(f"cannot read the training cache {directory}: {exc}") from None
     return VideoPairs(grays, flows, params, directory.name)

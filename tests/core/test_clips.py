@@ -19,3 +19,15 @@ def test_hidden_files_are_not_clips(tmp_path):
 def test_missing_folder_and_keys(tmp_path):
     assert list_clips(tmp_path / "nope") == []
     assert clip_key("my clip (1).mp4") == "my_clip_1_"
+
+
+def test_the_clip_folder_comes_from_the_configuration_only(tmp_path, monkeypatch):
+    from pipeline.core.clips import default_video_folder
+    from pipeline.core.layout import SAMPLE_VIDEOS
+
+    monkeypatch.delenv("SYNTHSTAB_REAL_VIDEOS", raising=False)
+    assert default_video_folder() == SAMPLE_VIDEOS       # the embedded sample, never a folder beside the checkout
+    assert [c.key for c in list_clips()] == [c.key for c in list_clips(SAMPLE_VIDEOS)] != []
+    monkeypatch.setenv("SYNTHSTAB_REAL_VIDEOS", str(tmp_path))
+    (tmp_path / "one.mp4").write_bytes(b"")
+    assert default_video_folder() == tmp_path.resolve() and [c.key for c in list_clips()] == ["one"]

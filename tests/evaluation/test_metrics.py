@@ -516,15 +516,16 @@ def test_deraining_flattens_thin_bright_lines_only():
 
 # ---------------------------------------------------------------- the real clip folder (skipped without it)
 
+from conftest import REAL_VIDEOS  # noqa: E402  (SYNTHSTAB_REAL_VIDEOS, or the folder beside a checkout)
+
 from pipeline.core import clips as clip_folder  # noqa: E402
 from pipeline.core import video_io  # noqa: E402
-from pipeline.core.layout import SHARED_REAL_VIDEOS  # noqa: E402
 
-REAL_CLIPS = clip_folder.list_clips(SHARED_REAL_VIDEOS)
+REAL_CLIPS = clip_folder.list_clips(REAL_VIDEOS) if REAL_VIDEOS is not None else []
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not REAL_CLIPS, reason=f"no real clip folder at {SHARED_REAL_VIDEOS}")
+@pytest.mark.skipif(not REAL_CLIPS, reason="no real clips (set SYNTHSTAB_REAL_VIDEOS to a clip folder)")
 @pytest.mark.parametrize("clip", REAL_CLIPS, ids=[c.key for c in REAL_CLIPS])
 def test_every_real_clip_has_a_finite_valid_path(clip):
     """The first 30 frames of every real clip, scored as their own output: every pair fit is a

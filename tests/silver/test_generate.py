@@ -43,7 +43,7 @@ def test_ground_truth_uses_the_rendered_static_mesh(tmp_path, monkeypatch):
     recipe = _recipe()
     generate.render_video(recipe, tmp_path)
     files = SyntheticVideo(tmp_path)
-    assert (tmp_path / generate.STATIC_MESH_FILE).is_file()
+    assert files.static_mesh.is_file()
 
     from pipeline.silver import scene
 
@@ -54,7 +54,7 @@ def test_ground_truth_uses_the_rendered_static_mesh(tmp_path, monkeypatch):
         m.setattr(scene, "build_world", no_rebuild)
         generate.write_gt_xml(recipe, tmp_path, files.xml)
     with_file = {p.name: p.read_bytes() for p in sorted(files.xml.glob("*.xml"))}
-    (tmp_path / generate.STATIC_MESH_FILE).unlink()  # an older render folder: rebuilt, same XML
+    files.static_mesh.unlink()  # an older render folder: rebuilt, same XML
     generate.write_gt_xml(recipe, tmp_path, files.xml)
     assert {p.name: p.read_bytes() for p in sorted(files.xml.glob("*.xml"))} == with_file
     assert len(with_file) == recipe.n_frames
@@ -62,10 +62,10 @@ def test_ground_truth_uses_the_rendered_static_mesh(tmp_path, monkeypatch):
     # a file of another recipe is not used
     other = datasets.recipe_for("vsnc35-001", datasets.PROFILES["tiny"])
     generate.render_video(other, tmp_path / "other")
-    (tmp_path / generate.STATIC_MESH_FILE).write_bytes((tmp_path / "other" / generate.STATIC_MESH_FILE).read_bytes())
+    files.static_mesh.write_bytes(SyntheticVideo(tmp_path / "other").static_mesh.read_bytes())
     mesh = generate.load_static_mesh(recipe, tmp_path)
     from pipeline.silver.scene import build_world
     rebuilt = build_world(recipe).static_mesh().vertices
     np.testing.assert_array_equal(mesh.vertices, rebuilt)
-    (tmp_path / generate.STATIC_MESH_FILE).write_bytes(b"not a zip")   # nor an unreadable one
+    files.static_mesh.write_bytes(b"not a zip")   # nor an unreadable one
     np.testing.assert_array_equal(generate.load_static_mesh(recipe, tmp_path).vertices, rebuilt)

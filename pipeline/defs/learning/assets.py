@@ -17,6 +17,7 @@ import numpy as np
 
 from pipeline import training
 from pipeline.core import catalogue
+from pipeline.core.layout import FlowCache
 from pipeline.defs.common.checks import checkpoint_check
 from pipeline.defs.common.resources import StorageRoot, png_md
 from pipeline.defs.common.synthetic import load_recipe, partitions_of, video_partitions
@@ -57,7 +58,7 @@ def build_learning_assets(profile: datasets.Profile | None = None):
         # Score the flow estimator against the renderer's exact flow on a few pairs.
         cam = generate.load_camera(files.folder)
         depth = generate.load_depth(files.folder)
-        flows = np.load(files.flow_cache() / "flows.npy", mmap_mode="r")
+        flows = np.load(FlowCache(files.flow_cache()).flows, mmap_mode="r")
         epes = []
         for i in np.linspace(0, len(flows) - 1, min(8, len(flows))).astype(int):
             exact = exact_network_flow(depth[i], cam["poses"][i], cam["poses"][i + 1], cam["K"])
@@ -68,7 +69,7 @@ def build_learning_assets(profile: datasets.Profile | None = None):
     def train(spec: catalogue.Checkpoint, config: TrainingConfig, storage: StorageRoot) -> dg.MaterializeResult:
         keys = [k for d in spec.datasets for k in datasets.dataset_keys(d, profile)]
         dirs = [video(storage, k).flow_cache(full_frame=spec.full_frame) for k in keys]
-        missing = [k for k, d in zip(keys, dirs) if not (d / "params.npy").is_file()]
+        missing = [k for k, d in zip(keys, dirs) if not FlowCache(d).params.is_file()]
         if missing:
             raise dg.Failure(f"flow caches missing for {', '.join(missing)}: materialize flow_cache_synthetic first")
         dataset = training.PairDataset(dirs, use_flow=spec.use_flow)
@@ -86,7 +87,7 @@ def build_learning_assets(profile: datasets.Profile | None = None):
                                      resume=config.resume, progress=False)
         exported = None
         if spec.head == "fit":  # what the default estimator loads: numpy weights, no torch at inference
-            exported = export_inference(ckpt, ckpt.with_suffix(".npz"))
+            exported = export_inference(ckpt, storage.layout().checkpoint_inference(profile.name, spec.name))
         png = training.plot_history(result.history, title=spec.name)
         last = result.history[-1] if result.history else {}
         return dg.MaterializeResult(metadata={

@@ -145,7 +145,7 @@ def build_report_assets(video_folder: str | Path | None = None, profile: dataset
                                      params["crop_curve_path"], params["models_path"])
         return dg.MaterializeResult(metadata={
             "html": dg.MetadataValue.path(str(html)), "notebook": dg.MetadataValue.path(str(ipynb)),
-            "tables_json": dg.MetadataValue.path(str(out_dir / reports.REPORT_TABLES)),
+            "tables_json": dg.MetadataValue.path(str(layout.report_tables)),
             "methods": dg.MetadataValue.json(data["methods"]), "missing_inputs": dg.MetadataValue.json(missing),
             "html_kib": round(html.stat().st_size / 1024, 1),
             "preview": dg.MetadataValue.md(reports.preview_markdown(data)),
