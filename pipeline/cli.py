@@ -214,7 +214,7 @@ def cmd_affine_benchmark(args: argparse.Namespace) -> int:
 
 
 def cmd_render_benchmark(args: argparse.Namespace) -> int:
-    from pipeline.silver.benchmark import run
+    from pipeline.evaluation.render_benchmark import run
 
     if args.jobs < 1 or args.frames < 2:
         raise SynthstabError("render-benchmark needs --jobs >= 1 and --frames >= 2")

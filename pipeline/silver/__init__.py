@@ -12,5 +12,6 @@ shader edits, uniform cache, shadow-map textures), ``weather`` (rain, fog, snow,
 depth-aware post-processing, one parameter table), ``ground_truth`` (Algorithm 1, XML,
 per-pair fit, exact flow), ``exact_flow`` (exact static flow from depth and poses),
 ``generate`` (one video end to end), ``datasets`` (which recipes make up each dataset),
-``benchmark`` (rendering speed), ``previews`` (frame strips, contact sheets).
+``previews`` (frame strips, contact sheets). Rendering speed is measured by
+:mod:`pipeline.evaluation.render_benchmark`.
 """

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from pipeline.silver import benchmark, datasets
+from pipeline.evaluation import render_benchmark as benchmark
+from pipeline.silver import datasets
 
 
 def test_paper_frames_cover_the_whole_paper_profile():

@@ -2,6 +2,9 @@
 of the whole ``paper`` profile (VSNC35 + VSAC65 + the 40 test videos: renders, ground truth
 and flow caches) with the parallelism a real run uses. Run with ``synthstab render-benchmark``.
 
+It times Silver (:mod:`pipeline.silver`) and the flow caches of training
+(:mod:`pipeline.training`), so it lives above both, with the other benchmarks.
+
 Projection. For each condition one short video of the paper profile's size and complexity
 goes through every per-partition step the assets run (``rendered_videos``: world build,
 render, weather, H.264, depth and camera files; ``gt_xml``: Algorithm 1 and the XML;
@@ -36,7 +39,8 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from pipeline.silver.recipe import CONDITIONS, sample_recipe
+from pipeline.core.conditions import CONDITIONS
+from pipeline.silver.recipe import sample_recipe
 
 SIZES = ((256, 256), (640, 360))
 PAPER_DATASETS = ("vsnc35", "vsac65", "adverse_test")
