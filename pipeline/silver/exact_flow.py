@@ -1,16 +1,14 @@
 """Exact flow of the static scene from the renderer's depth and poses (ground truth for flow).
 
 :func:`exact_static_flow` gives the flow of :mod:`pipeline.core.flow`'s layout at frame
-resolution; :func:`exact_network_flow` resamples it onto the paper's 256x256 network crop,
-to score the flow caches against the truth.
+resolution (:func:`pipeline.training.data.flow_on_network_crop` resamples it onto the
+network crop, to score the flow caches against the truth).
 """
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
-from pipeline.estimation.network_input import NETWORK_SIZE, network_transform
 from pipeline.silver.world import GL_TO_CV
 
 
@@ -85,21 +83,3 @@ def exact_static_flow_at(depth: np.ndarray, xs: np.ndarray, ys: np.ndarray, pose
     flow = np.stack([u1 - xs, v1 - ys]).astype(np.float32)
     flow[:, ~valid] = np.nan
     return flow
-
-
-def exact_network_flow(depth0: np.ndarray, pose0: np.ndarray, pose1: np.ndarray, K: np.ndarray,
-                       *, size: int = NETWORK_SIZE) -> np.ndarray:
-    """The renderer's exact static flow resampled onto the network crop, (2, S, S) float32.
-
-    Network pixel q sits at frame pixel ``T^{-1} q`` (``T`` = resize + centre crop, a
-    uniform scale plus offset), and flow scales by the same factor.
-    """
-    h, w = depth0.shape
-    full = exact_static_flow(depth0, pose0, pose1, K)
-    t = network_transform(w, h, size)
-    # dst(q) = src(T^-1 q); nearest keeps NaN (sky) from bleeding into neighbours.
-    out = np.stack([cv2.warpAffine(full[c], t, (size, size), flags=cv2.INTER_NEAREST, borderValue=np.nan)
-                    for c in range(2)])
-    return out * np.float32(t[0, 0])
-
-

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
+import cv2
 import numpy as np
 import torch
 from torch.utils.data import Dataset
@@ -37,6 +38,7 @@ from pipeline.estimation.network_input import (
     flow_image,
     make_input,
     network_flow,
+    network_transform,
     params_to_targets,
     to_network_gray,
 )
@@ -171,6 +173,25 @@ class PairDataset(Dataset):
         """Plain summary for checkpoints and asset metadata."""
         return {"videos": [v.name for v in self.videos], "n_pairs": len(self), "n_skipped": self.n_skipped,
                 "size": self.size, "shape": list(self.shape), "use_flow": self.use_flow}
+
+
+def flow_on_network_crop(flow: np.ndarray, *, size: int = NETWORK_SIZE) -> np.ndarray:
+    """A frame-resolution flow ``(2, H, W)`` resampled onto the network crop, ``(2, S, S)`` float32.
+
+    Network pixel q sits at frame pixel ``T^{-1} q`` (``T`` = resize + centre crop,
+    :func:`pipeline.estimation.network_input.network_transform`, a uniform scale plus
+    offset), and flow scales by the same factor: what a centre-crop flow cache holds, for
+    scoring a cache against the renderer's exact flow (:mod:`pipeline.silver.exact_flow`).
+    Nearest-neighbour sampling keeps NaN (no depth, e.g. sky) from bleeding into neighbours.
+    """
+    flow = np.asarray(flow, dtype=np.float32)
+    if flow.ndim != 3 or flow.shape[0] != 2:
+        raise ValueError(f"flow must be (2, H, W), got {flow.shape}")
+    h, w = flow.shape[1:]
+    t = network_transform(w, h, size)
+    out = np.stack([cv2.warpAffine(flow[c], t, (size, size), flags=cv2.INTER_NEAREST, borderValue=np.nan)
+                    for c in range(2)])
+    return out * np.float32(t[0, 0])
 
 
 def split_indices(dataset: PairDataset, config: TrainConfig) -> tuple[np.ndarray, np.ndarray]:

@@ -26,7 +26,7 @@ from pipeline.estimation.checkpoints import export_inference
 from pipeline.estimation.model import ModelConfig
 from pipeline.evaluation.weight_sources import sha256_prefix
 from pipeline.silver import datasets, generate
-from pipeline.silver.exact_flow import exact_network_flow
+from pipeline.silver.exact_flow import exact_static_flow
 
 
 class TrainingConfig(dg.Config):
@@ -61,7 +61,8 @@ def build_learning_assets(profile: datasets.Profile | None = None):
         flows = np.load(FlowCache(files.flow_cache()).flows, mmap_mode="r")
         epes = []
         for i in np.linspace(0, len(flows) - 1, min(8, len(flows))).astype(int):
-            exact = exact_network_flow(depth[i], cam["poses"][i], cam["poses"][i + 1], cam["K"])
+            exact = training.flow_on_network_crop(exact_static_flow(depth[i], cam["poses"][i], cam["poses"][i + 1],
+                                                                    cam["K"]))
             epes.append(float(np.nanmean(np.hypot(*(flows[i].astype(np.float32) - exact)))))
         return dg.MaterializeResult(metadata={**summary, "seconds": round(time.perf_counter() - t0, 2),
                                               "epe_vs_exact_px": float(np.mean(epes)) if epes else None})
