@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.core import settings
+from pipeline.core.conditions import ADVERSE_CONDITIONS, NORMAL
 from pipeline.silver.recipe import SceneRecipe, sample_recipe
 
 
@@ -41,10 +42,12 @@ PROFILES = {
                      width=456, height=256, complexity=1.0),
 }
 
+#: The conditions (:mod:`pipeline.core.conditions`) each dataset's videos cycle through, in
+#: order (the order fixes every video's recipe: VSAC65's is not the vocabulary's).
 DATASET_CONDITIONS = {
-    "vsnc35": ("normal",),
-    "vsac65": ("normal", "rain", "fog", "snow", "night"),
-    "adverse_test": ("fog", "rain", "snow", "night"),
+    "vsnc35": (NORMAL,),
+    "vsac65": (NORMAL, "rain", "fog", "snow", "night"),
+    "adverse_test": ADVERSE_CONDITIONS,
 }
 # Disjoint seed ranges: the test set never shares a world with training data.
 DATASET_SEED_BASE = {"vsnc35": 100_000, "vsac65": 200_000, "adverse_test": 900_000}

@@ -5,6 +5,10 @@ and ``ground_truth`` are deterministic functions of it. Distributions follow the
 "Silver" section: street length and number of crossings random; buildings, props, cars
 and people random; an anomaly rate; shake amplitude and frequency uniform per video;
 weather sunny / cloudy / partly cloudy / rain / fog / snow; day or night; 24 fps.
+
+A recipe's :attr:`~SceneRecipe.condition` is a name of the one condition vocabulary
+(:mod:`pipeline.core.conditions`): the weathers fog, rain and snow are called as the
+conditions are, good weather is ``normal`` and darkness ``night``.
 """
 
 from __future__ import annotations
@@ -15,9 +19,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pipeline.core.conditions import ADVERSE_CONDITIONS, CONDITIONS, NORMAL
+
+#: The kinds of good weather (condition ``normal``) the renderer varies.
 NORMAL_WEATHERS = ("sunny", "cloudy", "partly_cloudy")
-# Evaluation conditions (as the real clips are labelled) -> how a recipe realises them.
-CONDITIONS = ("normal", "fog", "rain", "snow", "night")
+#: The condition a recipe realises with darkness and lamps rather than a weather.
+NIGHT = "night"
+#: The weathers that are conditions of their own: every adverse condition but night.
+WEATHER_CONDITIONS = tuple(c for c in ADVERSE_CONDITIONS if c != NIGHT)
 SCHEMA_VERSION = 1
 
 
@@ -75,10 +84,11 @@ class SceneRecipe:
 
     @property
     def condition(self) -> str:
-        """The evaluation label: ``night`` wins over weather; sunny/cloudy are ``normal``."""
+        """The evaluation label (:data:`CONDITIONS`): ``night`` wins over weather; sunny and
+        cloudy are ``normal``."""
         if self.night:
-            return "night"
-        return self.weather if self.weather in ("fog", "rain", "snow") else "normal"
+            return NIGHT
+        return self.weather if self.weather in WEATHER_CONDITIONS else NORMAL
 
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)
@@ -102,8 +112,8 @@ def sample_recipe(seed: int, *, name: str | None = None, condition: str | None =
         condition = str(rng.choice(CONDITIONS))
     if condition not in CONDITIONS:
         raise ValueError(f"unknown condition {condition!r}; choose one of {', '.join(CONDITIONS)}")
-    night = condition == "night"
-    weather = condition if condition in ("fog", "rain", "snow") else str(rng.choice(NORMAL_WEATHERS))
+    night = condition == NIGHT
+    weather = condition if condition in WEATHER_CONDITIONS else str(rng.choice(NORMAL_WEATHERS))
     if night and rng.random() < 0.3:  # some nights are also wet or hazy
         weather = str(rng.choice(["rain", "fog"]))
 

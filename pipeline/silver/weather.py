@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from pipeline.silver.recipe import SceneRecipe
+from pipeline.silver.recipe import NORMAL_WEATHERS, SceneRecipe
 from pipeline.silver.world import GL_TO_CV, project
 
 _STREAM_PARTICLES = 0x5EA7
@@ -161,10 +161,10 @@ class WeatherParams:
 
 
 _CLEAR = WeatherParams()
+#: Every weather of a recipe: good weather (:data:`~pipeline.silver.recipe.NORMAL_WEATHERS`) is
+#: clear; fog, rain and snow are named as the conditions are (:mod:`pipeline.core.conditions`).
 WEATHER_PARAMS = {
-    "sunny": _CLEAR,
-    "cloudy": _CLEAR,
-    "partly_cloudy": _CLEAR,
+    **{name: _CLEAR for name in NORMAL_WEATHERS},
     "fog": WeatherParams(haze=(0.0, 1.0), airlight_day=(0.72, 0.88), airlight_night=(0.05, 0.09),
                          tint_day=(1.02, 1.0, 0.98), tint_night=(0.9, 1.0, 1.15), night_bloom=(0.8, 0.05)),
     "rain": WeatherParams(
@@ -180,7 +180,6 @@ WEATHER_PARAMS = {
         haze=(0.2, 0.5), airlight_day=(0.82, 0.92), airlight_night=(0.06, 0.1), tint_day=(1.03, 1.0, 0.98),
         tint_night=(1.03, 1.0, 0.98), snow_cover=(0.35, 0.65)),
 }
-
 
 class ParticleField:
     """Rain drops or snow flakes in world space, in a box that follows the camera.

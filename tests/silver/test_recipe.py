@@ -58,3 +58,20 @@ def test_bad_keys_and_profiles(monkeypatch):
     monkeypatch.setenv("SYNTHSTAB_PROFILE", "huge")
     with pytest.raises(ValueError):
         datasets.active_profile()
+
+
+def test_silver_names_conditions_and_weathers_with_the_one_vocabulary():
+    """Recipes, datasets, the weather table and the skies use core/conditions.py's names."""
+    from pipeline.core import conditions
+    from pipeline.silver import recipe, weather
+    from pipeline.silver.city.sky import SKIES
+
+    assert recipe.CONDITIONS is conditions.CONDITIONS
+    assert set(recipe.WEATHER_CONDITIONS) | {recipe.NIGHT} == set(conditions.ADVERSE_CONDITIONS)
+    weathers = {*recipe.NORMAL_WEATHERS, *recipe.WEATHER_CONDITIONS}
+    assert set(weather.WEATHER_PARAMS) == set(SKIES) == weathers
+    for names in datasets.DATASET_CONDITIONS.values():
+        assert set(names) <= set(conditions.CONDITIONS) and all(conditions.canonical_condition(n) == n for n in names)
+    for seed in range(30):
+        r = sample_recipe(seed)
+        assert r.weather in weathers and r.condition in conditions.CONDITIONS
