@@ -114,7 +114,7 @@ def quote(text: str) -> str:
 
 
 TITLES = {
-    "core": "conventions, video I/O, method catalogue, data layout",
+    "core": "conventions, configuration, video I/O, method catalogue, data layout",
     "estimation": "pair motion: classical and learned estimators",
     "stabilizer": "camera path, smoothing, warp, the two passes",
     "training": "training the motion networks",

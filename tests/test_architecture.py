@@ -171,3 +171,81 @@ def test_one_owner_per_external_library(graph, library):
     _, external = graph
     importers = {m for m, libs in external.items() if library in libs}
     assert importers <= OWNERS[library], f"{library} imported by {sorted(importers - OWNERS[library])}"
+
+
+
+# --------------------------------------------------------------------------- the pictures
+
+MODULE_GRAPH = ROOT.parent / "docs" / "module_graph.svg"
+
+
+def svg_nodes(path: Path) -> dict[str, list[str]]:
+    """Each node of a Graphviz SVG: its title -> the lines of its label (entities decoded)."""
+    import html
+    import re
+
+    nodes = {}
+    for match in re.finditer(r'<g id="[^"]*" class="node">\s*<title>(.*?)</title>(.*?)</g>', path.read_text(), re.S):
+        texts = re.findall(r"<text\b[^>]*>(.*?)</text>", match.group(2), re.S)
+        nodes[html.unescape(match.group(1))] = [html.unescape(re.sub(r"<[^>]+>", "", t)).strip() for t in texts]
+    return nodes
+
+
+def drawn_modules(unit: str, lines: list[str]) -> set[str]:
+    """The module names a subpackage's node lists (scripts/draw_architecture.py's layout: a
+    header, a title, then the modules; ``[lib]`` tags and notes in parentheses left out; the
+    defs node lists ``common/``'s modules and the domains)."""
+    import re
+
+    body = " ".join(line for line in lines[2:] if "(" not in line and ")" not in line or unit == "defs")
+    if unit == "defs":
+        common, _, rest = body.partition("domains (assets.py each):")
+        domains = rest.partition("domains import")[0]
+        words = [f"common.{w}" for w in re.split(r"[,\s]+", common.replace("common/:", ""))]
+        words += re.split(r"[,\s]+", domains)
+        return {w for w in words if w and w != "common."}
+    return {w for w in re.split(r"[,\s]+", body) if w and not (w.startswith("[") and w.endswith("]"))}
+
+
+def expected_modules(unit: str, names: list[str]) -> set[str]:
+    """What the node of ``unit`` should list, from the modules of the tree."""
+    if unit in ("cli", "definitions", "batch"):
+        return {f"{unit}.py"}
+    inner = [n.split(".")[2:] for n in names]
+    if unit == "defs":
+        return {f"common.{p[1]}" for p in inner if len(p) == 2 and p[0] == "common"} | {p[0] for p in inner
+                                                                                          if p and p[0] != "common"}
+    return {".".join(p) for p in inner if p}
+
+
+def test_module_graph_names_every_module():
+    """docs/module_graph.svg lists every module of pipeline/, in its subpackage's box, and no
+    module that is gone (scripts/draw_architecture.py redraws it: run it after adding, moving
+    or removing a module)."""
+    nodes = svg_nodes(MODULE_GRAPH)
+    units: dict[str, list[str]] = {}
+    for name in modules():
+        if name != "pipeline":
+            units.setdefault(name.split(".")[1], []).append(name)
+    wrong = []
+    for unit, names in sorted(units.items()):
+        want = expected_modules(unit, names)
+        drawn = drawn_modules(unit, nodes.get(unit, []))
+        if want != drawn:
+            wrong.append(f"{unit}: missing {sorted(want - drawn)}, gone {sorted(drawn - want)}")
+    assert not wrong, "docs/module_graph.svg is stale (run scripts/draw_architecture.py):\n" + "\n".join(wrong)
+
+
+def test_the_picture_check_reads_a_picture(tmp_path):
+    svg = tmp_path / "g.svg"
+    svg.write_text('<svg><g id="node1" class="node"><title>core</title><text>pipeline/core/</text>'
+                   '<text>conventions</text><text>atomic, video_io [av],</text><text>x</text>'
+                   '<text>(imported by every other subpackage;</text><text>those arrows are not drawn)</text></g>'
+                   '<g id="node2" class="node"><title>defs</title><text>pipeline/defs/</text><text>t</text>'
+                   '<text>common/: checks,</text><text>weights</text><text>domains (assets.py each): real,</text>'
+                   '<text>reports</text><text>domains import common/, never each other</text></g></svg>')
+    nodes = svg_nodes(svg)
+    assert drawn_modules("core", nodes["core"]) == {"atomic", "video_io", "x"}
+    assert drawn_modules("defs", nodes["defs"]) == {"common.checks", "common.weights", "real", "reports"}
+    assert expected_modules("defs", ["pipeline.defs", "pipeline.defs.common", "pipeline.defs.common.checks",
+                                     "pipeline.defs.real", "pipeline.defs.real.assets"]) == {"common.checks", "real"}
