@@ -21,12 +21,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
+import cv2
 import numpy as np
 import torch
 from torch.utils.data import Dataset
 
 from pipeline.core.atomic import atomic_save_npy
 from pipeline.core.errors import SynthstabError
+from pipeline.core.layout import FlowCache
 from pipeline.estimation.dense_flow import DEFAULT_FLOW_METHOD
 from pipeline.estimation.network_input import (
     FLOWFIT_SIZE,
@@ -36,6 +38,7 @@ from pipeline.estimation.network_input import (
     flow_image,
     make_input,
     network_flow,
+    network_transform,
     params_to_targets,
     to_network_gray,
 )
@@ -92,29 +95,28 @@ def video_pairs_from_frames(frames_bgr: Sequence[np.ndarray], pair_params: np.nd
     return VideoPairs(grays, flows, np.asarray(pair_params, dtype=np.float64).reshape(-1, 4), name)
 
 
-_CACHE_FILES = ("grays", "flows", "params")
-
-
 def save_video_pairs(directory: str | os.PathLike, pairs: VideoPairs) -> Path:
-    """Write ``grays.npy``, ``flows.npy`` (if any), ``params.npy`` into ``directory`` (each atomically)."""
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    for key in _CACHE_FILES:
+    """Write ``grays.npy``, ``flows.npy`` (if any), ``params.npy`` into ``directory`` (each
+    atomically, in that order; :class:`pipeline.core.layout.FlowCache`)."""
+    cache = FlowCache(Path(directory))
+    cache.folder.mkdir(parents=True, exist_ok=True)
+    for key in FlowCache.ARRAYS:
         arr = getattr(pairs, key)
         if arr is None:
             continue
-        atomic_save_npy(directory / f"{key}.npy", np.ascontiguousarray(arr))
-    return directory
+        atomic_save_npy(cache.array(key), np.ascontiguousarray(arr))
+    return cache.folder
 
 
 def load_video_pairs(directory: str | os.PathLike, *, mmap: bool = True, use_flow: bool = True) -> VideoPairs:
     """Read a :func:`save_video_pairs` directory (memory-mapped by default)."""
     directory = Path(directory)
+    cache = FlowCache(directory)
     mode = "r" if mmap else None
     try:
-        grays = np.load(directory / "grays.npy", mmap_mode=mode)
-        params = np.load(directory / "params.npy")
-        flows = np.load(directory / "flows.npy", mmap_mode=mode) if use_flow else None
+        grays = np.load(cache.grays, mmap_mode=mode)
+        params = np.load(cache.params)
+        flows = np.load(cache.flows, mmap_mode=mode) if use_flow else None
     except (OSError, ValueError) as exc:
         raise SynthstabError(f"cannot read the training cache {directory}: {exc}") from None
     return VideoPairs(grays, flows, params, directory.name)
@@ -171,6 +173,25 @@ class PairDataset(Dataset):
         """Plain summary for checkpoints and asset metadata."""
         return {"videos": [v.name for v in self.videos], "n_pairs": len(self), "n_skipped": self.n_skipped,
                 "size": self.size, "shape": list(self.shape), "use_flow": self.use_flow}
+
+
+def flow_on_network_crop(flow: np.ndarray, *, size: int = NETWORK_SIZE) -> np.ndarray:
+    """A frame-resolution flow ``(2, H, W)`` resampled onto the network crop, ``(2, S, S)`` float32.
+
+    Network pixel q sits at frame pixel ``T^{-1} q`` (``T`` = resize + centre crop,
+    :func:`pipeline.estimation.network_input.network_transform`, a uniform scale plus
+    offset), and flow scales by the same factor: what a centre-crop flow cache holds, for
+    scoring a cache against the renderer's exact flow (:mod:`pipeline.silver.exact_flow`).
+    Nearest-neighbour sampling keeps NaN (no depth, e.g. sky) from bleeding into neighbours.
+    """
+    flow = np.asarray(flow, dtype=np.float32)
+    if flow.ndim != 3 or flow.shape[0] != 2:
+        raise ValueError(f"flow must be (2, H, W), got {flow.shape}")
+    h, w = flow.shape[1:]
+    t = network_transform(w, h, size)
+    out = np.stack([cv2.warpAffine(flow[c], t, (size, size), flags=cv2.INTER_NEAREST, borderValue=np.nan)
+                    for c in range(2)])
+    return out * np.float32(t[0, 0])
 
 
 def split_indices(dataset: PairDataset, config: TrainConfig) -> tuple[np.ndarray, np.ndarray]:
