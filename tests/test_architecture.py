@@ -29,7 +29,8 @@ LAYERS = {
 OWNERS = {
     "threadpoolctl": {"pipeline.core.threads"},
     "pyrender": {"pipeline.silver.render"},
-    "av": {"pipeline.core.video_io"},
+    # the video I/O package: its reader and writer (the package's __init__ only re-exports)
+    "av": {"pipeline.core.video_io.reader", "pipeline.core.video_io.writer"},
     "rerun": {"pipeline.reporting.recording"},
     "papermill": {"pipeline.reporting.reports"},
     "embreex": {"pipeline.silver.ground_truth"},

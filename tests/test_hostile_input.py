@@ -199,7 +199,7 @@ def test_max_pixels_is_documented_and_enforced(clips, monkeypatch):
         with pytest.raises(VideoError, match="7696x4320.*limit") as err:
             reader(clips["huge.mp4"])
         assert "\n" not in str(err.value)
-    monkeypatch.setattr(video_io, "MAX_PIXELS", W * H - 1)  # the check reads the module constant
+    monkeypatch.setattr(video_io.common, "MAX_PIXELS", W * H - 1)  # the check reads the module constant
     with pytest.raises(VideoError, match="limit"):
         probe_video(clips["base.mp4"])
 
@@ -413,7 +413,7 @@ def test_pixel_limit_holds_for_a_stream_that_grows_mid_way(more):
 def test_grown_frames_are_never_allocated(more):
     # The decoder is opened with max_pixels (and slice threads): the big frame is refused
     # before its buffers exist. With a 4000x2000 limit, the 7696x4320 frame is far above it.
-    decode = ("from pipeline.core import video_io as v\nv.MAX_PIXELS = 4000 * 2000\n"
+    decode = ("from pipeline.core import video_io as v\nv.common.MAX_PIXELS = 4000 * 2000\n"
               "try:\n    list(v.iter_frames({!r}))\nexcept v.VideoError:\n    pass")
     small = peak_rss_mb(decode.format(str(more["small.h264"])))
     grown = peak_rss_mb(decode.format(str(more["grows.h264"])))
@@ -429,7 +429,7 @@ def test_stabilize_refuses_a_stream_that_grows(more, tmp_path):
 
 def test_pixel_limit_mid_stream_reads_the_module_constant(clips, monkeypatch):
     # size_change.ts: 64x48 then 96x64. With a limit between the two, the second half is refused.
-    monkeypatch.setattr(video_io, "MAX_PIXELS", 96 * 64 - 1)
+    monkeypatch.setattr(video_io.common, "MAX_PIXELS", 96 * 64 - 1)
     with pytest.raises(VideoError, match="changes to 96x64 frames mid-stream"):
         count_frames(clips["size_change.ts"])
 

@@ -145,10 +145,8 @@ def reason(err: BaseException) -> str:
 
 def check_size(width: int, height: int, path: PathLike, container=None) -> None:
     """Refuse frames above :data:`MAX_PIXELS` (from the header, before decoding)."""
-    from pipeline.core import video_io  # the package's constant: tests lower it
-
-    if width * height > video_io.MAX_PIXELS:
+    if width * height > MAX_PIXELS:
         if container is not None:
             container.close()
         raise VideoError(f"{quoted(path)} has {width}x{height} frames, more than the limit of "
-                         f"{video_io.MAX_PIXELS:,} pixels (8K UHD, 7680x4320)")
+                         f"{MAX_PIXELS:,} pixels (8K UHD, 7680x4320)")

@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 
 from pipeline.core.errors import VideoError
+from pipeline.core.video_io import common
 from pipeline.core.video_io.common import (
     AVCOL_BT709,
     AVCOL_RANGE_JPEG,
@@ -68,9 +69,7 @@ def _normalise_rotation(degrees: float | None) -> int:
 def _decoder_max_pixels() -> int:
     """FFmpeg's ``max_pixels`` for our decoders: the limit plus 1 % for the decoder's stride
     alignment (it checks the aligned width), so no frame within the limit is refused."""
-    from pipeline.core import video_io
-
-    return video_io.MAX_PIXELS + video_io.MAX_PIXELS // 100
+    return common.MAX_PIXELS + common.MAX_PIXELS // 100
 
 
 def is_stream(source) -> bool:
@@ -443,13 +442,11 @@ class VideoReader:
         return self._container.format.name.split(",")[0] in ("mov", "mp4", "m4a", "3gp", "3g2", "mj2")
 
     def _check_decoder_size(self) -> None:
-        from pipeline.core import video_io
-
         context = self.stream.codec_context
         width, height = context.width or 0, context.height or 0
-        if width * height > video_io.MAX_PIXELS:
+        if width * height > common.MAX_PIXELS:
             raise VideoError(f"{quoted(self.name)} changes to {width}x{height} frames mid-stream, more than the limit "
-                             f"of {video_io.MAX_PIXELS:,} pixels (8K UHD, 7680x4320)")
+                             f"of {common.MAX_PIXELS:,} pixels (8K UHD, 7680x4320)")
 
     def frames(self, max_frames: int | None = None) -> Iterator[DecodedFrame]:
         """Every frame once, in order (:class:`DecodedFrame`); the container closes at the end
