@@ -124,7 +124,8 @@ def cmd_stabilize(args: argparse.Namespace) -> int:
         if args.transforms and video_io.same_file(rrd, args.transforms):
             raise SynthstabError(f"--rrd '{rrd}' and --transforms are the same file; choose two paths")
     # opens the input once, parses the crop, refuses output == input, builds the estimator
-    job = stabilizer.prepare_stabilization(sys.stdin.buffer if src_stream else src,
+    # the raw stdin: a read returns what the pipe has, instead of waiting to fill a buffer
+    job = stabilizer.prepare_stabilization(sys.stdin.buffer.raw if src_stream else src,
                                            sys.stdout.buffer if dst_stream else dst,
                                            motion_method=args.motion, weights=args.weights,
                                            smoothing=args.smoothing, crop=args.crop, min_crop=args.min_crop,
@@ -147,7 +148,8 @@ def cmd_stabilize(args: argparse.Namespace) -> int:
     summary = result.summary()
     if not args.quiet:
         where = "standard output" if dst_stream else str(dst)
-        print(f"wrote {where}: {summary['frames']} frames, crop {summary['crop']:.3f}, "
+        frames = result.frames_written if result.frames_written is not None else summary["frames"]
+        print(f"wrote {where}: {frames} frames, crop {summary['crop']:.3f}, "
               f"{summary['failed_pairs']} failed pair(s) bridged", file=sys.stderr)
     return 0
 
@@ -299,6 +301,28 @@ def cmd_crop_curve(args: argparse.Namespace) -> int:
     if args.plot:
         crop_curve.save_plot(crop_curve.plot_crop_curve(rows, title=src.name), args.plot)
         print(f"plot: {args.plot}", file=sys.stderr)
+    return 0
+
+
+def cmd_live_benchmark(args: argparse.Namespace) -> int:
+    from pipeline.core import clips
+    from pipeline.evaluation import live_benchmark
+    from pipeline.evaluation.shaky_clips import parse_size
+
+    size = parse_size(args.size) if args.size else None
+    if args.frames < 2:
+        raise SynthstabError(f"--frames must be at least 2, got {args.frames}")
+    sources = [Path(p) for p in args.inputs] or [c.path for c in clips.list_clips(None)]
+    rows = []
+    for source in sources:
+        for lookahead in args.lookahead:
+            run = live_benchmark.run_live(source, lookahead_s=lookahead, size=size, max_frames=args.frames,
+                                          realtime=not args.as_fast_as_possible)
+            rows.append(run.summary())
+            if not args.quiet:
+                print(f"{source.name}: lookahead {lookahead} s, p95 latency {rows[-1]['latency_p95_s']} s",
+                      file=sys.stderr)
+    print(live_benchmark.format_rows(rows, markdown=args.markdown))
     return 0
 
 
@@ -470,6 +494,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also write the points as strict JSON (the report plots data/metrics/crop_curve.json)")
     p.add_argument("--no-vidstab", action="store_true")
     p.set_defaults(func=cmd_crop_curve)
+
+    p = sub.add_parser("live-benchmark", help="latency of live stabilization: clips sent through a pipe at their "
+                                              "frame rate to 'stabilize - -o -', each frame timed")
+    p.add_argument("inputs", nargs="*", help="clips (default: the configured clip folder)")
+    p.add_argument("--lookahead", type=float, nargs="+", default=[1.0], help="lookaheads to try, seconds")
+    p.add_argument("--size", default=None, help="scale the clips to WxH first (e.g. 1280x720)")
+    p.add_argument("--frames", type=int, default=300, help="frames sent per clip")
+    p.add_argument("--as-fast-as-possible", action="store_true", help="do not pace the input at its frame rate")
+    p.add_argument("--markdown", action="store_true", help="print a Markdown table")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=cmd_live_benchmark)
 
     p = sub.add_parser("fuzz", help="seeded mutation fuzzing of 'stabilize' and 'score' on damaged tiny clips")
     p.add_argument("--cases", type=int, default=200, help="mutants to try")

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import csv
 import io
+import logging
 import math
 import os
 import threading
@@ -63,6 +64,8 @@ from pipeline.stabilizer.plan import (
 )
 from pipeline.stabilizer.rolling import RollingPlanner
 from pipeline.stabilizer.smoothing import SMOOTHERS
+
+log = logging.getLogger(__name__)
 
 #: Lookahead of a file's run, seconds: each frame is decided with this much of the clip
 #: after it known (measured: docs/benchmarks.md, residual shake against lookahead).
@@ -135,6 +138,7 @@ class StabilizationResult:
     lookahead: int | None = None
     latency_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     notes: list[str] = field(default_factory=list)
+    frames_written: int | None = None
 
     @property
     def n_frames(self) -> int:
@@ -268,6 +272,19 @@ class _Decoded:
     arrived: float
 
 
+def _timed(stage, name: str, cpu: dict):
+    """``stage`` (a generator), its thread's CPU seconds added to ``cpu[name]`` as it runs."""
+    t = time.thread_time()
+    try:
+        for item in stage:
+            cpu[name] = cpu.get(name, 0.0) + time.thread_time() - t
+            yield item
+            t = time.thread_time()
+        cpu[name] = cpu.get(name, 0.0) + time.thread_time() - t
+    finally:
+        stage.close()
+
+
 def _read_stage(reader: video_io.VideoReader, estimator):
     """Decode, the estimator's per-frame work and the appearance similarity (its own thread)."""
     gray = getattr(estimator, "accepts_gray", False)
@@ -333,14 +350,19 @@ def _run(job: StabilizationJob, progress: Progress | None) -> StabilizationResul
     latency: list[float] = []
     closed_early = False
     halt = threading.Event()  # stops every stage at once (an error, a signal, a closed pipe)
-    decoded = prefetch(_read_stage(reader, estimator), depth=QUEUE_DEPTH, halt=halt)
-    decided = prefetch(_plan_stage(decoded, estimator, planner, held), depth=QUEUE_DEPTH, halt=halt)
-    warped = prefetch(_warp_stage(decided), depth=QUEUE_DEPTH, halt=halt)
+    cpu: dict[str, float] = {}  # CPU seconds of each stage's own thread (not the codecs' threads)
+    decoded = prefetch(_timed(_read_stage(reader, estimator), "read_cpu", cpu), depth=QUEUE_DEPTH, halt=halt)
+    decided = prefetch(_timed(_plan_stage(decoded, estimator, planner, held), "plan_cpu", cpu), depth=QUEUE_DEPTH,
+                       halt=halt)
+    warped = prefetch(_timed(_warp_stage(decided), "warp_cpu", cpu), depth=QUEUE_DEPTH, halt=halt)
+    cpu_start, encode_cpu = time.process_time(), 0.0
     try:
         try:
             for i, (item, frame) in enumerate(warped):
                 try:
-                    writer.write_planes(frame, item.time_s)
+                    t_enc = time.thread_time()
+                    writer.write_planes(frame, item.time_s, reader.clock.frame_s)
+                    encode_cpu += time.thread_time() - t_enc
                 except VideoError as err:
                     if writer.stream_output and _is_closed_pipe(err):
                         closed_early = True  # the reader of our stream went away: keep what it got
@@ -364,11 +386,15 @@ def _run(job: StabilizationJob, progress: Progress | None) -> StabilizationResul
         raise
     notes = list(reader.clock.notes) + list(writer.notes)
     if closed_early:
-        notes.append(f"the output stream closed after {writer.frames_written} frame(s)")
+        notes.append(f"the output stream closed after {writer.frames_written} frame(s); stopped there")
+        log.warning("%s", notes[-1])
     return StabilizationResult(track=planner.track(), plan=planner.plan(), info=info,
                                estimator=getattr(estimator, "name", type(estimator).__name__),
-                               timings={"total": time.perf_counter() - t0}, warp_path=reader.layout.pix_fmt,
-                               lookahead=job.lookahead_frames, latency_s=np.array(latency), notes=notes)
+                               timings={"total": time.perf_counter() - t0, **cpu, "encode_cpu": encode_cpu,
+                                        "process_cpu": time.process_time() - cpu_start},
+                               warp_path=reader.layout.pix_fmt,
+                               lookahead=job.lookahead_frames, latency_s=np.array(latency), notes=notes,
+                               frames_written=writer.frames_written)
 
 
 def _is_closed_pipe(err: BaseException) -> bool:

@@ -436,7 +436,29 @@ def _qp_frames(g: np.ndarray, weights, G: np.ndarray, b: np.ndarray, lower: np.n
     eye = np.eye(4)[cols]
     A = np.vstack([G, eye, -eye])
     c = np.hstack([b[None, :] - tighten[:, None] - g @ G.T, upper[:, cols], -lower[:, cols]])
+    if fixed is not None and len(fixed):
+        # A held head (the rolling planner): the unconstrained optimum, one banded solve per
+        # column, is the answer whenever it keeps every inequality (the usual case: the bump
+        # that joins the head to the target fits).
+        free = _unconstrained(bands, linear)
+        if free is not None and np.all(free @ A.T <= c + 1e-9):
+            return free
     return _qp_window(bands, linear, A, c, tol=tol)
+
+
+def _unconstrained(bands: np.ndarray, linear: np.ndarray) -> np.ndarray | None:
+    """``argmin 1/2 e^T Q e + linear . e`` column by column (``bands`` (4, n, d): each column's
+    banded ``Q``), or None when a ``Q`` is not positive definite."""
+    from scipy.linalg import cho_solve_banded, cholesky_banded
+
+    out = np.empty_like(linear)
+    try:
+        for j in range(linear.shape[1]):
+            factor = cholesky_banded(bands[:, :, j], lower=True, check_finite=False)
+            out[:, j] = cho_solve_banded((factor, True), -linear[:, j], check_finite=False)
+    except np.linalg.LinAlgError:
+        return None
+    return out
 
 
 def _exact_ratio(delta: np.ndarray, width: int, height: int) -> np.ndarray:

@@ -56,8 +56,8 @@ HEAD = 3
 
 
 def default_step(lookahead: int) -> int:
-    """Frames decided per window: an eighth of the lookahead (at least 1, at most 8)."""
-    return int(np.clip(lookahead // 8, 1, 8))
+    """Frames decided per window: a quarter of the lookahead (at least 1, at most 16)."""
+    return int(np.clip(lookahead // 4, 1, 16))
 
 
 class RollingPlanner:

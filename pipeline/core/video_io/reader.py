@@ -53,6 +53,10 @@ DECODER_THREADS = 2
 #: is a broken timestamp, not a pause: it is closed to one frame duration. Shorter gaps
 #: (frames lost to damage, a variable frame rate) are kept, so sound stays in sync.
 JUMP_S, JUMP_FRAMES = 10.0, 100
+#: How much of a stream (a pipe) FFmpeg reads before it says what the stream holds: the
+#: defaults (5 MB, 5 s) would hold a live picture back by seconds; Matroska, NUT and
+#: MPEG-TS headers say it in far less.
+STREAM_PROBE = {"probesize": "500000", "analyzeduration": "500000"}
 #: 8-bit formats whose first plane is the luma image itself (gray needs no conversion).
 _LUMA_FIRST = ("yuv420p", "yuvj420p", "yuv422p", "yuvj422p", "yuv444p", "yuvj444p", "nv12", "nv21", "gray")
 #: Formats whose memory layout is a PlaneLayout's as they are (full range ones tagged so).
@@ -84,8 +88,8 @@ def source_name(source) -> str:
 
 def _open_input(source) -> av.container.InputContainer:
     if is_stream(source):
-        try:
-            return av.open(source, "r", metadata_errors="replace")
+        try:  # a live stream: decide on its format from its first half second, not five
+            return av.open(source, "r", metadata_errors="replace", options=dict(STREAM_PROBE))
         except (av.FFmpegError, OSError) as err:
             raise VideoError(f"cannot read the input stream: not a readable video ({reason(err)})") from err
     p = os.fspath(source)
@@ -102,16 +106,14 @@ def _open_input(source) -> av.container.InputContainer:
 
 
 def _pick_video_stream(container, name: str) -> av.VideoStream:
-    """The stream ffmpeg would pick (``av_find_best_stream``), never cover art; decodable."""
+    """The stream ffmpeg would pick (the highest resolution), never cover art; decodable."""
     streams = [s for s in container.streams.video if not (s.disposition & av.stream.Disposition.attached_pic)]
     if not streams:
         container.close()
         raise VideoError(f"{quoted(name)} has no video stream")
-    try:
-        best = container.streams.best("video")
-    except (av.FFmpegError, ValueError):
-        best = None
-    stream = best if best in streams else streams[0]
+    # ffmpeg's own rule for video: the highest resolution (the first of equals)
+    stream = max(streams, key=lambda s: ((s.codec_context.width or 0) * (s.codec_context.height or 0)
+                                         if s.codec_context is not None else -1, -s.index))
     if stream.codec_context is None:  # a codec FFmpeg has no decoder for, or a torn header
         container.close()
         raise VideoError(f"cannot open {quoted(name)}: its video stream has no decoder (unknown codec or damaged header)")
@@ -280,6 +282,15 @@ def _to_small_gray(frame: av.VideoFrame, rotation: int, max_side: int) -> np.nda
     return np.ascontiguousarray(image)
 
 
+def _nominal_rate(stream) -> Fraction:
+    """The stream's frame rate: its average, unless that is far from the base rate FFmpeg
+    guessed (a broken timestamp spreads an hour over a few frames: 25/3001 fps)."""
+    average, base = stream.average_rate, stream.base_rate or stream.guessed_rate
+    if base and 1 <= base <= 240 and (not average or not base / 2 <= average <= base * 2):
+        return Fraction(base)
+    return Fraction(average or base or 30)
+
+
 def _bits(frame: av.VideoFrame) -> int:
     try:
         return max(c.bits for c in frame.format.components)
@@ -314,6 +325,8 @@ class VideoReader:
 
     def __init__(self, source, *, side_streams: bool = False):
         self.name = source_name(source)
+        self._stat = None if is_stream(source) else _identity(os.stat(os.fspath(source))) if os.path.exists(
+            os.fspath(source)) else None
         self._container = container = _open_input(source)
         try:
             self._setup(container, side_streams)
@@ -331,7 +344,7 @@ class VideoReader:
         self._errors: list[BaseException] = []
         self._counts = {"bad_packets": 0, "demux_stopped": 0, "corrupt_frames": 0}
         self._av_frames = self._packet_frames(container.demux(stream, *others))
-        rate = stream.average_rate or stream.guessed_rate or Fraction(30)
+        rate = _nominal_rate(stream)
         self.clock = FrameClock(1.0 / float(rate))
         self._index = 0
         self._closed = False
@@ -475,7 +488,9 @@ class VideoReader:
                 self.close()
 
     def _finish(self) -> None:
-        """After the last frame: one warning for damage, for repaired timestamps."""
+        """After the last frame: the file must be the one opened; one warning for damage,
+        one for repaired timestamps."""
+        self._check_unchanged()
         self._check_ends_early()
         _warn_damage(self.name, self._index, self._errors, self._counts)
         if self.clock.notes:
@@ -483,6 +498,20 @@ class VideoReader:
             if (self.name, text) not in _WARNED:
                 _WARNED.add((self.name, text))
                 log.warning("%s", text)
+
+    def _check_unchanged(self) -> None:
+        """A file written over while it was read is a mix of two videos: refuse it. (One
+        replaced by a new file under the same name is not: the open file is still the old
+        one, read to its end as one snapshot.)"""
+        if self._stat is None:
+            return
+        try:
+            now = _identity(os.stat(self.name))
+        except OSError:
+            return  # removed or renamed: the open file is still whole
+        if now[0] == self._stat[0] and now != self._stat:
+            raise VideoError(f"{quoted(self.name)} changed while it was being read (size or time); "
+                             "nothing was written")
 
     def _check_ends_early(self) -> None:
         """A container that stops well before the duration its header promises was cut off
@@ -508,6 +537,11 @@ class VideoReader:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _identity(st: os.stat_result) -> tuple[int, int, int, int]:
+    """What says a file is still the one that was opened: device and inode, size, mtime."""
+    return (st.st_dev * (1 << 40) + st.st_ino, st.st_size, st.st_mtime_ns, 0)
 
 
 def sum_closed(clock: FrameClock) -> float:

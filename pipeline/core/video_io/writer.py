@@ -49,8 +49,12 @@ _FINE_TIME_BASE = Fraction(1, 90000)
 
 
 def _can_copy(stream, container_format: str) -> bool:
-    """Whether ``container_format`` takes ``stream``'s packets as they are (a header with that
-    stream written into memory: the codec list alone is not enough; mov lists Opus but refuses it)."""
+    """Whether ``container_format`` takes ``stream``'s packets as they are (a file with that
+    stream written into memory, header and trailer: the codec list alone is not enough; mov
+    lists Opus but refuses it, mp4 takes 16-channel PCM in the header and refuses it at the end)."""
+    if (stream.type == "audio" and container_format in ("mp4", "mov")
+            and (stream.codec_context.channels or 0) > _AAC_MAX_CHANNELS):
+        return False  # mp4 / mov name no layout beyond 7.1: refused at the trailer, after the whole run
     try:
         probe = av.open(io.BytesIO(), "w", format=container_format)
     except (av.FFmpegError, ValueError):
@@ -58,14 +62,14 @@ def _can_copy(stream, container_format: str) -> bool:
     try:
         probe.add_stream_from_template(stream)
         probe.start_encoding()
+        probe.close()  # the trailer too: mp4 refuses a 16-channel PCM layout only there
         return True
     except (av.FFmpegError, ValueError, TypeError):
-        return False
-    finally:
         try:
             probe.close()
         except (av.FFmpegError, ValueError):
             pass
+        return False
 
 
 @dataclass
@@ -156,6 +160,7 @@ class VideoWriter:
         if int(width) <= 0 or int(height) <= 0:
             raise ValueError(f"width and height must be positive, got {width}x{height}")
         self.stream_output = hasattr(path, "write") and not isinstance(path, (str, bytes, os.PathLike))
+        self._stream = path if self.stream_output else None
         self.path = "-" if self.stream_output else os.fspath(path)
         self.fps = _as_fraction(fps)
         self.width, self.height = int(width), int(height)
@@ -363,15 +368,17 @@ class VideoWriter:
             format=self.pix_fmt, dst_colorspace="ITU709", dst_color_range="MPEG")
         self._encode(video_frame, time_s)
 
-    def write_planes(self, planes: np.ndarray, time_s: float | None = None) -> None:
-        """Append one frame in :attr:`layout` (shape ``layout.shape``, its dtype), shown at ``time_s``."""
+    def write_planes(self, planes: np.ndarray, time_s: float | None = None, duration_s: float | None = None) -> None:
+        """Append one frame in :attr:`layout` (shape ``layout.shape``, its dtype), shown at
+        ``time_s`` for ``duration_s`` (default one frame of the nominal rate)."""
         self._check_open()
         image = np.asarray(planes)
         if image.dtype != self.layout.dtype or image.shape != self.layout.shape:
             what = "I420" if self.pix_fmt == "yuv420p" else self.pix_fmt
             raise ValueError(f"expected a {np.dtype(self.layout.dtype).name} {what} frame of shape "
                              f"{self.layout.shape}, got {image.dtype} {image.shape}")
-        self._encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format=self.pix_fmt), time_s)
+        self._encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format=self.pix_fmt), time_s,
+                     duration_s)
 
     def write_yuv420(self, frame: np.ndarray, time_s: float | None = None) -> None:
         """Append one 8-bit I420 frame of shape (height * 3 / 2, width) (even sizes)."""
@@ -385,8 +392,10 @@ class VideoWriter:
         if self._closed:
             raise ValueError("write on a closed VideoWriter")
 
-    def _encode(self, video_frame: av.VideoFrame, time_s: float | None) -> None:
+    def _encode(self, video_frame: av.VideoFrame, time_s: float | None, duration_s: float | None = None) -> None:
         frame_ticks = max(1, round(float((1 / self.fps) / self._time_base)))
+        if duration_s is not None and duration_s > 0 and not self._cfr:
+            frame_ticks = max(1, round(duration_s / float(self._time_base)))
         if time_s is None or self._cfr:
             pts = self.frames_written * frame_ticks
         else:
@@ -397,12 +406,20 @@ class VideoWriter:
         video_frame.colorspace, video_frame.color_range = c.colorspace, c.range
         try:
             self._out.mux(self._video.encode(video_frame))
+            if self.stream_output:
+                self._flush_stream()
             self.frames_written += 1
             self._last_pts = pts
             self._end_s = float((pts + frame_ticks) * self._time_base)
             self._pump_side(float(pts * self._time_base) + float(frame_ticks * self._time_base))
         except (av.FFmpegError, OSError) as err:
             raise VideoError(f"cannot write {quoted(self.path)}: {reason(err)}") from err
+
+    def _flush_stream(self) -> None:
+        """Hand what the muxer wrote to the pipe now (a live viewer waits for it)."""
+        flush = getattr(self._stream, "flush", None)
+        if flush is not None:
+            flush()
 
     def close(self) -> None:
         """Flush, finish the file and move it onto ``path``. Idempotent."""
