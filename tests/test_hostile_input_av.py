@@ -243,6 +243,18 @@ def test_sixteen_channel_audio_into_mp4_is_downmixed_with_a_warning(tmp_path):
     assert abs(float(a["duration"]) - 1.0) < 0.1
 
 
+def test_damaged_audio_is_copied_and_said_so(tmp_path):
+    clean = tmp_path / "clean.mkv"
+    ffmpeg("-f", "lavfi", "-i", f"{SRC}:duration=2", "-f", "lavfi", "-i", "sine=duration=2", "-c:v", "libx264",
+           "-pix_fmt", "yuv420p", "-c:a", "aac", clean)
+    assert "audio" not in stabilize(clean, tmp_path / "clean_out.mkv")
+    src = tmp_path / "bad_audio.mkv"
+    ffmpeg("-i", clean, "-c", "copy", "-bsf:a", "noise=amount=20", src)
+    err = stabilize(src, tmp_path / "out.mkv")
+    assert "audio stream 1:" in err and "do not decode" in err, err
+    assert video_io.count_frames(tmp_path / "out.mkv") == 50
+
+
 def test_subtitles_title_and_chapters_are_kept_in_matroska(tmp_path):
     srt = tmp_path / "s.srt"
     srt.write_text("1\n00:00:00,000 --> 00:00:00,800\nhello\n")
@@ -289,6 +301,27 @@ def test_hdr_pq_keeps_ten_bits_and_its_tags(tmp_path):
     v = stream(probe(out), "video")
     assert v["pix_fmt"] == "yuv420p10le"
     assert (v["color_transfer"], v["color_primaries"], v["color_space"]) == ("smpte2084", "bt2020", "bt2020nc")
+
+
+def test_interlaced_input_is_deinterlaced_and_said_so(tmp_path):
+    src = tmp_path / "il.mp4"
+    ffmpeg("-f", "lavfi", "-i", f"{SRC}:duration=1", "-vf", "tinterlace=interleave_top,fieldorder=tff",
+           "-c:v", "libx264", "-flags", "+ildct+ilme", "-pix_fmt", "yuv420p", src)
+    out = tmp_path / "out.mp4"
+    err = stabilize(src, out)
+    assert "deinterlaced" in err, err
+    assert stream(probe(out), "video")["field_order"] == "progressive"
+    assert video_io.count_frames(out) == video_io.count_frames(src) == 12
+
+
+def test_pure_noise_has_no_motion_to_follow(tmp_path):
+    src = tmp_path / "noise.mp4"
+    ffmpeg("-f", "lavfi", "-i", "color=c=gray:size=160x120:rate=25:duration=2", "-vf", "noise=alls=100:allf=t",
+           "-c:v", "libx264", "-pix_fmt", "yuv420p", "-crf", "10", src)
+    code, _, err = run_cli("stabilize", src, "-o", tmp_path / "out.mp4")  # the default estimator
+    assert code == 0, err
+    summary = err.strip().splitlines()[-1]
+    assert "crop 1.000" in summary and "49 failed pair(s)" in summary, summary
 
 
 # -- outputs that are not files, inputs that are not named --------------------------------------------

@@ -53,6 +53,11 @@ from pipeline.stabilizer.smoothing import SMOOTHERS
 DEFAULT_HISTORY = 100
 #: Frames the planner holds fixed at the start of each window (continuity).
 HEAD = 3
+#: A pair whose frames look less alike than this, wherever one is put over the other
+#: (:func:`pipeline.stabilizer.cuts.pair_similarity`), has no motion to measure: pure noise
+#: scores 0.07-0.16, a hard cut 0.20-0.39, pairs within a shot of the real clips 0.57 and more
+#: (night, rain, fast pans). Its estimate is dropped and bridged like a failed pair.
+INCOHERENT_SIMILARITY = 0.3
 
 
 def default_step(lookahead: int) -> int:
@@ -124,7 +129,7 @@ class RollingPlanner:
         """The next pair motion (frame ``n_frames - 1`` -> ``n_frames``); returns the frames
         decided by it (often none)."""
         self._params.append(np.asarray(pair.params, dtype=np.float64).reshape(4))
-        self._ok.append(bool(pair.ok))
+        self._ok.append(bool(pair.ok) and float(similarity) >= INCOHERENT_SIMILARITY)
         self._inliers.append(int(pair.n_inliers))
         self._similarity.append(float(similarity))
         if self.lookahead is None:

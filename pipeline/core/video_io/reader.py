@@ -387,6 +387,8 @@ class VideoReader:
             video_streams=len(container.streams.video), audio_streams=len(container.streams.audio),
             subtitle_streams=len(container.streams.subtitles),
             title=str(container.metadata.get("title", "") or ""))
+        if self.info.interlaced:
+            self.clock.notes.append("interlaced: deinterlaced (bwdif), written progressive")
 
     def _colour_tags(self, frame: av.VideoFrame) -> ColourTags:
         if _rgb_to_yuv_args(frame):  # converted by swscale to BT.709 TV range
@@ -467,25 +469,32 @@ class VideoReader:
         if max_frames is not None and max_frames < 0:
             raise ValueError(f"max_frames must be >= 0, got {max_frames}")
         try:
-            while max_frames is None or self._index < max_frames:
-                if self._first is not None:
-                    frame, self._first = self._first, None
-                else:
-                    try:
-                        frame = next(self._av_frames)
-                    except StopIteration:
-                        self._finish()  # only a stream read to its end can tell damage
-                        break
-                    check_size(frame.width, frame.height, self.name)  # every frame, before any conversion
-                    if (frame.width, frame.height) != self._size:  # a mid-stream size change: scale like ffmpeg
-                        frame = frame.reformat(width=self._size[0], height=self._size[1])
+            source = self._sized_frames()
+            if self.info.interlaced:
+                source = _deinterlaced(source, self.stream, self._size)
+            for frame in source:
+                if max_frames is not None and self._index >= max_frames:
+                    break
                 stamp = None if frame.pts is None or frame.time_base is None else float(frame.pts * frame.time_base)
                 decoded = DecodedFrame(self._index, self.clock.time(stamp), frame, self.rotation, self.layout)
                 self._index += 1
                 yield decoded
+            else:
+                self._finish()  # only a stream read to its end can tell damage
         finally:
             if self.side is None:  # side packets may still be muxed: the owner closes us then
                 self.close()
+
+    def _sized_frames(self) -> Iterator[av.VideoFrame]:
+        """The decoded frames (the first one kept from the probe), all at the first one's size."""
+        if self._first is not None:
+            frame, self._first = self._first, None
+            yield frame
+        for frame in self._av_frames:
+            check_size(frame.width, frame.height, self.name)  # every frame, before any conversion
+            if (frame.width, frame.height) != self._size:  # a mid-stream size change: scale like ffmpeg
+                frame = frame.reformat(width=self._size[0], height=self._size[1])
+            yield frame
 
     def _finish(self) -> None:
         """After the last frame: the file must be the one opened; one warning for damage,
@@ -537,6 +546,32 @@ class VideoReader:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _deinterlaced(frames: Iterator[av.VideoFrame], stream, size: tuple[int, int]) -> Iterator[av.VideoFrame]:
+    """Interlaced frames made progressive (FFmpeg's bwdif, one frame per frame, times kept):
+    a warp moves both fields of a frame together, so combing would show in the output."""
+    graph = av.filter.Graph()
+    source = graph.add_buffer(width=size[0], height=size[1], format=stream.codec_context.pix_fmt or "yuv420p",
+                              time_base=stream.time_base)
+    bwdif = graph.add("bwdif", "mode=send_frame:parity=auto:deint=interlaced")
+    sink = graph.add("buffersink")
+    source.link_to(bwdif)
+    bwdif.link_to(sink)
+    graph.configure()
+
+    def drain():
+        while True:
+            try:
+                yield graph.pull()
+            except (av.BlockingIOError, av.EOFError):
+                return
+
+    for frame in frames:
+        graph.push(frame)
+        yield from drain()
+    graph.push(None)
+    yield from drain()
 
 
 def _identity(st: os.stat_result) -> tuple[int, int, int, int]:

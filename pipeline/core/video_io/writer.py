@@ -81,6 +81,8 @@ class _Track:
     transcode: bool
     resampler: object = None
     samples: int = 0
+    packets: int = 0
+    damaged: int = 0
 
 
 class _FileSide:
@@ -310,6 +312,7 @@ class VideoWriter:
             for track in self._tracks.values():
                 if track.transcode:
                     self._flush_transcode(track)
+            self._audio_notes()
             self._tracks = {}
 
     def _packet_s(self, packet) -> float | None:
@@ -324,7 +327,10 @@ class VideoWriter:
             return
         if t < 0 and not track.transcode and packet.stream.type == "subtitle":
             return
+        track.packets += 1
         if not track.transcode:
+            if packet.stream.type == "audio":
+                self._check_audio(packet, track)
             shift = round(self._side.shift_s / packet.time_base) if self._side.shift_s else 0
             if shift:
                 packet.pts = None if packet.pts is None else packet.pts - shift
@@ -335,7 +341,7 @@ class VideoWriter:
         try:
             frames = packet.decode()
         except (av.FFmpegError, ValueError):  # a damaged audio packet: skip it
-            self._note_once("damaged audio packets skipped")
+            track.damaged += 1
             return
         for frame in frames:
             frame.pts = None
@@ -343,6 +349,21 @@ class VideoWriter:
                 out_frame.pts, out_frame.time_base = track.samples, Fraction(1, out_frame.sample_rate)
                 track.samples += out_frame.samples
                 self._out.mux(track.out.encode(out_frame))
+
+    def _check_audio(self, packet, track: _Track) -> None:
+        """Decode a copied audio packet only to see whether it is sound (damaged or random
+        audio is copied as it is, like ``ffmpeg -c copy``, but said so)."""
+        try:
+            packet.decode()
+        except (av.FFmpegError, ValueError):
+            track.damaged += 1
+
+    def _audio_notes(self) -> None:
+        for track in self._tracks.values():
+            if track.damaged:
+                done = "skipped" if track.transcode else "copied as they are"
+                self.notes.append(f"audio stream {track.source.index}: {track.damaged} of {track.packets} packet(s) "
+                                  f"do not decode ({done}): the sound is damaged there")
 
     def _flush_transcode(self, track: _Track) -> None:
         for out_frame in track.resampler.resample(None):
