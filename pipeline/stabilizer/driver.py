@@ -72,10 +72,6 @@ log = logging.getLogger(__name__)
 DEFAULT_LOOKAHEAD_S = 2.0
 #: Lookahead of a live run (a stream on standard input): the delay a viewer sees.
 LIVE_LOOKAHEAD_S = 1.0
-#: Seconds of a file seen before its first frame is decided: the crop is chosen on them
-#: (a crop chosen on the first two seconds alone misses shake that comes later; measured
-#: in docs/benchmarks.md). A live run decides after its lookahead.
-CROP_WARMUP_S = 4.0
 #: Frames in flight between two stages.
 QUEUE_DEPTH = 4
 
@@ -112,9 +108,6 @@ class StabilizationJob:
             return None
         return max(1, math.ceil(self.lookahead_s * self.info.fps - 1e-9))
 
-    @property
-    def warmup_frames(self) -> int:
-        return 0 if self.live else math.ceil(CROP_WARMUP_S * self.info.fps - 1e-9)
 
     def close(self) -> None:
         if self.reader is not None:
@@ -177,7 +170,8 @@ def write_transforms_csv(path: str | os.PathLike, result: StabilizationResult) -
         else:
             pair = [""] * 7
         out.writerow([i] + pair + [f"{v:.8g}" for v in plan.raw_path[i]] + [f"{v:.8g}" for v in plan.smooth_path[i]]
-                     + [f"{v:.8g}" for v in plan.delta[i]] + [f"{plan.alpha[i]:.6g}", f"{plan.crop:.6g}"]
+                     + [f"{v:.8g}" for v in plan.delta[i]]
+                     + [f"{plan.alpha[i]:.6g}", f"{plan.crop if plan.crops is None else plan.crops[i]:.6g}"]
                      + [f"{v:.8g}" for layer in plan.layers.values() for v in layer[i]])
     atomic_write_text(path, buf.getvalue())
 
@@ -339,7 +333,7 @@ def _run(job: StabilizationJob, progress: Progress | None) -> StabilizationResul
     t0 = time.perf_counter()
     planner = RollingPlanner(info.width, info.height, lookahead=job.lookahead_frames, smoothing=job.smoothing,
                              smoothing_options=job.smoothing_options, crop=job.crop, min_crop=job.min_crop,
-                             stabilize_zoom=job.stabilize_zoom, warmup=job.warmup_frames)
+                             stabilize_zoom=job.stabilize_zoom, fps=info.fps)
     target = job.output_stream if job.output_stream is not None else job.output_path
     writer = video_io.VideoWriter(target, fps=info.fps_fraction, width=info.width, height=info.height, crf=job.crf,
                                   layout=reader.layout, colour=reader.colour, sar=info.sar, side=reader.side,

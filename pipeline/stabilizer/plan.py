@@ -107,6 +107,8 @@ class StabilizationPlan:
         (empty when the caller gave none).
     repaired_frames : frames whose inequalities the exact window check had to tighten.
     zoom_stabilized : whether the target smoothed the log scale (:data:`STABILIZE_ZOOM`).
+    crops : (N,) crop ratio per frame when it changed during the clip (the rolling planner's
+        adapting crop; ``crop`` is then the tightest), else None (one ratio for every frame).
     """
 
     raw_path: np.ndarray
@@ -123,6 +125,7 @@ class StabilizationPlan:
     similarity: np.ndarray = field(default_factory=lambda: np.zeros(0))
     repaired_frames: int = 0
     zoom_stabilized: bool = True
+    crops: np.ndarray | None = None
 
 
 def check_crop_ratio(value: float, name: str = "min_crop") -> float:

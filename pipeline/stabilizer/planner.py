@@ -153,6 +153,18 @@ def inclusion_inequalities(crop: float, width: int, height: int) -> tuple[np.nda
     return np.array(rows), np.array(rhs)
 
 
+def frame_inequalities(crops: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`inclusion_inequalities` for a crop per frame: ``G`` (n, 8, 4), ``b`` (n, 8).
+
+    The window's half-extents scale with its ratio ``r``, so each row is linear in it:
+    ``G(r) = G(0) + r (G(1) - G(0))`` and ``b(r) = b(0) (1 - r)``.
+    """
+    r = np.asarray(crops, dtype=np.float64).reshape(-1)
+    g0, b0 = inclusion_inequalities(0.0, width, height)
+    g1, _ = inclusion_inequalities(1.0, width, height)
+    return g0[None] + r[:, None, None] * (g1 - g0)[None], b0[None] * (1.0 - r[:, None])
+
+
 def _diff(n: int, k: int) -> sparse.csr_array:
     coeffs = [float((-1) ** (k - j) * comb(k, j)) for j in range(k + 1)]
     return sparse.diags_array(coeffs, offsets=list(range(k + 1)), shape=(n - k, n), format="csr")
@@ -186,9 +198,16 @@ def _solve_window(g: np.ndarray, offsets: np.ndarray | None, weights, G: np.ndar
                               format="csr")
     a_eq = sparse.hstack([sparse.vstack(eq_blocks), slack], format="csc")
     # Inclusion: G (e_i + g_i) <= b - tighten_i, rows ordered (inequality, frame).
-    a_ub = sparse.hstack([sparse.kron(G, sparse.eye_array(n), format="csr"),
-                          sparse.csr_array((G.shape[0] * n, slack.shape[1]))], format="csc")
-    b_ub = (b[:, None] - G @ g.T - tighten[None, :]).ravel()
+    if G.ndim == 2:
+        a_in = sparse.kron(G, sparse.eye_array(n), format="csr")
+        b_ub = (b[:, None] - G @ g.T - tighten[None, :]).ravel()
+    else:  # a crop per frame: G (n, m, d), b (n, m)
+        m_rows = G.shape[1]
+        frames, rows_k, cols_j = np.meshgrid(np.arange(n), np.arange(m_rows), np.arange(d), indexing="ij")
+        a_in = sparse.csr_array((G.ravel(), ((rows_k * n + frames).ravel(), (cols_j * n + frames).ravel())),
+                                shape=(m_rows * n, n * d))
+        b_ub = (b - np.einsum("nkj,nj->nk", G, g) - tighten[:, None]).T.ravel()
+    a_ub = sparse.hstack([a_in, sparse.csr_array((a_in.shape[0], slack.shape[1]))], format="csc")
     lo, hi = lower.T.ravel().copy(), upper.T.ravel().copy()  # column-major: index j * n + i
     if fixed is not None and len(fixed):
         h = len(fixed)
@@ -244,7 +263,16 @@ def _qp_window(bands: np.ndarray, linear: np.ndarray, A: np.ndarray, c: np.ndarr
     from scipy.linalg import cho_solve_banded, cholesky_banded
 
     n, m = c.shape
-    d = A.shape[1]
+    d = A.shape[-1]
+    if A.ndim == 2:  # one set of rows for every frame
+        a_e, a_t = (lambda v: v @ A.T), (lambda w: w @ A)
+        def a_block(w):
+            return np.einsum("nj,jr,jc->nrc", w, A, A)
+    else:  # rows of their own per frame (a crop per frame): A (n, m, d)
+        a_e = lambda v: np.einsum("nmd,nd->nm", A, v)  # noqa: E731
+        a_t = lambda w: np.einsum("nm,nmd->nd", w, A)  # noqa: E731
+        def a_block(w):
+            return np.einsum("nj,njr,njc->nrc", w, A, A)
     width = 4 * d  # lower bandwidth + 1 in frame-major order (3 frames of 4 columns, +1)
     base = np.zeros((width - d + 1, n * d))
     for o in range(4):  # Q of column j: frames i, i+o -> indices d i + j, d (i+o) + j
@@ -259,14 +287,14 @@ def _qp_window(bands: np.ndarray, linear: np.ndarray, A: np.ndarray, c: np.ndarr
     scale_g = 1.0 + np.abs(linear).max()
     settled = 0
     for _ in range(max_iter):
-        ae = e @ A.T
+        ae = a_e(e)
         rp = ae + s - c
-        rd = _band_matvec(bands, e) + linear + lam @ A
+        rd = _band_matvec(bands, e) + linear + a_t(lam)
         mu = float(np.mean(s * lam))
         settled = settled + 1 if mu < tol and np.abs(rp).max() < tol * scale_c else 0
         if settled and np.abs(rd).max() < 1e-4 * scale_g or settled >= 3:
             return e  # converged (or at the rounding floor, where the dual residual stalls)
-        block = np.einsum("nj,jr,jc->nrc", lam / s, A, A)
+        block = a_block(lam / s)
         ab = base.copy()
         ab[band_rows, band_cols] += block[:, rows, cols].T
         try:
@@ -281,9 +309,9 @@ def _qp_window(bands: np.ndarray, linear: np.ndarray, A: np.ndarray, c: np.ndarr
                 return e if mu < 1e-6 and np.abs(rp).max() < 1e-6 * scale_c else None
 
         def newton(rc):
-            rhs = -rd + ((rc - lam * rp) / s) @ A
+            rhs = -rd + a_t((rc - lam * rp) / s)
             de = cho_solve_banded((factor, True), rhs.reshape(-1), check_finite=False).reshape(n, d)
-            ds = -rp - de @ A.T
+            ds = -rp - a_e(de)
             return de, ds, (-rc - lam * ds) / s
 
         de, ds, dl = newton(s * lam)
@@ -321,7 +349,7 @@ def window_starts(n: int, window: int, overlap: int) -> list[tuple[int, int, int
         start = keep - _HEAD
 
 
-def plan_path(raw: np.ndarray, target: np.ndarray | None, crop: float, width: int, height: int, *,
+def plan_path(raw: np.ndarray, target: np.ndarray | None, crop: float | np.ndarray, width: int, height: int, *,
               weights=None, window: int = DEFAULT_WINDOW, overlap: int = DEFAULT_OVERLAP,
               repair: bool = True, head: np.ndarray | None = None) -> PathSolution:
     """The camera path closest to ``target`` (module doc) whose crop window stays inside.
@@ -332,7 +360,8 @@ def plan_path(raw: np.ndarray, target: np.ndarray | None, crop: float, width: in
     target : (N, 4) path to follow where the window allows (the smoother's): a banded QP;
         or None for Grundmann's L1 path (a linear programme; ``weights[0]`` then pulls gently
         towards ``raw``).
-    crop : window ratio in (0, 1].
+    crop : window ratio in (0, 1], or (N,) ratios, one per frame (a crop that changes, as the
+        rolling planner's does when the shake grows).
     width, height : frame size in pixels.
     weights : 4 floats >= 0, on ``e, D1 e, D2 e, D3 e`` (None: :data:`QP_WEIGHTS` or
         :data:`L1_WEIGHTS`).
@@ -357,13 +386,16 @@ def plan_path(raw: np.ndarray, target: np.ndarray | None, crop: float, width: in
         weights = QP_WEIGHTS if weights is None else weights
         target_px, offsets = np.asarray(target, dtype=np.float64).reshape(-1, 4) * scale, None
     g = target_px - raw * scale  # correction when following the target
-    if n < 2 or crop >= 1.0 - 1e-12 or min(width, height) < 2:
+    crops = np.broadcast_to(np.asarray(crop, dtype=np.float64), (n,)).copy()
+    uniform = n == 0 or bool(np.all(crops == crops[0]))
+    crop = float(crops[0]) if uniform and n else crops
+    if n < 2 or np.all(crops >= 1.0 - 1e-12) or min(width, height) < 2:
         # Nothing to plan: a single frame, no room at all (the window is the frame), or a
         # frame a pixel wide (no corner to keep inside).
-        path = target_px / scale if crop < 1.0 - 1e-12 else raw.copy()
+        path = target_px / scale if np.all(crops < 1.0 - 1e-12) else raw.copy()
         sol = PathSolution(path=path.copy(), alpha=np.ones(n))
         return _finish(sol, raw, crop, width, height) if repair else sol
-    G, b = inclusion_inequalities(crop, width, height)
+    G, b = inclusion_inequalities(crop, width, height) if uniform else frame_inequalities(crops, width, height)
     lower, upper = _deviation_bounds(g, scale)
     tighten = np.zeros(n)
     e = np.zeros((n, 4))
@@ -391,12 +423,12 @@ def plan_path(raw: np.ndarray, target: np.ndarray | None, crop: float, width: in
             break
         base = raw if target is None else np.asarray(target, dtype=np.float64).reshape(-1, 4)
         ratio = _exact_ratio(base + e / scale - raw, width, height)  # the correction as applied
-        short = ratio < crop - 1e-12
+        short = ratio < crops - 1e-12
         if not short.any() or round_ == REPAIR_ROUNDS:
             break
         # Shortfall in pixels at the window's edge, plus a little, taken off that frame's inequalities.
-        tighten[short] += (crop - ratio[short]) * max(width, height) + _REPAIR_SLACK_PX
-        tighten = np.minimum(tighten, 0.9 * b.min())
+        tighten[short] += (crops[short] - ratio[short]) * max(width, height) + _REPAIR_SLACK_PX
+        tighten = np.minimum(tighten, 0.9 * (b.min() if uniform else b.min(axis=1)))
         repaired_frames |= short
         todo = [w for w in window_starts(n, window, overlap) if short[w[0]:w[2]].any()]
     base = raw if target is None else np.asarray(target, dtype=np.float64).reshape(-1, 4)
@@ -423,7 +455,10 @@ def _qp_frames(g: np.ndarray, weights, G: np.ndarray, b: np.ndarray, lower: np.n
                tighten: np.ndarray, fixed: np.ndarray | None, tol: float = 1e-9) -> np.ndarray | None:
     """The target-following QP of one window (corner pixels): ``e`` (n, 4) or None."""
     n = len(g)
-    if (fixed is None or not np.any(fixed)) and np.all(G @ g.T <= (b[:, None] - tighten[None, :]) + 1e-12) \
+    per_frame = G.ndim == 3  # a crop per frame: G (n, 8, 4), b (n, 8)
+    gG = np.einsum("nkj,nj->nk", G, g) if per_frame else g @ G.T  # (n, 8)
+    room = (b if per_frame else b[None, :]) - tighten[:, None]
+    if (fixed is None or not np.any(fixed)) and np.all(gG <= room + 1e-12) \
             and np.all((lower <= 0) & (upper >= 0)):
         return np.zeros_like(g)  # the target fits everywhere: follow it exactly
     bands = np.repeat(_gram_bands(n, weights)[:, :, None], 4, axis=2)
@@ -434,15 +469,20 @@ def _qp_frames(g: np.ndarray, weights, G: np.ndarray, b: np.ndarray, lower: np.n
         linear[:h] = -_FIX_WEIGHT * fixed
     cols = [j for j in range(4) if np.isfinite(lower[:, j]).all() and np.isfinite(upper[:, j]).all()]
     eye = np.eye(4)[cols]
-    A = np.vstack([G, eye, -eye])
-    c = np.hstack([b[None, :] - tighten[:, None] - g @ G.T, upper[:, cols], -lower[:, cols]])
+    if per_frame:
+        A = np.concatenate([G, np.broadcast_to(eye, (n, *eye.shape)), np.broadcast_to(-eye, (n, *eye.shape))], axis=1)
+    else:
+        A = np.vstack([G, eye, -eye])
+    c = np.hstack([room - gG, upper[:, cols], -lower[:, cols]])
     if fixed is not None and len(fixed):
         # A held head (the rolling planner): the unconstrained optimum, one banded solve per
         # column, is the answer whenever it keeps every inequality (the usual case: the bump
         # that joins the head to the target fits).
         free = _unconstrained(bands, linear)
-        if free is not None and np.all(free @ A.T <= c + 1e-9):
-            return free
+        if free is not None:
+            free_a = np.einsum("nmd,nd->nm", A, free) if per_frame else free @ A.T
+            if np.all(free_a <= c + 1e-9):
+                return free
     return _qp_window(bands, linear, A, c, tol=tol)
 
 

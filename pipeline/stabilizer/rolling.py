@@ -18,8 +18,12 @@ whole-clip plan (:func:`pipeline.stabilizer.plan.plan_stabilization`):
 - frames at least ``lookahead`` behind the newest are decided: their path, correction and
   output matrix are final.
 
-The crop (``"auto"``: the knee of the shake-vs-crop curve) and whether the zoom is smoothed
-are decided on the first window, then kept: a crop that changed later would be a zoom.
+Whether the zoom is smoothed is decided on the first window. So is the crop (``"auto"``:
+the knee of the shake-vs-crop curve of the frames seen so far), but the first seconds of a
+clip may be calmer than what follows: when a later window's planned path leaks clearly
+more shake than its target (the window binds), the knee is looked for again on the recent
+frames, and a tighter crop is reached by a slow zoom-in (:data:`CROP_RAMP_PER_S`), never
+a jump; the crop never widens again.
 With ``lookahead=None`` nothing is decided before the end and the plan is exactly the
 whole-clip plan. Memory is that of the window: the per-frame numbers (a few floats each)
 are kept for the run's record, frames are not held here at all.
@@ -58,6 +62,14 @@ HEAD = 3
 #: scores 0.07-0.16, a hard cut 0.20-0.39, pairs within a shot of the real clips 0.57 and more
 #: (night, rain, fast pans). Its estimate is dropped and bridged like a failed pair.
 INCOHERENT_SIMILARITY = 0.3
+#: How fast an adapting crop tightens (ratio per second of video): 0.03 s^-1 is a 3 % zoom-in
+#: over a second, slow enough to read as a camera move, not a jump.
+CROP_RAMP_PER_S = 0.03
+#: A window whose planned path's felt shake exceeds its target's by this factor looks for
+#: the knee again (:func:`pipeline.stabilizer.planner.choose_crop`), at most once a second.
+RECHECK_FACTOR = 1.0 + planner.KNEE_TOLERANCE
+#: A new knee tightens the crop only when it is at least this much below the current one.
+CROP_HYSTERESIS = 0.005
 
 
 def default_step(lookahead: int) -> int:
@@ -71,21 +83,22 @@ class RollingPlanner:
     Parameters
     ----------
     width, height : frame size in pixels.
-    lookahead : frames that must follow a frame before it is decided (None: the whole clip,
-        exactly :func:`~pipeline.stabilizer.plan.plan_stabilization`). A frame is decided
-        with between ``lookahead - step + 1`` and ``lookahead`` frames after it known.
+    lookahead : frames that may follow a frame before it is decided (None: the whole clip,
+        exactly :func:`~pipeline.stabilizer.plan.plan_stabilization`): no frame waits for
+        more, and each is decided with at least ``lookahead - step + 1`` frames after it known.
     smoothing, smoothing_options, crop, min_crop, stabilize_zoom : as
         :func:`~pipeline.stabilizer.plan.plan_stabilization`.
     history : frames of smoothing context before the first undecided frame.
     step : frames decided per window (default :func:`default_step`).
     warmup : frames known before the first decision (at least ``lookahead``): the crop and
         the zoom choice are made on them, so a longer warm-up sees more of the clip's shake.
+    fps : frames per second (the pace of an adapting crop's zoom-in, and of its checks).
     """
 
     def __init__(self, width: int, height: int, *, lookahead: int | None, smoothing: str = DEFAULT_SMOOTHING,
                  smoothing_options: dict | None = None, crop: str | float = "auto",
                  min_crop: float = DEFAULT_MIN_CROP, stabilize_zoom: bool | str = STABILIZE_ZOOM,
-                 history: int = DEFAULT_HISTORY, step: int | None = None, warmup: int = 0):
+                 history: int = DEFAULT_HISTORY, step: int | None = None, warmup: int = 0, fps: float = 30.0):
         if smoothing not in SMOOTHERS:
             raise ValueError(f"unknown smoothing {smoothing!r}")
         if lookahead is not None and int(lookahead) < 1:
@@ -98,6 +111,9 @@ class RollingPlanner:
         self.history = int(history)
         self.step = default_step(self.lookahead) if step is None and self.lookahead else int(step or 1)
         self.warmup = max(int(warmup), self.lookahead or 0)
+        self.fps = float(fps) if fps and fps > 0 else 30.0
+        self._crops = np.zeros(0)      # decided crop ratio of frames [0, decided)
+        self._last_check = 0
         self._params: list[np.ndarray] = []
         self._ok: list[bool] = []
         self._inliers: list[int] = []
@@ -111,6 +127,7 @@ class RollingPlanner:
         self.crop: float | None = None
         self.zoom: bool | None = None
         self.crop_curve: list[tuple[float, float]] = []
+        self.crop_changes: list[tuple[int, float]] = []  # (frame, new crop) when an adapting crop tightened
         self.repaired = 0
         self._plan: StabilizationPlan | None = None
 
@@ -135,9 +152,11 @@ class RollingPlanner:
         if self.lookahead is None:
             return range(0)
         last = self.n_frames - 1
-        if last - (self.decided + self.step - 1) < self.lookahead or (self.decided == 0 and last < self.warmup):
+        if last - self.decided < self.lookahead or (self.decided == 0 and last < self.warmup):
             return range(0)
-        return self._decide(last - self.lookahead + 1)
+        # the first undecided frame has its lookahead: it and the next step - 1 are decided
+        # now (they wait no longer than the lookahead, and see at least lookahead - step + 1)
+        return self._decide(min(self.decided + self.step, last + 1) if self.decided else last - self.lookahead + 1)
 
     def finish(self) -> range:
         """Decide every frame left (the stream ended); returns them."""
@@ -177,7 +196,10 @@ class RollingPlanner:
             return self._plan
         raw, path = self._raw[:self.decided], self._path
         delta = path - raw
-        return StabilizationPlan(raw_path=raw, smooth_path=path, delta=delta, alpha=self._alpha, crop=float(self.crop),
+        varies = len(self._crops) and not np.all(self._crops == self._crops[0])
+        return StabilizationPlan(raw_path=raw, smooth_path=path, delta=delta, alpha=self._alpha,
+                                 crop=float(self._crops.min()) if len(self._crops) else float(self.crop),
+                                 crops=self._crops.copy() if varies else None,
                                  matrices=self._matrices, cuts=self._cuts[:max(self.decided - 1, 0)],
                                  smoothing=self.smoothing, smoothing_options=self.options,
                                  layers={k: v[:self.decided] for k, v in self._layers.items()},
@@ -201,18 +223,60 @@ class RollingPlanner:
         first = self.crop is None
         if first:  # the first window decides the crop and the zoom for the whole stream
             self._first_decisions(raw, sub_cuts)
+            self._last_check = n
         layers, target = self._targets(raw, sub_cuts)
+        crops = self._window_crops(s, c, len(raw))
+        path, alpha = self._plan_window(raw, target, crops, sub_cuts, s, c)
+        if not first and self._should_recheck(raw, target, path, crops, s, c, n):
+            self._recheck(raw, target, sub_cuts, n)
+        self._commit(s, c, until, raw, path, alpha, layers, crops)
+        return range(c, until)
+
+    def _plan_window(self, raw, target, crops, cuts, s: int, c: int) -> tuple[np.ndarray, np.ndarray]:
         path = np.empty_like(raw)
         alpha = np.ones(len(raw))
-        for a, b in _shots(sub_cuts, len(raw)):
+        for a, b in _shots(cuts, len(raw)):
             lo = max(a, c - s - HEAD) if a < c - s else a  # decided frames before c: only the last few
             head = self._path[s + lo:c] if lo < c - s else None
-            sol = planner.plan_path(raw[lo:b], None if target is None else target[lo:b], self.crop, self.width,
+            sol = planner.plan_path(raw[lo:b], None if target is None else target[lo:b], crops[lo:b], self.width,
                                     self.height, weights=self._weights, head=head)
             path[lo:b], alpha[lo:b] = sol.path, sol.alpha
             self.repaired += sol.repaired
-        self._commit(s, c, until, raw, path, alpha, layers)
-        return range(c, until)
+        return path, alpha
+
+    def _window_crops(self, s: int, c: int, n_window: int) -> np.ndarray:
+        """Crop ratio of each window frame: the decided ones as they were, then a ramp from the
+        last decided ratio down to the current :attr:`crop` at :data:`CROP_RAMP_PER_S`."""
+        crops = np.empty(n_window)
+        known = c - s
+        crops[:known] = self._crops[s:c]
+        start = self._crops[c - 1] if c else self.crop
+        ramp = start - CROP_RAMP_PER_S / self.fps * np.arange(1, n_window - known + 1)
+        crops[known:] = np.maximum(ramp, self.crop)
+        return crops
+
+    def _should_recheck(self, raw, target, path, crops, s: int, c: int, n: int) -> bool:
+        """Whether this window's planned path leaks clearly more shake than its target (the
+        crop binds), and a second has passed since the last look for the knee."""
+        if self.crop_option != "auto" or target is None or n - self._last_check < self.fps:
+            return False
+        if self.crop <= self.min_crop + 1e-9:
+            return False
+        new = slice(c - s, None)
+        r = float(crops[new].mean())
+        floor = planner.SHAKE_FLOOR_PX * motion.reference_length(self.width, self.height) / 360.0
+        felt = np.hypot(planner.path_shake_px(path[new], r, self.width, self.height), floor)
+        goal = np.hypot(planner.path_shake_px(target[new], r, self.width, self.height), floor)
+        return bool(felt > RECHECK_FACTOR * goal)
+
+    def _recheck(self, raw, target, cuts, n: int) -> None:
+        """The knee on this window's frames; a tighter one becomes the crop to ramp to."""
+        self._last_check = n
+        chosen, curve = planner.choose_crop(raw, target, _shots(cuts, len(raw)), self.width, self.height,
+                                            min_crop=self.min_crop)
+        if chosen < self.crop - CROP_HYSTERESIS:
+            self.crop = float(chosen)
+            self.crop_changes.append((n - 1, self.crop))
 
     def _settle_cuts(self, final: bool) -> None:
         """Decide the cut flag of every pair with :data:`NEIGHBOURHOOD` pairs known after it."""
@@ -269,8 +333,9 @@ class RollingPlanner:
         return {"target": target, **layers}, target
 
     def _commit(self, s: int, c: int, until: int, raw: np.ndarray, path: np.ndarray, alpha: np.ndarray,
-                layers: dict[str, np.ndarray]) -> None:
+                layers: dict[str, np.ndarray], crops: np.ndarray) -> None:
         new = slice(c - s, until - s)
+        self._crops = np.r_[self._crops, crops[new]]
         # Decided raw path: one row beyond the decided frames is carried (the next window starts there).
         self._raw = np.vstack([self._raw[:c], raw[new], raw[until - s:until - s + 1]])
         self._path = np.vstack([self._path, path[new]])
@@ -279,7 +344,7 @@ class RollingPlanner:
             self._layers[key] = np.vstack([self._layers.get(key, np.zeros((0, 4))), value[new]])
         corrections = motion.additive_to_matrix(path[new] - raw[new], self.width, self.height)
         self._matrices = np.concatenate([self._matrices,
-                                         warp.output_matrices(corrections, self.crop, self.width, self.height)])
+                                         warp.output_matrices(corrections, crops[new], self.width, self.height)])
 
 
 def _shots(cuts: np.ndarray, n_frames: int) -> list[tuple[int, int]]:

@@ -108,11 +108,15 @@ def crop_matrix(crop: float, width: int, height: int) -> np.ndarray:
     return np.array([[z, 0, c[0] * (1 - z)], [0, z, c[1] * (1 - z)], [0, 0, 1.0]])
 
 
-def output_matrices(corrections: np.ndarray, crop: float, width: int, height: int) -> np.ndarray:
-    """Compose corrections with the crop zoom: (N, 2, 3) input -> output pixel maps."""
+def output_matrices(corrections: np.ndarray, crop: float | np.ndarray, width: int, height: int) -> np.ndarray:
+    """Compose corrections with the crop zoom: (N, 2, 3) input -> output pixel maps
+    (``crop`` one ratio, or one per frame)."""
     m = np.asarray(corrections, dtype=np.float64).reshape(-1, 2, 3)
     full = np.concatenate([m, np.tile([[[0.0, 0.0, 1.0]]], (len(m), 1, 1))], axis=1)
-    return (crop_matrix(crop, width, height)[None] @ full)[:, :2, :]
+    if np.ndim(crop) == 0:
+        return (crop_matrix(crop, width, height)[None] @ full)[:, :2, :]
+    zooms = np.stack([crop_matrix(float(r), width, height) for r in np.asarray(crop).reshape(-1)])
+    return (zooms @ full)[:, :2, :]
 
 
 def warp_frame(frame: np.ndarray, matrix: np.ndarray) -> np.ndarray:
