@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from pipeline.core import motion
+from pipeline.core import geometry, motion
 
 #: Lucas-Kanade window and pyramid depth: the start is already within a pixel or two, and
 #: a 9x9 window was as precise as 15x15 on the affine benchmark at a third of the cost.
@@ -52,12 +52,27 @@ class Refinement:
         return self.rms_px / np.sqrt(max(self.n_agreeing, 1)) if self.ok else float("inf")
 
 
-def corner_distance_px(a: np.ndarray, b: np.ndarray, width: int, height: int) -> float:
-    """Mean distance (pixels) between where two motions send the four frame corners."""
-    pts = np.array([[0.0, 0.0, 1.0], [width - 1.0, 0.0, 1.0], [0.0, height - 1.0, 1.0],
-                    [width - 1.0, height - 1.0, 1.0]])
-    d = (motion.params_to_matrix(a, width, height) - motion.params_to_matrix(b, width, height)) @ pts.T
-    return float(np.sqrt((d ** 2).sum(axis=0)).mean())
+def corner_distance_px(a: np.ndarray, b: np.ndarray, width: int, height: int) -> float | np.ndarray:
+    """Mean distance (pixels) between where two motions send the four frame corners.
+
+    The agreement test of the refinement and the affine benchmark's error of a pair (the
+    paper's Table 5 on our test beds): :func:`pipeline.core.geometry.corner_distances` of the
+    motions' pixel maps, averaged over the corners.
+
+    Parameters
+    ----------
+    a, b : (..., 4) array_like
+        Motions ``(tx, ty, theta, s)`` (:mod:`pipeline.core.motion`); leading shapes broadcast.
+    width, height : int
+        Frame size in pixels.
+
+    Returns
+    -------
+    float for two single motions, else a (...,) float64 array.
+    """
+    maps = (motion.params_to_matrix(p, width, height) for p in (a, b))
+    mean = geometry.corner_distances(*maps, width, height).mean(axis=-1)
+    return float(mean) if mean.ndim == 0 else mean
 
 
 def find_corners(gray: np.ndarray, *, max_corners: int = 300) -> np.ndarray | None:

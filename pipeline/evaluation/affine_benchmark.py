@@ -24,15 +24,7 @@ import numpy as np
 
 from pipeline.core import motion, tables
 from pipeline.estimation.factory import make_estimator
-
-
-def corner_error_px(est: np.ndarray, true: np.ndarray, width: int, height: int) -> np.ndarray:
-    """Mean corner displacement (pixels) between motions ``est`` and ``true``, shape (N,)."""
-    corners = np.array([[0, 0], [width - 1, 0], [0, height - 1], [width - 1, height - 1]], np.float64)
-    a, b = motion.params_to_matrix(est, width, height), motion.params_to_matrix(true, width, height)
-    pa = np.einsum("nij,kj->nki", a[..., :2], corners) + a[:, None, :, 2]
-    pb = np.einsum("nij,kj->nki", b[..., :2], corners) + b[:, None, :, 2]
-    return np.linalg.norm(pa - pb, axis=2).mean(axis=1)
+from pipeline.estimation.refine import corner_distance_px
 
 
 def degrade(frame: np.ndarray, condition: str, rng: np.random.Generator) -> np.ndarray:
@@ -110,7 +102,7 @@ def evaluate(pairs, methods, *, weights=None) -> dict[str, dict[str, list[float]
         for m, est in estimators.items():
             res = est.estimate(est.prepare(a), est.prepare(b))
             failures[m] += 0 if res.ok else 1
-            errors[m][cond].append(float(corner_error_px(res.params[None], np.asarray(true)[None], w, h)[0]))
+            errors[m][cond].append(corner_distance_px(res.params, np.asarray(true, dtype=np.float64), w, h))
     return errors
 
 

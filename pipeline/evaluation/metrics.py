@@ -58,6 +58,8 @@ from typing import Any
 import cv2
 import numpy as np
 
+from pipeline.core.geometry import high_pass
+
 # Frames are scored at this longer side: metrics are scale-free (shake is reported in input
 # pixels), and 480 keeps a 400-frame clip to seconds of SIFT rather than a minute.
 DEFAULT_MAX_SIDE = 480
@@ -461,19 +463,6 @@ def stability_scores(pair_homographies, width: int, height: int) -> tuple[float,
     return (trans + rot) / 2.0, trans, rot
 
 
-def _moving_residual(values: np.ndarray, window: int) -> np.ndarray:
-    """``values - centred moving average`` along axis 0 (half-width ``min(window // 2, i, n - 1 - i)``)."""
-    if window < 1 or window % 2 == 0:
-        raise ValueError(f"window must be a positive odd integer, got {window}")
-    v = np.asarray(values, dtype=np.float64).reshape(len(values), -1)
-    n = len(v)
-    idx = np.arange(n)
-    half = np.minimum(np.minimum(idx, n - 1 - idx), window // 2)
-    csum = np.vstack([np.zeros((1, v.shape[1])), np.cumsum(v, axis=0)])
-    mean = (csum[idx + half + 1] - csum[idx - half]) / (2 * half + 1)[:, None]
-    return v - mean
-
-
 def residual_shake(pair_homographies, width: int, height: int, *, window: int = SHAKE_WINDOW) -> float:
     """RMS over frames and the 4 frame corners of the displacement caused by the residual of
     the :func:`motion_path` about its centred moving average (reported).
@@ -487,9 +476,9 @@ def residual_shake(pair_homographies, width: int, height: int, *, window: int = 
     """
     path = motion_path(pair_homographies, width, height)
     if len(path) < 2:
-        _moving_residual(np.zeros((1, 4)), window)  # still validate the window
+        high_pass(np.zeros((1, 4)), window)  # still validate the window
         return float("nan")
-    r = _moving_residual(path, window)
+    r = high_pass(path, window)
     q = frame_corner_offsets(width, height)
     s, th = np.exp(r[:, 3]), r[:, 2]
     lin = np.empty((len(r), 2, 2))
@@ -547,10 +536,10 @@ def residual_shake_chained(pair_homographies, *, window: int = SHAKE_WINDOW, px_
     """
     t = chain_path(pair_homographies)[:, :2, 2]
     if len(t) < 2:
-        _moving_residual(np.zeros((1, 2)), window)
+        high_pass(np.zeros((1, 2)), window)
         return float("nan")
     with np.errstate(over="ignore", invalid="ignore"):
-        r = _moving_residual(t, window)
+        r = high_pass(t, window)
         return _finite(np.sqrt(np.mean(np.sum(r ** 2, axis=1))) * px_scale)
 
 

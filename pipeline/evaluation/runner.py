@@ -47,7 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.core import catalogue, motion, video_io
+from pipeline.core import catalogue, geometry, motion, video_io
 from pipeline.core.errors import SynthstabError
 from pipeline.core.layout import StabilizedFolder
 from pipeline.estimation.factory import make_estimator, missing_weights
@@ -229,25 +229,6 @@ def true_plan(true_params: np.ndarray, width: int, height: int, *, smoothing: st
     return plan_stabilization(track, smoothing=smoothing, crop=crop, smoothing_options=dict(smoothing_options or {}))
 
 
-def frame_corners(width: int, height: int) -> np.ndarray:
-    """(4, 2) pixel coordinates of the corner pixels' centres."""
-    return np.array([[0.0, 0.0], [width - 1.0, 0.0], [width - 1.0, height - 1.0], [0.0, height - 1.0]])
-
-
-def corner_rms_px(matrices_a: np.ndarray, matrices_b: np.ndarray, width: int, height: int) -> float:
-    """RMS over frames and frame corners of the distance between where two (N, 2, 3) pixel
-    maps send each corner, in pixels."""
-    a = np.asarray(matrices_a, dtype=np.float64).reshape(-1, 2, 3)
-    b = np.asarray(matrices_b, dtype=np.float64).reshape(-1, 2, 3)
-    if a.shape != b.shape:
-        raise ValueError(f"need matrices of one shape, got {a.shape} and {b.shape}")
-    if len(a) == 0:
-        return float("nan")
-    pts = np.hstack([frame_corners(width, height), np.ones((4, 1))])  # (4, 3) homogeneous
-    diff = np.einsum("nij,kj->nki", a - b, pts)
-    return float(np.sqrt(np.mean(np.sum(diff ** 2, axis=-1))))
-
-
 def path_error_px(applied_delta: np.ndarray, true_params: np.ndarray, width: int, height: int, *,
                   smoothing: str, crop: str | float = "auto", smoothing_options: Mapping | None = None) -> float:
     """Camera-path error of a stabilization against the true path (module doc), input pixels.
@@ -273,7 +254,8 @@ def path_error_px(applied_delta: np.ndarray, true_params: np.ndarray, width: int
     ideal = true_plan(true_params, width, height, smoothing=smoothing, crop=crop, smoothing_options=smoothing_options)
     applied = motion.additive_to_matrix(delta, width, height)
     wanted = motion.additive_to_matrix(ideal.delta, width, height)
-    return corner_rms_px(applied, wanted, width, height)
+    # RMS over frames and the four frame corners (module doc)
+    return float(np.sqrt(np.mean(geometry.corner_distances(applied, wanted, width, height) ** 2)))
 
 
 def run_path_error(run: MethodRun, true_params: np.ndarray) -> float:

@@ -81,7 +81,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pipeline.core import catalogue, clips, motion, video_io
+from pipeline.core import catalogue, clips, geometry, motion, video_io
 from pipeline.core.atomic import atomic_write_json
 from pipeline.core.errors import SynthstabError
 from pipeline.evaluation import baselines
@@ -548,26 +548,6 @@ def render_condition(scene: Scene, traj: Trajectory, condition: str, *, seed: in
 # --------------------------------------------------------------------------- measures
 
 
-def _corners(width: int, height: int) -> np.ndarray:
-    w, h = width - 1.0, height - 1.0
-    return np.array([[0.0, 0.0], [w, 0.0], [0.0, h], [w, h]])
-
-
-def high_pass(x: np.ndarray, window: int = HP_WINDOW) -> np.ndarray:
-    """``x`` minus its centred moving average along axis 0 (the window shrinks symmetrically
-    at the ends: half-width ``min(window // 2, i, n - 1 - i)``)."""
-    if window < 1 or window % 2 == 0:
-        raise ValueError(f"window must be a positive odd integer, got {window}")
-    x = np.asarray(x, dtype=np.float64)
-    n = len(x)
-    flat = x.reshape(n, -1)
-    idx = np.arange(n)
-    half = np.minimum(np.minimum(idx, n - 1 - idx), window // 2)
-    csum = np.vstack([np.zeros((1, flat.shape[1])), np.cumsum(flat, axis=0)])
-    mean = (csum[idx + half + 1] - csum[idx - half]) / (2 * half + 1)[:, None]
-    return (flat - mean).reshape(x.shape)
-
-
 def residual_measures(view_to_output: np.ndarray, width: int, height: int, *, window: int = HP_WINDOW) -> dict:
     """Shake (px), roll (deg), zoom of maps ``T_i``: intended view -> output frame i.
 
@@ -581,10 +561,10 @@ def residual_measures(view_to_output: np.ndarray, width: int, height: int, *, wi
     sim = motion.params_to_matrix(params, width, height)
     if len(sim) < 2:
         return {"shake_px": None, "roll_deg": None, "zoom": None, "failed": int((~ok).sum())}
-    q = _corners(width, height)
+    q = geometry.frame_corners(width, height)
     disp = np.einsum("nij,kj->nki", sim[:, :, :2], q) + sim[:, None, :, 2] - q[None]  # (N, 4, 2)
-    hp = high_pass(disp, window)
-    roll = high_pass(np.rad2deg(params[:, 2]), window)
+    hp = geometry.high_pass(disp, window)
+    roll = geometry.high_pass(np.rad2deg(params[:, 2]), window)
     return {"shake_px": float(np.sqrt(np.mean(np.sum(hp ** 2, axis=-1)))),
             "roll_deg": float(np.sqrt(np.mean(roll ** 2))),
             "zoom": float(np.mean(params[:, 3])), "failed": int((~ok).sum())}
@@ -594,18 +574,10 @@ def border_from_matrices(input_to_output: np.ndarray, width: int, height: int, *
                          tolerance: float = BORDER_TOLERANCE_PX) -> np.ndarray:
     """(N,) bool: output frames of which some pixel maps outside the input (more than ``tolerance``)."""
     inv = np.linalg.inv(_full(input_to_output))
-    q = _corners(width, height)
+    q = geometry.frame_corners(width, height)
     src = np.einsum("nij,kj->nki", inv[:, :2, :2], q) + inv[:, None, :2, 2]
     lo, hi = -tolerance, np.array([width - 1.0, height - 1.0]) + tolerance
     return ((src < lo) | (src > hi)).any(axis=(1, 2))
-
-
-def corner_difference(a: np.ndarray, b: np.ndarray, width: int, height: int) -> np.ndarray:
-    """(N,) RMS over the 4 corners of the distance between the images of two map sequences."""
-    q = np.column_stack([_corners(width, height), np.ones(4)])
-    pa = np.einsum("nij,kj->nki", _full(a)[:, :2], q)
-    pb = np.einsum("nij,kj->nki", _full(b)[:, :2], q)
-    return np.sqrt(np.mean(np.sum((pa - pb) ** 2, axis=-1), axis=1))
 
 
 # --------------------------------------------------------------------------- registration
@@ -808,7 +780,8 @@ def measure_ours(method: str, degraded_video: Path, work: Path, traj: Trajectory
 
 
 def _agreement(measured: np.ndarray, analytic: np.ndarray, width: int, height: int) -> dict:
-    diff = corner_difference(measured, analytic, width, height)
+    # RMS over the four corners per frame
+    diff = np.sqrt(np.mean(geometry.corner_distances(measured, analytic, width, height) ** 2, axis=-1))
     ok = np.isfinite(diff)
     return {"rms": float(np.sqrt(np.mean(diff[ok] ** 2))) if ok.any() else None,
             "max": float(diff[ok].max()) if ok.any() else None, "failed": int((~ok).sum())}

@@ -71,12 +71,11 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
-from math import comb
 
 import numpy as np
 from scipy import sparse
 
-from pipeline.core import motion
+from pipeline.core import geometry, motion
 
 #: Weights of |D1 x|, |D2 x|, |D3 x| for Grundmann's L1 path (the paper's 10, 1, 100), and a
 #: tiny pull towards the raw path (first entry, times 1e-3) that makes the optimum unique.
@@ -153,11 +152,6 @@ def inclusion_inequalities(crop: float, width: int, height: int) -> tuple[np.nda
     return np.array(rows), np.array(rhs)
 
 
-def _diff(n: int, k: int) -> sparse.csr_array:
-    coeffs = [float((-1) ** (k - j) * comb(k, j)) for j in range(k + 1)]
-    return sparse.diags_array(coeffs, offsets=list(range(k + 1)), shape=(n - k, n), format="csr")
-
-
 def _solve_window(g: np.ndarray, offsets: np.ndarray | None, weights, G: np.ndarray, b: np.ndarray,
                   tighten: np.ndarray, lower: np.ndarray, upper: np.ndarray,
                   fixed: np.ndarray | None) -> np.ndarray | None:
@@ -174,7 +168,7 @@ def _solve_window(g: np.ndarray, offsets: np.ndarray | None, weights, G: np.ndar
     orders = [(k, float(w)) for k, w in enumerate(weights) if w > 0 and k < n]
     eq_blocks, b_eq, costs = [], [], []
     for k, w in orders:
-        dk = _diff(n, k)
+        dk = geometry.difference_matrix(n, k)
         for j in range(d):
             sel = np.zeros((1, d))
             sel[0, j] = 1.0
@@ -211,7 +205,7 @@ def _gram_bands(n: int, weights) -> np.ndarray:
     for k, w in enumerate(weights):
         if w <= 0 or k >= n:
             continue
-        coeffs = [float((-1) ** (k - j) * comb(k, j)) for j in range(k + 1)]
+        coeffs = geometry.difference_coefficients(k)
         m = n - k
         for a in range(k + 1):
             for b in range(a, k + 1):  # D[r, r+a] D[r, r+b] adds to Q[r+b, r+a]
@@ -469,13 +463,9 @@ KNEE_TOLERANCE = 0.1
 
 
 def high_frequency_residual(path_px: np.ndarray, window: int = SHAKE_WINDOW) -> np.ndarray:
-    """``path - centred moving average`` per column (the average shrinks at the ends)."""
-    p = np.asarray(path_px, dtype=np.float64)
-    n = len(p)
-    idx = np.arange(n)
-    half = np.minimum(np.minimum(idx, n - 1 - idx), window // 2)
-    csum = np.vstack([np.zeros((1, p.shape[1])), np.cumsum(p, axis=0)])
-    return p - (csum[idx + half + 1] - csum[idx - half]) / (2 * half + 1)[:, None]
+    """``path - centred moving average`` per column: :func:`pipeline.core.geometry.high_pass`
+    with the planner's :data:`SHAKE_WINDOW`."""
+    return geometry.high_pass(path_px, window)
 
 
 def path_shake_px(path: np.ndarray, crop: float, width: int, height: int) -> float:

@@ -11,7 +11,7 @@ from pipeline.estimation.learned import LearnedEstimator
 from pipeline.estimation.model import FlowFitConfig, FlowFitNet, similarity_to_targets, weighted_similarity_fit
 from pipeline.estimation.network_input import (FLOW_SCALE, FLOWFIT_SIZE, flow_image, make_input, params_to_targets,
                                                targets_to_params)
-from pipeline.evaluation.affine_benchmark import corner_error_px
+from pipeline.estimation.refine import corner_distance_px
 from pipeline.evaluation.sample import make_shaky_frames
 from pipeline.training.config import PROFILES
 from pipeline.training.data import PairDataset, video_pairs_from_frames
@@ -74,7 +74,7 @@ def test_untrained_net_is_a_robust_fit_and_shapes():
     cells = torch.nn.functional.avg_pool2d(torch.from_numpy(flow)[None], 4)
     u, _ = weighted_similarity_fit(cells, torch.ones(1, S // 4, S // 4, dtype=torch.float64), cell=4)
     plain = targets_to_params(*np.split(similarity_to_targets(u, size=S)[0].numpy(), 2))
-    err, err_plain = (float(corner_error_px(p[None], TRUE[None], S, S)[0]) for p in (got, plain))
+    err, err_plain = (float(corner_distance_px(p[None], TRUE[None], S, S)[0]) for p in (got, plain))
     assert err < 0.3 * err_plain  # corner error, pixels of the 64-px image (plain: ~2 px)
     assert float(w[0, 12:, 12:].mean()) < float(w[0, :8, :8].mean())
     with pytest.raises(ValueError, match=r"min\(H, W\) = 64"):
@@ -150,7 +150,7 @@ def test_corner_loss_is_the_benchmark_corner_error():
     b = a + rng.normal(0, [.01, .01, .005, .003], a.shape)
     ya, yb = (torch.from_numpy(np.concatenate(params_to_targets(p), axis=1)) for p in (a, b))
     got = [float(corner_loss(ya[i:i + 1], yb[i:i + 1])) for i in range(5)]
-    np.testing.assert_allclose(got, corner_error_px(a, b, 256, 256), rtol=1e-6)
+    np.testing.assert_allclose(got, corner_distance_px(a, b, 256, 256), rtol=1e-6)
 
 
 def test_flowfit_huber_recovers_a_known_warp_on_the_full_frame():
@@ -160,6 +160,6 @@ def test_flowfit_huber_recovers_a_known_warp_on_the_full_frame():
     est = make_estimator("flowfit-huber")
     a = est.prepare(clip.frames[0])
     assert a.net.shape == (FLOWFIT_SIZE, 172)  # the whole 16:9 frame, shorter side FLOWFIT_SIZE (96)
-    errs = [corner_error_px(est.estimate(est.prepare(clip.frames[i]), est.prepare(clip.frames[i + 1])).params[None],
+    errs = [corner_distance_px(est.estimate(est.prepare(clip.frames[i]), est.prepare(clip.frames[i + 1])).params[None],
                             clip.pair_params[i][None], 320, 180)[0] for i in range(3)]
     assert max(errs) < 0.3, errs

@@ -10,16 +10,14 @@ from pipeline.estimation import make_estimator
 from pipeline.estimation.flowfit import FlowFitEstimator
 from pipeline.estimation.model import FlowFitConfig, FlowFitNet
 from pipeline.estimation.network_input import declutter
-from pipeline.estimation.refine import find_corners, refine_with_tracks, weighted_similarity
+from pipeline.estimation.refine import corner_distance_px, find_corners, refine_with_tracks, weighted_similarity
 from pipeline.evaluation.sample import make_shaky_frames, textured_canvas
 
 W, H = 320, 180
 
 
 def corner_error_px(a, b, w=W, h=H):
-    pts = np.array([[0, 0, 1], [w - 1, 0, 1], [0, h - 1, 1], [w - 1, h - 1, 1.0]])
-    d = (motion.params_to_matrix(a, w, h) - motion.params_to_matrix(b, w, h)) @ pts.T
-    return float(np.sqrt((d ** 2).sum(0)).mean())
+    return corner_distance_px(a, b, w, h)
 
 
 def test_weighted_similarity_recovers_a_known_motion_and_ignores_zero_weights():

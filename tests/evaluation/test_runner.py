@@ -7,7 +7,7 @@ import dagster as dg
 import numpy as np
 import pytest
 
-from pipeline.core import motion
+from pipeline.core import geometry, motion
 from pipeline.core.errors import SynthstabError
 from pipeline.core.layout import SHIPPED_WEIGHTS
 from pipeline.evaluation import runner as evaluation
@@ -98,8 +98,8 @@ def test_doing_nothing_costs_the_ideal_correction():
     ideal = evaluation.true_plan(true, W, H, smoothing="envelope_savgol")
     assert ideal.crop < 1.0
     nothing = np.zeros_like(ideal.delta)
-    expected = evaluation.corner_rms_px(motion.additive_to_matrix(nothing, W, H),
-                                        motion.additive_to_matrix(ideal.delta, W, H), W, H)
+    expected = np.sqrt(np.mean(geometry.corner_distances(motion.additive_to_matrix(nothing, W, H),
+                                                         motion.additive_to_matrix(ideal.delta, W, H), W, H) ** 2))
     error = evaluation.path_error_px(nothing, true, W, H, smoothing="envelope_savgol")
     assert error == pytest.approx(expected, rel=1e-9) and error > 1.0
 

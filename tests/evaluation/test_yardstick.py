@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from pipeline.core import motion, video_io
+from pipeline.core import geometry, motion, video_io
 from pipeline.evaluation import baselines
 from pipeline.evaluation import yardstick as Y
 from pipeline.evaluation.sample import textured_canvas
@@ -31,13 +31,18 @@ def tiny(tmp_path_factory):
     return traj, scene, clean, refs, video
 
 
+def corner_rms(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N,) RMS over the four corners of the distance between two map sequences."""
+    return np.sqrt(np.mean(geometry.corner_distances(a, b, W, H) ** 2, axis=1))
+
+
 def _zoom(z: float) -> np.ndarray:
     return motion.params_to_matrix(np.array([0.0, 0.0, 0.0, z]), W, H)
 
 
 def test_high_pass_removes_constant_velocity_and_keeps_fast_shake():
     t = np.arange(100.0)
-    assert np.allclose(Y.high_pass(3.0 + 0.7 * t), 0.0, atol=1e-9)
+    assert np.allclose(geometry.high_pass(3.0 + 0.7 * t, Y.HP_WINDOW), 0.0, atol=1e-9)
     # A 5-frame period: 3 whole periods in the 15-frame window, so the average is 0 inside.
     a = 2.0
     maps = np.tile(np.eye(3), (100, 1, 1))
@@ -53,7 +58,7 @@ def test_a_fixed_crop_scores_zero_and_the_input_scores_its_injected_shake(tiny):
     measured = Y.residual_measures(traj.shake, W, H)
     # Injected: the RMS corner displacement of the shake about its mean (the high-pass keeps
     # most of a 1.5-8 Hz shake; it cannot keep all of it on 30 frames).
-    q = np.column_stack([Y._corners(W, H), np.ones(4)])
+    q = np.column_stack([geometry.frame_corners(W, H), np.ones(4)])
     disp = np.einsum("nij,kj->nki", traj.shake[:, :2], q) - q[None, :, :2]
     injected = float(np.sqrt(np.mean(np.sum((disp - disp.mean(axis=0)) ** 2, axis=-1))))
     assert 0.6 * injected < measured["shake_px"] <= 1.05 * injected
@@ -68,11 +73,11 @@ def test_registration_of_intended_and_shaky_views_is_exact(tiny):
     still = Y._still_traj(scene.image, traj)
     outputs = Y.render_exact(Y._spline(gray), Y._full(zoom)[None] @ still.intended, W, H)[..., 0]
     perfect = Y.register_outputs(refs, outputs)
-    assert np.abs(Y.corner_difference(perfect, np.tile(zoom, (N, 1, 1)), W, H)).max() < 0.01
+    assert corner_rms(perfect, np.tile(zoom, (N, 1, 1))).max() < 0.01
     assert Y.residual_measures(perfect, W, H)["shake_px"] < 0.01
     # The shaky input itself, registered, scores what the known shake scores.
     shaky = Y.register_outputs(refs, Y._gray(clean))
-    assert np.abs(Y.corner_difference(shaky, traj.shake, W, H)).max() < 0.02
+    assert corner_rms(shaky, traj.shake).max() < 0.02
     assert Y.residual_measures(shaky, W, H)["shake_px"] == pytest.approx(
         Y.residual_measures(traj.shake, W, H)["shake_px"], abs=0.01)
 
