@@ -10,20 +10,19 @@ stabilizer then uses ``smooth - raw`` as the per-frame correction (the paper's
 - :func:`envelope_savgol` -- the paper's method ("Trajectory Smoothing"): average of the
   upper and lower signal envelopes, then a Savitzky-Golay filter (window 51, order 1).
 - :func:`gaussian` -- a Gaussian low-pass baseline.
-- :func:`l1_optimal` -- the L1-optimal camera path of Grundmann, Kwatra and Essa (CVPR
-  2011), the paper's ablation, as a linear programme solved with HiGHS.
+- ``l1`` -- the L1-optimal camera path of Grundmann, Kwatra and Essa (CVPR 2011), the
+  paper's ablation, has no function here: it is not a target the output follows but a
+  linear programme solved inside the crop window itself
+  (:func:`pipeline.stabilizer.planner.plan_path` without a target).
 
 Pure numpy/scipy; no pipeline dependencies.
 """
 
 from __future__ import annotations
 
-import warnings
-from math import comb
 from typing import Callable
 
 import numpy as np
-from scipy import sparse
 
 from pipeline.core import catalogue
 
@@ -209,121 +208,17 @@ def gaussian(path, *, sigma: float = 15.0) -> np.ndarray:
     return _restore(gaussian_filter1d(cols, sigma, axis=0, mode="nearest"), was_1d)
 
 
-# --- L1-optimal camera path (Grundmann et al. 2011) ---------------------------------------
-
-
-def default_l1_bound(path) -> np.ndarray:
-    """Default proximity bound of :func:`l1_optimal`, one per column.
-
-    ``2 * 1.4826 * MAD(r)`` with ``r = path - gaussian(path, sigma=15)``: two robust
-    standard deviations of the shake left after a low-pass, so the underlying trend is
-    feasible at ~95% of frames (for Gaussian jitter) while the path may not drift further
-    than the shake itself. (On random walk + white noise, 2 tracked the trend better than
-    1.5 or 3.) A straight line or a constant has bound 0 (and is returned unchanged).
-
-    Returns
-    -------
-    (D,) float64 array, or a 0-d array for a 1-D path.
-    """
-    cols, was_1d = _as_columns(path)
-    if len(cols) == 0:
-        bound = np.zeros(cols.shape[1])
-    else:
-        r = cols - np.asarray(gaussian(cols, sigma=15.0))
-        bound = 2.0 * 1.4826 * np.median(np.abs(r - np.median(r, axis=0)), axis=0)
-    return bound[0] if was_1d else bound
-
-
-def _diff_matrix(n: int, k: int) -> sparse.csr_array:
-    """Sparse ``(n - k, n)`` matrix of the k-th forward difference."""
-    coeffs = [float((-1) ** (k - j) * comb(k, j)) for j in range(k + 1)]
-    return sparse.diags_array(coeffs, offsets=list(range(k + 1)), shape=(n - k, n), format="csr")
-
-
-def _l1_column(x: np.ndarray, bound: float, weights) -> np.ndarray | None:
-    """Solve one column; None when HiGHS fails.
-
-    Unknowns: the normalised deviation ``u = (P - x) / bound`` in ``[-1, 1]`` and, per
-    difference order k, slacks ``e+_k, e-_k >= 0`` with ``D_k (x / bound + u) = e+_k - e-_k``;
-    minimise ``sum_k w_k sum (e+_k + e-_k)`` (at the optimum ``e+ + e- = |D_k P| / bound``).
-    Working in ``u`` keeps the LP well scaled and makes the bound hold exactly; the
-    equality form solves about 2.5x faster in HiGHS than ``-e <= D P <= e``.
-    """
-    n = len(x)
-    y = (x - x[0]) / bound
-    orders = [(k, w) for k, w in enumerate(weights, start=1) if k < n and w > 0]
-    if not orders:
-        return x.copy()
-    diffs = [_diff_matrix(n, k) for k, _ in orders]
-    eyes = [sparse.eye_array(n - k, format="csr") for k, _ in orders]
-    slacks = sparse.block_diag([sparse.hstack([-i, i]) for i in eyes])
-    a_eq = sparse.hstack([sparse.vstack(diffs), slacks], format="csc")
-    b_eq = -np.concatenate([d @ y for d in diffs])
-    c = np.concatenate([np.zeros(n)] + [np.full(2 * (n - k), float(w)) for k, w in orders])
-    bounds = [(-1.0, 1.0)] * n + [(0.0, None)] * (len(c) - n)
-    from scipy.optimize import linprog  # lazy: only the L1 smoother needs the LP solver
-
-    res = linprog(c, A_eq=a_eq, b_eq=b_eq, bounds=bounds, method="highs")
-    if res.status != 0 or res.x is None:
-        return None
-    return x + bound * np.clip(res.x[:n], -1.0, 1.0)
-
-
-def l1_optimal(path, *, weights=(10.0, 1.0, 100.0), bound=None) -> np.ndarray:
-    """L1-optimal camera path (Grundmann, Kwatra, Essa, CVPR 2011), per column.
-
-    Minimises ``w1 |D1 P|_1 + w2 |D2 P|_1 + w3 |D3 P|_1`` over smooth paths ``P`` with
-    ``|P - path| <= bound`` element-wise (the analogue of the paper's crop-window
-    constraint), as a sparse LP solved by ``linprog(method="highs")``. ``P = path`` is always
-    feasible. Difference orders ``k >= N`` are dropped, so short clips work (``N = 1``
-    returns the input). If HiGHS fails on a column, that column falls back to
-    :func:`gaussian` clipped into the bound, with a warning.
-
-    Parameters
-    ----------
-    path : (N,) or (N, D) array_like
-    weights : 3 floats >= 0
-        ``(w1, w2, w3)``; Grundmann et al.'s 10, 1, 100 by default.
-    bound : None, float or (D,) array_like, >= 0
-        Largest allowed deviation per column, in the path's units (for ``tx, ty``: a
-        fraction of the frame's shorter side, e.g. the crop margin). None:
-        :func:`default_l1_bound`. A column with bound 0 is returned unchanged.
-
-    Returns
-    -------
-    float64 array of ``path``'s shape.
-    """
-    cols, was_1d = _as_columns(path)
-    weights = np.asarray(weights, dtype=np.float64)
-    if weights.shape != (3,) or np.any(weights < 0) or not np.all(np.isfinite(weights)):
-        raise ValueError(f"weights must be 3 finite values >= 0, got {weights}")
-    d = cols.shape[1]
-    b = np.atleast_1d(default_l1_bound(cols) if bound is None else np.asarray(bound, dtype=np.float64))
-    b = np.broadcast_to(b, (d,)) if b.shape == (1,) else b
-    if b.shape != (d,) or np.any(b < 0) or not np.all(np.isfinite(b)):
-        raise ValueError(f"bound must be a finite scalar or {d} values >= 0, got {bound}")
-    out = cols.copy()
-    for j in range(d):
-        x = cols[:, j]
-        scale = np.ptp(x) if len(x) else 0.0
-        if len(x) < 2 or b[j] <= 1e-12 * scale or scale == 0:
-            continue  # nothing to smooth, or no room to move
-        p = _l1_column(x, float(b[j]), weights)
-        if p is None:
-            warnings.warn(f"HiGHS failed on column {j}; falling back to the Gaussian smoother", RuntimeWarning)
-            p = np.clip(np.asarray(gaussian(x)), x - b[j], x + b[j])
-        out[:, j] = p
-    return _restore(out, was_1d)
-
-
 # --- registry -----------------------------------------------------------------------------
 
-_FUNCTIONS: dict[str, Callable[..., np.ndarray]] = {"envelope_savgol": envelope_savgol, "l1": l1_optimal,
-                                                    "gaussian": gaussian}
-if set(_FUNCTIONS) != set(catalogue.SMOOTHERS):  # the catalogue declares them; this module implements them
-    raise ImportError(f"smoothers {sorted(_FUNCTIONS)} do not match the catalogue's {sorted(catalogue.SMOOTHERS)}")
-#: Smoother functions by catalogue name (:data:`pipeline.core.catalogue.SMOOTHERS`), in its order.
-SMOOTHERS: dict[str, Callable[..., np.ndarray]] = {name: _FUNCTIONS[name] for name in catalogue.SMOOTHERS}
+_FUNCTIONS: dict[str, Callable[..., np.ndarray]] = {"envelope_savgol": envelope_savgol, "gaussian": gaussian}
+#: The catalogue's smoother that the path planner solves itself, with no target path.
+PLANNED = "l1"
+if set(_FUNCTIONS) | {PLANNED} != set(catalogue.SMOOTHERS):  # the catalogue declares them; this module implements them
+    raise ImportError(f"smoothers {sorted(_FUNCTIONS)} + {PLANNED!r} do not match the catalogue's "
+                      f"{sorted(catalogue.SMOOTHERS)}")
+#: Smoother functions by catalogue name (:data:`pipeline.core.catalogue.SMOOTHERS`), in its order;
+#: :data:`PLANNED` maps to None (its path is planned inside the crop window, module doc).
+SMOOTHERS: dict[str, Callable[..., np.ndarray] | None] = {name: _FUNCTIONS.get(name) for name in catalogue.SMOOTHERS}
 
 
 def smooth_path_details(path, method: str = "envelope_savgol", **kwargs) -> dict[str, np.ndarray]:
@@ -337,10 +232,14 @@ def smooth_path_details(path, method: str = "envelope_savgol", **kwargs) -> dict
 def smooth_path(path, method: str = "envelope_savgol", **kwargs) -> np.ndarray:
     """Smooth ``path`` with the smoother registered as ``method`` in :data:`SMOOTHERS`.
 
-    Keyword arguments go to that smoother. Raises ValueError for an unknown name.
+    Keyword arguments go to that smoother. Raises ValueError for an unknown name and for
+    :data:`PLANNED` (no target path to compute).
     """
     try:
         smoother = SMOOTHERS[method]
     except KeyError:
         raise ValueError(f"unknown smoothing method {method!r}; valid: {', '.join(sorted(SMOOTHERS))}") from None
+    if smoother is None:
+        raise ValueError(f"smoothing {method!r} has no target path: the planner solves it inside the crop window "
+                         "(pipeline.stabilizer.planner.plan_path)")
     return smoother(path, **kwargs)

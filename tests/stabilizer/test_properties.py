@@ -139,8 +139,7 @@ def test_envelope_savgol_is_exact_on_a_line(n, window, order, a, b):
 def test_constant_path_stays_constant_for_every_smoother(n, d, value, window, order):
     assume(window > order)
     path = np.full((n, d), value)
-    for out in (smoothing.envelope_savgol(path, window=window, polyorder=order), smoothing.gaussian(path),
-                smoothing.l1_optimal(path), smoothing.l1_optimal(path, bound=1.0)):
+    for out in (smoothing.envelope_savgol(path, window=window, polyorder=order), smoothing.gaussian(path)):
         assert out.shape == path.shape
         np.testing.assert_allclose(out, path, atol=1e-9 * (1 + abs(value)))
 
@@ -155,22 +154,6 @@ def test_savgol_matches_scipy(data, window, order):
     x = data.draw(arrays(np.float64, (n, 2), elements=_values))
     np.testing.assert_allclose(smoothing.savgol(x, window, order), savgol_filter(x, window, order, axis=0),
                                atol=1e-8 * (1 + np.abs(x).max()))
-
-
-def _l1_cost(p: np.ndarray, weights=(10.0, 1.0, 100.0)) -> float:
-    return sum(w * np.abs(np.diff(p, k, axis=0)).sum() for k, w in enumerate(weights, start=1))
-
-
-@SLOW
-@given(path=paths, bound=st.floats(0.0, 20.0))
-def test_l1_is_optimal_and_within_its_bound(path, bound):
-    out = smoothing.l1_optimal(path, bound=bound)
-    assert out.shape == path.shape
-    assert np.all(np.abs(out - path) <= bound + 1e-7)
-    # The input itself is feasible, so the optimum never costs more (per column).
-    for j in range(path.shape[1]):
-        assert _l1_cost(out[:, j]) <= _l1_cost(path[:, j]) * (1 + 1e-6) + 1e-6
-    np.testing.assert_array_equal(smoothing.l1_optimal(path, bound=0.0), path)  # no room: unchanged
 
 
 # ----------------------------------------------------------------------------- warp

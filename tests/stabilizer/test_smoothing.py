@@ -1,8 +1,6 @@
-"""Tests of pipeline.stabilizer.smoothing: the paper's envelope + Savitzky-Golay, Gaussian, L1-optimal."""
+"""Tests of pipeline.stabilizer.smoothing: the paper's envelope + Savitzky-Golay and the Gaussian."""
 
 from __future__ import annotations
-
-import warnings
 
 import numpy as np
 import pytest
@@ -12,17 +10,17 @@ from hypothesis.extra.numpy import arrays
 
 from pipeline.stabilizer import smoothing
 from pipeline.stabilizer.smoothing import (
+    PLANNED,
     SMOOTHERS,
-    default_l1_bound,
     envelope_savgol,
     envelope_savgol_details,
     gaussian,
-    l1_optimal,
     signal_envelopes,
     smooth_path,
 )
 
-ALL = sorted(SMOOTHERS)
+#: The smoothers that compute a target path (the L1 path is planned in the crop window).
+ALL = sorted(m for m, f in SMOOTHERS.items() if f is not None)
 
 
 def _sine_ramp(n=400):
@@ -107,8 +105,7 @@ def test_removes_jitter(method):
     noise = rng.normal(0, 0.2, (n, 2))
     smooth = smooth_path(trend + noise, method)
     residual = np.sqrt(np.mean((smooth - trend) ** 2))
-    # L1 paths minimise motion, not error: piecewise-polynomial, they hug the bound
-    assert residual < 0.2 * (0.75 if method == "l1" else 0.5)
+    assert residual < 0.2 * 0.5
     # high-frequency energy (second differences) drops by far
     assert np.sum(np.diff(smooth, 2, axis=0) ** 2) < 0.05 * np.sum(np.diff(trend + noise, 2, axis=0) ** 2)
 
@@ -117,19 +114,12 @@ def test_linear_path_preserved():
     t = np.arange(300.0)
     line = np.column_stack([0.01 * t, -0.3 * t + 2, np.full_like(t, 0.5)])
     np.testing.assert_allclose(envelope_savgol(line), line, atol=1e-9)
-    # default bound is 0 for a line: returned unchanged
-    np.testing.assert_allclose(l1_optimal(line), line, atol=1e-12)
-    # with room to move, the optimum is still a straight line (zero D2, D3) inside the bound
-    out = l1_optimal(line, bound=0.1)
-    assert np.max(np.abs(out - line)) <= 0.1 + 1e-9
-    np.testing.assert_allclose(np.diff(out, 2, axis=0), 0.0, atol=1e-7)
 
 
 @pytest.mark.parametrize("method", ALL)
 def test_constant_path_stays_constant(method):
     path = np.tile([1.5, -2.0, 0.0, 0.1], (80, 1))
     np.testing.assert_allclose(smooth_path(path, method), path, atol=1e-12)
-    np.testing.assert_allclose(smooth_path(path, method, **({"bound": 0.5} if method == "l1" else {})), path, atol=1e-9)
 
 
 @pytest.mark.parametrize("method", ALL)
@@ -146,26 +136,7 @@ def test_short_clips(method, n):
         np.testing.assert_array_equal(out, path)
 
 
-def test_l1_short_clip_with_bound():
-    out = l1_optimal(np.array([0.0, 1.0, 0.0]), bound=0.5)
-    np.testing.assert_allclose(out, [0.5, 0.5, 0.5], atol=1e-7)  # flat is reachable: cost 0
-
-
-def test_l1_fallback_warns(monkeypatch):
-    monkeypatch.setattr(smoothing, "_l1_column", lambda *a: None)
-    x = np.sin(np.arange(100) / 3.0)
-    with pytest.warns(RuntimeWarning, match="Gaussian"):
-        out = l1_optimal(x, bound=0.2)
-    assert np.max(np.abs(out - x)) <= 0.2 + 1e-12
-
-
-def test_l1_argument_checks():
-    with pytest.raises(ValueError):
-        l1_optimal(np.zeros((5, 2)), bound=[0.1, 0.2, 0.3])
-    with pytest.raises(ValueError):
-        l1_optimal(np.zeros(5), bound=-1.0)
-    with pytest.raises(ValueError):
-        l1_optimal(np.zeros(5), weights=(1.0, 2.0))
+def test_argument_checks():
     with pytest.raises(ValueError):
         gaussian(np.array([0.0, np.nan]))
 
@@ -173,6 +144,9 @@ def test_l1_argument_checks():
 def test_unknown_method():
     with pytest.raises(ValueError, match="envelope_savgol.*gaussian.*l1"):
         smooth_path(np.zeros(10), "kalman")
+    # the L1 path has no target to compute: the planner solves it in the crop window
+    with pytest.raises(ValueError, match="planner"):
+        smooth_path(np.zeros(10), PLANNED)
 
 
 # --- properties --------------------------------------------------------------------------------
@@ -191,18 +165,6 @@ def test_property_finite_same_shape(path):
     for method in ALL:
         out = smooth_path(path, method)
         assert out.shape == path.shape and np.all(np.isfinite(out)), method
-
-
-@settings(max_examples=30, deadline=None)
-@given(path=paths, data=st.data())
-def test_property_l1_respects_bound(path, data):
-    d = path.shape[1]
-    bound = np.array(data.draw(st.lists(st.floats(0, 50), min_size=d, max_size=d)))
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # HiGHS should not fail on these
-        out = l1_optimal(path, bound=bound)
-    assert np.all(np.abs(out - path) <= bound + 1e-6)
-    assert np.all(np.abs(l1_optimal(path) - path) <= default_l1_bound(path) + 1e-6)
 
 
 @settings(max_examples=40, deadline=None)
