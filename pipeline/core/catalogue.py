@@ -14,9 +14,10 @@ from __future__ import annotations
 import sys
 from dataclasses import dataclass
 
-#: Network heads: ``tr`` -> (tx, ty), ``rs`` -> (theta, s), ``all`` -> all four (one AffineNet),
-#: ``fit`` -> FlowFitNet (learned confidences + weighted least squares; beyond the paper).
-HEADS = ("tr", "rs", "all", "fit")
+#: Network heads and the columns ``(start, stop)`` of the motion ``(tx, ty, theta, s)`` each
+#: predicts: ``tr`` -> (tx, ty), ``rs`` -> (theta, s), ``all`` -> all four (one AffineNet),
+#: ``fit`` -> all four, FlowFitNet (learned confidences + weighted least squares; beyond the paper).
+HEADS: dict[str, tuple[int, int]] = {"tr": (0, 2), "rs": (2, 4), "all": (0, 4), "fit": (0, 4)}
 
 
 @dataclass(frozen=True)

@@ -23,10 +23,11 @@ import numpy as np
 import torch
 from torch import nn
 
+from pipeline.core import catalogue
 from pipeline.core.atomic import atomic_path
 from pipeline.core.errors import SynthstabError
 from pipeline.estimation.model import AffineNet, FlowFitConfig, FlowFitNet, ModelConfig
-from pipeline.estimation.network_input import head_columns
+from pipeline.estimation.network_input import head_outputs
 
 CHECKPOINT_FORMAT = "synthstab-affinenet/1"
 
@@ -64,10 +65,12 @@ def _config_from(cls, values: dict[str, Any]):
 #: stops code, not size: the network is built from its configuration before any weight is
 #: read, so a file asking for a 65536-pixel input or 10**6 channels would allocate gigabytes.
 #: Generous around what we train (256 px, 16..128 channels, 5x5 / 3x3 kernels, a 4x4 pool,
-#: 256 / 64 hidden); the largest network they allow has ~35 M parameters.
+#: 256 / 64 hidden, dropout 0.2); the largest network they allow has ~35 M parameters. The one
+#: table: the checkpoint checks (:mod:`pipeline.evaluation.checks`) judge by it too, so a
+#: checkpoint that passes them always loads.
 AFFINE_BOUNDS: dict[str, tuple[float, float]] = {
     "in_channels": (2, 4), "input_size": (16, 512), "conv_channels": (1, 256), "kernel_sizes": (1, 9),
-    "pool_size": (1, 8), "dropout": (0.0, 0.99), "hidden": (1, 1024), "out_features": (1, 4)}
+    "pool_size": (1, 8), "dropout": (0.0, 0.9), "hidden": (1, 1024), "out_features": (1, 4)}
 AFFINE_DEFAULTS = plain_values(asdict(ModelConfig()))
 
 
@@ -84,21 +87,34 @@ def _is_int_in(value: Any, lo: float, hi: float) -> bool:
     return isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi
 
 
-def _check_affine_config(values: dict[str, Any]) -> None:
-    """ValueError naming the first AffineNet configuration field outside :data:`AFFINE_BOUNDS`."""
+def affine_config_problems(values: dict[str, Any]) -> list[str]:
+    """One line per AffineNet configuration field outside :data:`AFFINE_BOUNDS` (empty: all within).
+
+    ``values`` is a full configuration (the dataclass defaults filled in, as
+    :func:`check_model_config` does); a missing field is out of bounds.
+    """
+    problems = []
     for key, (lo, hi) in AFFINE_BOUNDS.items():
-        value = values[key]
+        value = values.get(key)
         if key == "dropout":
             if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
                     and lo <= value <= hi):
-                raise ValueError(f"{key} must be a number in [{lo}, {hi}], got {_short(value)}")
+                problems.append(f"{key} must be a number in [{lo}, {hi}], got {_short(value)}")
         elif isinstance(AFFINE_DEFAULTS[key], list):
             if not (isinstance(value, list) and len(value) == len(AFFINE_DEFAULTS[key])
                     and all(_is_int_in(v, lo, hi) for v in value)):
-                raise ValueError(f"{key} must be {len(AFFINE_DEFAULTS[key])} integers in [{lo}, {hi}], "
-                                 f"got {_short(value)}")
+                problems.append(f"{key} must be {len(AFFINE_DEFAULTS[key])} integers in [{lo}, {hi}], "
+                                f"got {_short(value)}")
         elif not _is_int_in(value, lo, hi):
-            raise ValueError(f"{key} must be an integer in [{lo}, {hi}], got {_short(value)}")
+            problems.append(f"{key} must be an integer in [{lo}, {hi}], got {_short(value)}")
+    return problems
+
+
+def _check_affine_config(values: dict[str, Any]) -> None:
+    """ValueError naming the first AffineNet configuration field outside :data:`AFFINE_BOUNDS`."""
+    problems = affine_config_problems(values)
+    if problems:
+        raise ValueError(problems[0])
 
 
 def check_model_config(head: str, values: Any) -> dict[str, Any]:
@@ -219,10 +235,10 @@ def load_model(path: str | os.PathLike, *, map_location: Any = "cpu") -> tuple[n
     path = Path(path)
     ckpt = read_checkpoint(path, map_location)
     head = ckpt.get("head")
-    if head not in ("tr", "rs", "all", "fit"):
+    if head not in catalogue.HEADS:
         raise SynthstabError(f"model checkpoint {path} has an unknown head {head!r}")
     model = _model_from(ckpt, path)
-    expected_out = len(range(4)[head_columns(head)])
+    expected_out = head_outputs(head)
     if head != "fit" and model.config.out_features != expected_out:
         raise SynthstabError(f"model checkpoint {path}: head {head!r} needs {expected_out} outputs, "
                              f"the network has {model.config.out_features}")

@@ -57,14 +57,15 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from pipeline.core import catalogue
 from pipeline.estimation.dense_flow import DEFAULT_FLOW_METHOD, estimate_flow
 
 __all__ = [
-    "NETWORK_SIZE", "FLOW_SCALE", "TR_SCALE", "RS_THETA_SCALE", "RS_SCALE_SCALE", "HEADS",
+    "NETWORK_SIZE", "FLOW_SCALE", "TR_SCALE", "RS_THETA_SCALE", "RS_SCALE_SCALE",
     "DERAIN_WIDTH", "derain_width", "DECLUTTER_FRACTION", "declutter", "FLOWFIT_SIZE", "FLOWFIT_FLOW", "fit_flow",
     "crop_geometry", "full_frame_geometry", "network_transform", "to_network_gray", "flow_image", "network_flow",
     "make_input",
-    "params_to_targets", "targets_to_params", "head_columns",
+    "params_to_targets", "targets_to_params", "head_columns", "head_outputs",
 ]
 
 NETWORK_SIZE = 256
@@ -74,17 +75,18 @@ TR_SCALE = 4.0           # network pixels of translation per target unit
 RS_THETA_SCALE = 1.0     # degrees of rotation per target unit
 RS_SCALE_SCALE = 200.0   # target units per unit of (s - 1)
 
-#: Heads and the columns of the 4-vector ``concat(tr, rs)`` each regresses.
-#: ``"fit"`` is :class:`pipeline.estimation.model.FlowFitNet` (beyond the paper), which also predicts all four.
-HEADS = {"tr": slice(0, 2), "rs": slice(2, 4), "all": slice(0, 4), "fit": slice(0, 4)}
-
-
 def head_columns(head: str) -> slice:
-    """Columns of ``concat(tr, rs)`` that head ``"tr"``, ``"rs"``, ``"all"`` or ``"fit"`` predicts."""
+    """Columns of ``concat(tr, rs)`` that a head of :data:`pipeline.core.catalogue.HEADS` predicts."""
     try:
-        return HEADS[head]
+        return slice(*catalogue.HEADS[head])
     except KeyError:
-        raise ValueError(f"unknown head {head!r}; choose one of {', '.join(HEADS)}") from None
+        raise ValueError(f"unknown head {head!r}; choose one of {', '.join(catalogue.HEADS)}") from None
+
+
+def head_outputs(head: str) -> int:
+    """How many of the four motion values a head predicts (an AffineNet's ``out_features``)."""
+    cols = head_columns(head)
+    return cols.stop - cols.start
 
 
 def crop_geometry(width: int, height: int, size: int = NETWORK_SIZE) -> tuple[int, int, int, int]:

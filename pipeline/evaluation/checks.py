@@ -5,10 +5,11 @@ entry:
 
 - ``finite_weights``: no NaN or infinity in the network's weights (and in FlowFitNet's
   numpy export, which is what the default estimator loads);
-- ``config_in_bounds``: the configuration is one this version builds, within sane ranges
-  (FlowFitNet: :func:`pipeline.estimation.flowfit_numpy.check_config`; AffineNet:
-  :data:`AFFINE_BOUNDS`), matching the catalogue entry (head, flow input, outputs), and the
-  network loads from it (:func:`pipeline.estimation.checkpoints.load_model`);
+- ``config_in_bounds``: the configuration is one this version builds, within the loader's
+  ranges (FlowFitNet: :func:`pipeline.estimation.flowfit_numpy.check_config`; AffineNet:
+  :data:`pipeline.estimation.checkpoints.AFFINE_BOUNDS`), matching the catalogue entry (head,
+  flow input, outputs), and the network loads from it
+  (:func:`pipeline.estimation.checkpoints.load_model`);
 - ``validation_error``: the last epoch's validation RMSE of every output is at most
   :data:`VALIDATION_MARGIN` times what the shipped checkpoint reached
   (:data:`MODEL_CARD_VAL_RMSE`, the scores of ``assets/models/MODEL_CARD.md``).
@@ -111,11 +112,6 @@ DEFAULT_CARD_PROFILE = "default"
 #: A checkpoint passes ``validation_error`` within this factor of the model card's score
 #: (CPU training is deterministic; the margin covers other data of the same profile size).
 VALIDATION_MARGIN = 1.5
-#: Ranges of an AffineNet configuration (:class:`pipeline.estimation.model.ModelConfig`).
-AFFINE_BOUNDS = {"input_size": (16, 1024), "channel": (1, 1024), "kernel": (1, 11), "pool_size": (1, 16),
-                 "hidden": (1, 8192), "dropout": (0.0, 0.9)}
-#: Outputs of each AffineNet head.
-HEAD_OUTPUTS = {"tr": 2, "rs": 2, "all": 4}
 
 
 def validation_bound(name: str, profile: str = DEFAULT_CARD_PROFILE) -> tuple[float, ...] | None:
@@ -158,31 +154,21 @@ def _non_finite_arrays(npz: Path) -> list[str]:
                 and not np.isfinite(data[k]).all()]
 
 
-def _in(value, bounds, *, integer: bool = True) -> bool:
-    lo, hi = bounds
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or (integer and not isinstance(value, int)):
-        return False
-    return lo <= value <= hi
-
-
 def _affine_problems(spec: catalogue.Checkpoint, cfg: dict) -> list[str]:
-    b = AFFINE_BOUNDS
+    """The catalogue's inputs and outputs, then the loader's bounds
+    (:func:`pipeline.estimation.checkpoints.affine_config_problems`, on the configuration the
+    loader would build: defaults filled in), and odd kernels."""
+    from pipeline.estimation.checkpoints import AFFINE_DEFAULTS, affine_config_problems, plain_values
+    from pipeline.estimation.network_input import head_outputs
+
     problems = []
     want_in = 4 if spec.use_flow else 2
     if cfg.get("in_channels") != want_in:
         problems.append(f"in_channels {cfg.get('in_channels')!r}, the catalogue needs {want_in}")
-    if cfg.get("out_features") != HEAD_OUTPUTS[spec.head]:
-        problems.append(f"out_features {cfg.get('out_features')!r}, head {spec.head!r} needs {HEAD_OUTPUTS[spec.head]}")
-    if not _in(cfg.get("input_size"), b["input_size"]):
-        problems.append(f"input_size {cfg.get('input_size')!r} outside {b['input_size']}")
-    if not _in(cfg.get("pool_size"), b["pool_size"]):
-        problems.append(f"pool_size {cfg.get('pool_size')!r} outside {b['pool_size']}")
-    if not _in(cfg.get("dropout"), b["dropout"], integer=False):
-        problems.append(f"dropout {cfg.get('dropout')!r} outside {b['dropout']}")
-    for key, bound, n in (("conv_channels", "channel", 4), ("kernel_sizes", "kernel", 4), ("hidden", "hidden", 2)):
-        values = cfg.get(key)
-        if not isinstance(values, (list, tuple)) or len(values) != n or not all(_in(v, b[bound]) for v in values):
-            problems.append(f"{key} {values!r}: need {n} integers in {b[bound]}")
+    want_out = head_outputs(spec.head)
+    if cfg.get("out_features") != want_out:
+        problems.append(f"out_features {cfg.get('out_features')!r}, head {spec.head!r} needs {want_out}")
+    problems += affine_config_problems({**AFFINE_DEFAULTS, **plain_values(cfg)})
     if isinstance(cfg.get("kernel_sizes"), (list, tuple)) and any(
             isinstance(k, int) and k % 2 == 0 for k in cfg["kernel_sizes"]):
         problems.append(f"kernel_sizes {cfg['kernel_sizes']!r} must be odd")
