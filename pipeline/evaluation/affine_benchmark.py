@@ -5,8 +5,9 @@ Two test beds, both with an exactly known motion per pair:
 - **synthetic**: the held-out ``adverse_test`` videos (fog / rain / snow / night) rendered by
   Silver, ground truth from the hypothetical objects (``gt_motion.npz``);
 - **real + known warp**: frames of the real clips, each paired with a copy moved by a random
-  similarity (typical hand-held shake) and degraded identically (fog, rain streaks,
-  low light, sensor noise), so the true motion is the warp itself.
+  similarity (typical hand-held shake), the pair degraded by the shared screen-space
+  overlays (:mod:`pipeline.core.degrade`: normal, fog, rain, snow, night, and sensor noise
+  alone), so the true motion is the warp itself.
 
 Error of a pair: the mean L2 distance, in pixels of the frame, between the four image
 corners moved by the estimated and by the true similarity (a failed estimate is scored as
@@ -22,30 +23,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pipeline.core import motion, tables
+from pipeline.core import degrade, motion, tables
+from pipeline.core.conditions import CONDITIONS, EXTRA_CONDITIONS, canonical_condition
 from pipeline.estimation.factory import make_estimator
 from pipeline.estimation.refine import corner_distance_px
-
-
-def degrade(frame: np.ndarray, condition: str, rng: np.random.Generator) -> np.ndarray:
-    """Adverse-condition copy of a BGR frame: ``fog``, ``rain``, ``lowlight``, ``noise``, ``none``."""
-    f = frame.astype(np.float32)
-    if condition == "fog":  # low contrast towards a bright airlight
-        f = f * 0.35 + 190 * 0.65
-    elif condition == "rain":  # bright slanted streaks moving independently of the scene
-        h, w = frame.shape[:2]
-        layer = np.zeros((h, w), np.float32)
-        for _ in range(int(h * w / 900)):
-            x, y = rng.uniform(0, w), rng.uniform(0, h)
-            length = rng.uniform(8, 25)
-            cv2.line(layer, (int(x), int(y)), (int(x + 0.25 * length), int(y + length)), 1.0, 1, cv2.LINE_AA)
-        f = f * 0.8 + layer[..., None] * 140 + 20
-    elif condition == "lowlight":
-        f = 255 * (f / 255) ** 2.2 * 0.25
-        f = f + rng.normal(0, 4, f.shape)
-    elif condition == "noise":
-        f = f + rng.normal(0, 12, f.shape)
-    return np.clip(f, 0, 255).astype(np.uint8)
 
 
 def random_similarity(rng: np.random.Generator) -> np.ndarray:
@@ -54,22 +35,38 @@ def random_similarity(rng: np.random.Generator) -> np.ndarray:
                      np.exp(rng.normal(0, 0.01))])
 
 
-def real_pairs(clip_paths, *, pairs_per_clip: int = 6, conditions=("none", "fog", "rain", "lowlight", "noise"),
-               seed: int = 0):
-    """Yield ``(condition, frame_a, frame_b, true_params)`` from real clips + known warps."""
-    from pipeline.core.video_io import iter_frames
+#: Conditions of the real test bed: the vocabulary's five, then sensor noise alone.
+REAL_CONDITIONS = (*CONDITIONS, *EXTRA_CONDITIONS)
 
+
+def real_pairs(clip_paths, *, pairs_per_clip: int = 6, conditions=REAL_CONDITIONS, seed: int = 0):
+    """Yield ``(condition, frame_a, frame_b, true_params)`` from real clips + known warps.
+
+    Every 20th frame of a clip (up to ``pairs_per_clip``) is paired with a copy moved by a
+    :func:`random_similarity`; the pair is degraded as a two-frame clip
+    (:func:`pipeline.core.degrade.degrade` at the clip's frame rate), so the weather moves
+    between the two frames by its own motion while the scene moves by the known warp.
+    ``conditions`` are names of the vocabulary (aliases such as ``none`` or ``lowlight`` are
+    read); each pair's degradation is seeded by the pair and the condition, not by the list.
+    """
+    from pipeline.core.video_io import iter_frames, probe_video
+
+    conditions = [canonical_condition(c) for c in conditions]
     rng = np.random.default_rng(seed)
     for path in clip_paths:
+        fps = probe_video(path).fps or 30.0
         frames = [f for i, f in enumerate(iter_frames(path)) if i % 20 == 0][:pairs_per_clip]
         for frame in frames:
             h, w = frame.shape[:2]
             true = random_similarity(rng)
             moved = cv2.warpAffine(frame, motion.params_to_matrix(true, w, h), (w, h), flags=cv2.INTER_LINEAR,
                                    borderMode=cv2.BORDER_REFLECT)
+            pair = np.stack([frame, moved])
+            pair_seed = int(rng.integers(1 << 31))
             for cond in conditions:
-                crng = np.random.default_rng(rng.integers(1 << 31))
-                yield cond, degrade(frame, cond, crng), degrade(moved, cond, crng), true
+                crng = np.random.default_rng([pair_seed, REAL_CONDITIONS.index(cond)])
+                a, b = degrade.degrade(pair, cond, crng, fps=fps)
+                yield cond, a, b, true
 
 
 def synthetic_pairs(video_dirs, *, max_pairs_per_video: int | None = None):

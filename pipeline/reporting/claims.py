@@ -37,6 +37,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from pipeline.core import catalogue
+from pipeline.core.conditions import NORMAL, canonical_condition
 from pipeline.reporting import paper_values
 
 #: Stabilization scores (Tables 2 and 4, in [0, 1]) closer than this are a tie.
@@ -44,9 +45,6 @@ SCORE_TOL = 0.01
 #: Pixel errors (Table 5) within this fraction of each other are a tie.
 ERROR_TOL = 0.05
 REPRODUCED, REFUTED, NOT_MEASURED = "reproduced", "refuted", "not measured"
-#: Conditions that are not adverse: "normal" weather (clips, Silver) and "none" (Table 5's
-#: real frames without degradation). Every other condition is adverse.
-NORMAL_CONDITIONS = ("normal", "none")
 #: The paper's Table 2 metrics and which value is best: higher, or closer to 1 (distortion).
 BEST = {"stability": "max", "distortion": "one", "cropping": "max", "success_rate": "max"}
 
@@ -86,6 +84,17 @@ def _num(value) -> float | None:
         return None
     value = float(value)
     return value if math.isfinite(value) else None
+
+
+def is_normal(condition: str) -> bool:
+    """Whether a table column is good weather: the vocabulary's ``normal``, or a name stored
+    before it (``none``, ``clean``; :func:`pipeline.core.conditions.canonical_condition`).
+    Every other condition column is adverse here, sensor noise and the paper's own Table 5
+    columns included."""
+    try:
+        return canonical_condition(condition) == NORMAL
+    except ValueError:  # not a condition of ours (the paper's "LL", "LT", ...): not good weather
+        return False
 
 
 def _mean(values) -> float | None:
@@ -168,7 +177,7 @@ def _claim_features(tables: Mapping) -> tuple[list[dict], list[dict]]:
                                     _train_command(COMPLETE, "make report AFFINE=1")))
             continue
         adverse = [c for c in _affine_conditions(bed)
-                   if c not in NORMAL_CONDITIONS and _num(rows[COMPLETE].get(c)) is not None]
+                   if not is_normal(c) and _num(rows[COMPLETE].get(c)) is not None]
         if not adverse:
             missing.append(_missing(f"Table 5, {title}: adverse pairs", COMMANDS["table5"]))
             continue
@@ -198,7 +207,7 @@ def _claim_features(tables: Mapping) -> tuple[list[dict], list[dict]]:
             missing.append(_missing(f"Table 2 ({bed}): the complete model", _train_command(COMPLETE, then)))
             continue
         adverse = [c for c, v in rows[complete].items()
-                   if c not in ("method", "average", *NORMAL_CONDITIONS) and _num(v) is not None]
+                   if c not in ("method", "average") and not is_normal(c) and _num(v) is not None]
         if not adverse:
             missing.append(_missing(f"Table 2 ({bed}): adverse clips", add_adverse))
             continue
@@ -263,7 +272,7 @@ def _claim_best(tables: Mapping) -> tuple[list[dict], list[dict]]:
             continue
         conditions = [c for c, v in stability[complete].items()
                       if c not in ("method", "average") and _num(v) is not None]
-        adverse = [c for c in conditions if c not in NORMAL_CONDITIONS]
+        adverse = [c for c in conditions if not is_normal(c)]
         if not adverse:
             missing.append(_missing(f"{table} ({bed}): adverse clips",
                                     add_adverse))
@@ -428,7 +437,7 @@ CLAIMS = (
     {"id": "features", "claim": "The learned affine estimator (f_tr + f_rs) beats feature methods under adverse "
                                 "conditions",
      "paper_source": "paper Table 5; Table 4 column \"SIFT\"; Section \"Ablation Study\"",
-     "rule": "On each Table 5 test bed, the mean over the adverse conditions (all but normal / none) of "
+     "rule": "On each Table 5 test bed, the mean over the adverse conditions (every condition but normal) of "
              f"{COMPLETE}'s error is below the best feature method's ({', '.join(FEATURES)}) by more than "
              f"{100 * ERROR_TOL:.0f} %; on each Table 2 bed, the complete model's stability averaged over the "
              f"adverse conditions is above that of every feature method with the paper's smoothing "

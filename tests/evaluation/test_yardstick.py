@@ -4,6 +4,7 @@ agrees with the analytic maps, and a real tracker scores well below the input.""
 import json
 import math
 
+import cv2
 import numpy as np
 import pytest
 
@@ -11,6 +12,7 @@ from pipeline.core import geometry, motion, video_io
 from pipeline.evaluation import baselines
 from pipeline.evaluation import yardstick as Y
 from pipeline.evaluation.sample import textured_canvas
+from pipeline.evaluation.yardstick import registration, rendering, trajectory
 
 W, H, N = 160, 90, 30
 
@@ -69,14 +71,15 @@ def test_registration_of_intended_and_shaky_views_is_exact(tiny):
     traj, scene, clean, refs, _ = tiny
     # A perfect stabilizer's output: the intended views behind a fixed 1.1 zoom.
     zoom = _zoom(1.1)
-    gray = Y.cv2.cvtColor(scene.image, Y.cv2.COLOR_BGR2GRAY)
-    still = Y._still_traj(scene.image, traj)
-    outputs = Y.render_exact(Y._spline(gray), Y._full(zoom)[None] @ still.intended, W, H)[..., 0]
+    gray = cv2.cvtColor(scene.image, cv2.COLOR_BGR2GRAY)
+    still = rendering.still_trajectory(scene.image, traj)
+    outputs = Y.render_exact(rendering.spline_coefficients(gray), trajectory.full_maps(zoom)[None] @ still.intended,
+                             W, H)[..., 0]
     perfect = Y.register_outputs(refs, outputs)
     assert corner_rms(perfect, np.tile(zoom, (N, 1, 1))).max() < 0.01
     assert Y.residual_measures(perfect, W, H)["shake_px"] < 0.01
     # The shaky input itself, registered, scores what the known shake scores.
-    shaky = Y.register_outputs(refs, Y._gray(clean))
+    shaky = Y.register_outputs(refs, registration.gray_frames(clean))
     assert corner_rms(shaky, traj.shake).max() < 0.02
     assert Y.residual_measures(shaky, W, H)["shake_px"] == pytest.approx(
         Y.residual_measures(traj.shake, W, H)["shake_px"], abs=0.01)
@@ -84,7 +87,8 @@ def test_registration_of_intended_and_shaky_views_is_exact(tiny):
 
 def test_overlays_change_pixels_and_are_deterministic_per_seed(tiny):
     traj, scene, clean, _, _ = tiny
-    assert np.array_equal(Y.render_condition(scene, traj, "clean", seed=1, clean=clean), clean)
+    assert np.array_equal(Y.render_condition(scene, traj, "normal", seed=1, clean=clean), clean)
+    assert np.array_equal(Y.render_condition(scene, traj, "clean", seed=1, clean=clean), clean)  # an alias, read
     for condition in ("fog", "rain", "snow", "night"):
         a = Y.render_condition(scene, traj, condition, seed=1, clean=clean)
         assert a.shape == clean.shape and a.dtype == np.uint8
@@ -134,11 +138,12 @@ def test_run_yardstick_writes_strict_json_and_a_table(tmp_path, capsys):
     data = json.loads(out.read_text(), parse_constant=refuse)
     assert data["scenes"][0]["key"] == "canvas0"
     assert {(r["method"], r["condition"]) for r in data["rows"]} == {
-        (m, c) for m in ("input", "klt") for c in ("clean", "fog")}
-    assert data["summary"]["klt"]["clean"]["shake_px"] < data["summary"]["input"]["clean"]["shake_px"]
+        (m, c) for m in ("input", "klt") for c in ("normal", "fog")}  # the alias "clean" is written "normal"
+    assert data["config"]["conditions"] == ["normal", "fog"]
+    assert data["summary"]["klt"]["normal"]["shake_px"] < data["summary"]["input"]["normal"]["shake_px"]
     assert results["registration_check"]["rms_px"] < 0.05
     printed = capsys.readouterr().out
-    assert "| method | clean | fog |" in printed and "| klt |" in printed
+    assert "| method | normal | fog |" in printed and "| klt |" in printed
 
 
 @pytest.mark.skipif(not baselines.has_vidstab(), reason="no ffmpeg")
