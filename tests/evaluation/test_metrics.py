@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.evaluation import metrics
+from pipeline.evaluation import homographies, metrics
 
 W, H = 320, 240
 MARGIN = 80
@@ -175,15 +175,15 @@ def test_failed_frames_are_skipped_and_counted():
 
 
 def fit(frame_a: np.ndarray, frame_b: np.ndarray):
-    return metrics.fit_homography(metrics.extract_features(frame_a), metrics.extract_features(frame_b))
+    return homographies.fit_homography(homographies.extract_features(frame_a), homographies.extract_features(frame_b))
 
 
 def test_extract_features_maps_points_back_to_full_resolution():
     frame = render(np.eye(3))
     big = cv2.resize(frame, (2 * W, 2 * H), interpolation=cv2.INTER_CUBIC)
-    feat = metrics.extract_features(big, max_side=W)
+    feat = homographies.extract_features(big, max_side=W)
     assert feat.factor == pytest.approx(0.5) and (feat.width, feat.height) == (2 * W, 2 * H)
-    hom = metrics.fit_homography(metrics.extract_features(frame).rescaled(2 * W, 2 * H), feat)
+    hom = homographies.fit_homography(homographies.extract_features(frame).rescaled(2 * W, 2 * H), feat)
     np.testing.assert_allclose(hom[:2, :2], np.eye(2), atol=0.005)
     np.testing.assert_allclose(hom[:2, 2], 0.0, atol=0.2)  # a pixel-centre slip would be ~0.5 px
     assert feat.points.dtype == np.float32 and feat.descriptors.shape[1] == 128
@@ -210,14 +210,14 @@ def clustered_matches(n=30, seed=0):
     truth = similarity(3.0, -2.0, deg=1.0, s=1.01)
     dst = src @ truth[:2, :2].T + truth[:2, 2] + rng.normal(0, 1.5, (n, 2))
     descriptors = rng.normal(0, 1, (n, 128)).astype(np.float32)
-    feat = lambda pts: metrics.FrameFeatures(pts.astype(np.float32), descriptors, W, H, 1.0)  # noqa: E731
+    feat = lambda pts: homographies.FrameFeatures(pts.astype(np.float32), descriptors, W, H, 1.0)  # noqa: E731
     return feat(src), feat(dst), truth
 
 
 def test_io_fit_prefers_the_similarity_that_explains_clustered_matches():
     a, b, truth = clustered_matches()
-    hom = metrics.fit_homography(a, b)
-    sim = metrics.fit_homography(a, b, prefer_similarity=True)
+    hom = homographies.fit_homography(a, b)
+    sim = homographies.fit_homography(a, b, prefer_similarity=True)
     assert metrics.distortion_svd(sim) == pytest.approx(1.0, abs=1e-9)  # a similarity has no distortion
     assert np.allclose(sim[2], [0.0, 0.0, 1.0])
     np.testing.assert_allclose(sim[:2, 2], truth[:2, 2], atol=3.0)
@@ -226,8 +226,8 @@ def test_io_fit_prefers_the_similarity_that_explains_clustered_matches():
 
 def test_io_fit_keeps_a_real_shear():
     sheared = about_centre(np.array([[1.0, 0.1], [0.0, 1.0]]))
-    fa, fb = metrics.extract_features(render(np.eye(3))), metrics.extract_features(render(sheared))
-    hom = metrics.fit_homography(fa, fb, prefer_similarity=True)
+    fa, fb = homographies.extract_features(render(np.eye(3))), homographies.extract_features(render(sheared))
+    hom = homographies.fit_homography(fa, fb, prefer_similarity=True)
     assert metrics.distortion_svd(hom) == pytest.approx(metrics.distortion_svd(sheared), abs=0.01)
 
 
@@ -281,7 +281,7 @@ def test_blank_frames_fail_are_counted_and_not_replaced():
     originals = [render(s) for s in shake]
     grey = np.full((H, W, 3), 128, np.uint8)
     outputs = [grey if i in (2, 5, 8) else f for i, f in enumerate(originals)]
-    io, oo = metrics.fit_video_homographies(originals, outputs)
+    io, oo = homographies.fit_video_homographies(originals, outputs)
     assert np.isnan(io[[2, 5, 8]]).all() and np.isfinite(io[[0, 1, 3, 4, 6, 7, 9]]).all()
     assert np.isnan(oo[[1, 2, 4, 5, 7, 8]]).all() and np.isfinite(oo[[0, 3, 6]]).all()
     bad = metrics.scores_from_homographies(io, oo, width=W, height=H)
@@ -303,7 +303,7 @@ def test_frame_count_mismatch_raises():
 def test_many_to_one_hub_matches_do_not_make_a_fit():
     """Regression: on hazy frames many keypoints matched one 'hub' descriptor and RANSAC
     returned a collapsing homography (distortion ~ 0). One match per target keypoint."""
-    from pipeline.evaluation.metrics import FrameFeatures, fit_homography
+    from pipeline.evaluation.homographies import FrameFeatures, fit_homography
 
     rng = np.random.default_rng(0)
     hub = rng.random(128).astype(np.float32) * 100
@@ -318,7 +318,7 @@ def test_many_to_one_hub_matches_do_not_make_a_fit():
 
 
 def test_implausible_homographies_are_failed_fits_not_scores():
-    from pipeline.evaluation.metrics import plausible_homography
+    from pipeline.evaluation.homographies import plausible_homography
 
     assert plausible_homography(np.eye(3), 640, 360)
     zoom = np.diag([1.2, 1.2, 1.0])
@@ -483,8 +483,8 @@ def rainy(frame: np.ndarray, rng: np.random.Generator, *, veil: float = 0.55, al
 
 
 def rain_pair_successes(frames, **extract) -> int:
-    feats = [metrics.extract_features(f, **extract) for f in frames]
-    return sum(metrics.fit_homography(a, b) is not None for a, b in zip(feats, feats[1:]))
+    feats = [homographies.extract_features(f, **extract) for f in frames]
+    return sum(homographies.fit_homography(a, b) is not None for a, b in zip(feats, feats[1:]))
 
 
 def test_rain_streaks_over_a_veil_break_plain_sift_fits_and_deraining_fixes_them():
@@ -509,9 +509,9 @@ def test_deraining_flattens_thin_bright_lines_only():
     gray = np.full((40, 60), 80, np.uint8)
     gray[:, 10:12] = 220          # a streak 2 px wide
     gray[:, 30:50] = 200          # a wide bright block
-    out = metrics.derain(gray, metrics.derain_width(60 * 8))
+    out = homographies.derain(gray, homographies.derain_width(60 * 8))
     assert (out[:, 10:12] == 80).all() and (out[:, 30:50] == 200).all()
-    assert metrics.derain(gray, 1) is gray
+    assert homographies.derain(gray, 1) is gray
 
 
 # ---------------------------------------------------------------- the real clip folder (skipped without it)
@@ -540,12 +540,12 @@ def test_every_real_clip_has_a_finite_valid_path(clip):
 def test_stretch_contrast_maps_percentiles_to_the_full_range_and_never_lowers_contrast():
     rng = np.random.default_rng(1)
     dark = rng.integers(0, 20, (50, 80)).astype(np.uint8)
-    out = metrics.stretch_contrast(dark)
+    out = homographies.stretch_contrast(dark)
     assert out.min() == 0 and out.max() == 255 and out.dtype == np.uint8
     assert (np.diff(out.ravel()[np.argsort(dark.ravel(), kind="stable")].astype(int)) >= 0).all()  # monotone
     full = np.zeros((50, 80), np.uint8)
     full[:, 40:] = 255
-    assert metrics.stretch_contrast(full) is full
+    assert homographies.stretch_contrast(full) is full
 
 
 def test_scoring_restores_opencvs_thread_count():
@@ -553,3 +553,48 @@ def test_scoring_restores_opencvs_thread_count():
     frames = [render(s) for s in shaky_warps(4)]
     metrics.score_videos(frames, frames, workers=2)
     assert cv2.getNumThreads() == before
+
+
+# --- repeatability: the scores of a fixed pair do not move ----------------------------------
+
+#: ``score_videos`` of :func:`fixed_pair`, computed before the scoring was reorganised for
+#: speed (the same numbers since; SIFT, the fits and the scores are deterministic).
+FIXED_PAIR_SCORES = dict(
+    cropping=0.8950426184891693, distortion=0.9999999999999998, distortion_eig=1.0,
+    stability=0.8264771603392373, stability_translation=0.8322412947240331, stability_rotation=0.8207130259544417,
+    residual_shake_px=0.10613638690255665, stability_chained=0.730851270216235,
+    residual_shake_chained_px=0.12182717985880015, n_frames=40, n_failed_io=0, n_failed_oo=0, valid=True)
+
+
+def fixed_pair() -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """A 40-frame 320x180 shaky clip and its ideal stabilization behind a fixed 1.12 zoom."""
+    from pipeline.core import motion
+    from pipeline.evaluation.sample import make_shaky_frames
+
+    clip = make_shaky_frames(width=320, height=180, n_frames=40, seed=3)
+    zoom = np.array([[1.12, 0, -0.06 * 319], [0, 1.12, -0.06 * 179], [0, 0, 1.0]])
+    out = []
+    for frame, m in zip(clip.frames, motion.additive_to_matrix(clip.camera, 320, 180)):
+        warp = zoom @ np.linalg.inv(np.vstack([m, [0, 0, 1]]))
+        out.append(cv2.warpAffine(frame, warp[:2], (320, 180), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT))
+    return clip.frames, out
+
+
+@pytest.mark.parametrize("workers", [1, 2, 3])
+def test_the_scores_of_a_fixed_pair_are_unchanged_whatever_the_threads(workers):
+    original, stabilized = fixed_pair()
+    got = metrics.score_videos(original, stabilized, workers=workers).as_dict()
+    # rel 1e-12: equal to the last digit or two on any CPU; a different keypoint or fit moves them by far more
+    assert got == {k: pytest.approx(v, rel=1e-12, abs=0) if isinstance(v, float) else v
+                   for k, v in FIXED_PAIR_SCORES.items()}
+
+
+def test_default_workers_follow_the_cores_and_bad_counts_are_refused(monkeypatch):
+    from pipeline.evaluation import homographies
+
+    monkeypatch.setattr(homographies.os, "sched_getaffinity", lambda pid: set(range(3)), raising=False)
+    assert homographies.default_workers() == 3
+    monkeypatch.setattr(homographies.os, "sched_getaffinity", lambda pid: set(range(64)), raising=False)
+    assert homographies.default_workers() == homographies.MAX_DEFAULT_WORKERS
+    with pytest.raises(ValueError, match="workers"):
+        homographies.fit_video_homographies([CANVAS], [CANVAS], workers=0)
