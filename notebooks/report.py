@@ -50,7 +50,7 @@ from pathlib import Path  # noqa: E402
 from IPython.display import HTML, Image, Markdown, display  # noqa: E402
 
 from pipeline.core.atomic import atomic_write_json  # noqa: E402
-from pipeline.reporting import reports  # noqa: E402
+from pipeline.reporting import claims, figures, paper_values, reports, score_tables  # noqa: E402
 
 print(f"kernel: {sys.executable}")
 tables = reports.report_tables(scores_path, affine_path, synthetic_root, real_index_path,
@@ -59,7 +59,7 @@ atomic_write_json(Path(output_dir) / reports.REPORT_TABLES, tables)  # strict JS
 conditions = tables["table2_conditions"]
 collection = tables["collection"]
 label = collection["label"]
-PAPER_COLS = ["method", *reports.PAPER_CONDITIONS, "average", "source"]
+PAPER_COLS = ["method", *score_tables.PAPER_CONDITIONS, "average", "source"]
 
 
 def paper_block(rows, columns, title, digits=3):
@@ -98,11 +98,11 @@ if tables["table2"] is None:
                      f"({reports.FILL_COMMANDS['table2']}).*"))
 else:
     for metric, rows in tables["table2"].items():
-        display(Markdown(f"### {reports.METRICS[metric]} — ours, {label}"))
+        display(Markdown(f"### {score_tables.METRICS[metric]} — ours, {label}"))
         display(HTML(reports.html_table(rows, ["method", *conditions, "average"],
-                                        best={c: reports.BEST_RULE[metric] for c in [*conditions, "average"]})))
+                                        best={c: score_tables.BEST_RULE[metric] for c in [*conditions, "average"]})))
 for metric, rows in tables["table2_paper"].items():
-    display(Markdown(f"### {reports.METRICS[metric]} — published (paper Table 2, VSAC105Real)"))
+    display(Markdown(f"### {score_tables.METRICS[metric]} — published (paper Table 2, VSAC105Real)"))
     paper_block(rows, PAPER_COLS, "paper Table 2")
 
 # %% [markdown]
@@ -118,12 +118,12 @@ t4_cols = ["method", "variant", "motion", "smoothing", "trained_on", "paper_colu
 if tables["table4"] is None:
     display(Markdown(f"*No metric table ({reports.FILL_COMMANDS['table4']}).*"))
 else:
-    metric_cols = list(reports.METRICS)
+    metric_cols = list(score_tables.METRICS)
     display(Markdown(f"### Ours, {label}"))
-    display(HTML(reports.html_table(tables["table4"], [*t4_cols, *metric_cols], headers=reports.METRICS,
-                                    best={m: reports.BEST_RULE[m] for m in metric_cols})))
+    display(HTML(reports.html_table(tables["table4"], [*t4_cols, *metric_cols], headers=score_tables.METRICS,
+                                    best={m: score_tables.BEST_RULE[m] for m in metric_cols})))
 display(Markdown("### Published (paper Table 4, VSAC105Real averages)"))
-paper_block(tables["table4_paper"], ["variant", "what", "method", *reports.PAPER_METRICS, "source"], "paper Table 4")
+paper_block(tables["table4_paper"], ["variant", "what", "method", *score_tables.PAPER_METRICS, "source"], "paper Table 4")
 
 # %% [markdown]
 # ## Held-out synthetic test set — metrics and camera-path error by condition
@@ -138,15 +138,15 @@ if tables["synthetic_table2"] is None:
     display(Markdown(f"*No synthetic metric table ({reports.FILL_COMMANDS['synthetic']}).*"))
 else:
     syn_conditions = tables["synthetic_conditions"]
-    for metric in ["path_error_px", *reports.METRICS]:
-        display(Markdown(f"### {reports.SYNTHETIC_METRICS[metric]}"))
+    for metric in ["path_error_px", *score_tables.METRICS]:
+        display(Markdown(f"### {score_tables.SYNTHETIC_METRICS[metric]}"))
         display(HTML(reports.html_table(tables["synthetic_table2"][metric], ["method", *syn_conditions, "average"],
-                                        best={c: reports.BEST_RULE[metric] for c in [*syn_conditions, "average"]})))
+                                        best={c: score_tables.BEST_RULE[metric] for c in [*syn_conditions, "average"]})))
     display(Markdown("### All methods, condition-averaged"))
-    syn_cols = list(reports.SYNTHETIC_METRICS)
+    syn_cols = list(score_tables.SYNTHETIC_METRICS)
     display(HTML(reports.html_table(tables["synthetic_table4"], [*t4_cols, *syn_cols],
-                                    headers=reports.SYNTHETIC_METRICS,
-                                    best={m: reports.BEST_RULE[m] for m in syn_cols})))
+                                    headers=score_tables.SYNTHETIC_METRICS,
+                                    best={m: score_tables.BEST_RULE[m] for m in syn_cols})))
 
 # %% [markdown]
 # ## Table 5 — affine-estimation accuracy
@@ -165,7 +165,7 @@ else:
         display(HTML(reports.html_table(bed["rows"], bed["columns"], digits=2,
                                         best={c: "min" for c in bed["columns"][1:]})))
 display(Markdown("### Published (paper Table 5, CA-Unsupervised, l2 px)"))
-paper_block(tables["table5_paper"], ["method", "estimator", *reports.paper_values.TABLE5_COLUMNS, "average", "source"],
+paper_block(tables["table5_paper"], ["method", "estimator", *paper_values.TABLE5_COLUMNS, "average", "source"],
             "paper Table 5", digits=2)
 
 # %% [markdown]
@@ -181,9 +181,9 @@ paper_block(tables["table5_paper"], ["method", "estimator", *reports.paper_value
 # `default` profile the paper's networks see a few percent of its data, at `paper` all of it.
 
 # %%
-verdicts = tables.get("claims") or reports.claims.paper_claims(tables)
+verdicts = tables.get("claims") or claims.paper_claims(tables)
 display(Markdown(f"**Scale of our numbers.** {verdicts['scale']['text']}."))
-display(HTML(reports.html_table(reports.claims.claims_rows(verdicts), reports.claims.CLAIM_COLUMNS)))
+display(HTML(reports.html_table(claims.claims_rows(verdicts), claims.CLAIM_COLUMNS)))
 notes = []
 for i, c in enumerate(verdicts["claims"], 1):
     note = f"{i}. **{c['claim']}** — rule: {c['rule']}"
@@ -216,7 +216,7 @@ paper_block(tables["synthetic_datasets_paper"], ["dataset", "videos", "avg_frame
 
 # %%
 display(Markdown(f"**No data here.** {tables['table3_note']}"))
-paper_block(tables["table3_paper"], ["method", *reports.PAPER_METRICS, "source"], "paper Table 3")
+paper_block(tables["table3_paper"], ["method", *score_tables.PAPER_METRICS, "source"], "paper Table 3")
 
 # %% [markdown]
 # ## Residual shake against crop — one clip, vid.stab's point on it
@@ -234,7 +234,7 @@ if curve is None:
 else:
     frames = f", first {curve['frames']} frames" if curve.get("frames") else ""
     display(Markdown(f"### {curve['clip']} ({curve['motion']}{frames})"))
-    display(Image(data=reports.crop_curve_png(curve)))
+    display(Image(data=figures.crop_curve_png(curve)))
     display(HTML(reports.html_table(curve["rows"], reports.CROP_CURVE_COLUMNS, headers=reports.CROP_CURVE_HEADERS)))
     verdict = curve.get("passes_below")
     display(Markdown("*No vid.stab point (ffmpeg without vid.stab, or `--no-vidstab`).*" if verdict is None else
@@ -250,14 +250,14 @@ else:
 # and output (bottom) frames at evenly spaced times.
 
 # %%
-views = reports.clip_views(reports.load_scores(scores_path), stabilized_root, real_index_path) \
+views = figures.clip_views(score_tables.load_scores(scores_path), stabilized_root, real_index_path) \
     if tables["table2"] is not None else []
 if not views:
     display(Markdown(f"*No stabilized clips with transforms under `{stabilized_root}`.*"))
 for view in views:
     display(Markdown(f"### {view['clip']} ({view['condition']}, {view['method']})"))
-    path = reports.read_transforms_csv(view["transforms"])
-    layers = reports.transforms_layers(path)
-    display(Image(data=reports.figure_png(reports.trajectory_figure(layers, f"{view['clip']} — {view['method']}"))))
+    path = figures.read_transforms_csv(view["transforms"])
+    layers = figures.transforms_layers(path)
+    display(Image(data=figures.figure_png(figures.trajectory_figure(layers, f"{view['clip']} — {view['method']}"))))
     if view["input"] and view["output"]:
-        display(Image(data=reports.image_png(reports.frame_strip(view["input"], view["output"]))))
+        display(Image(data=figures.image_png(figures.frame_strip(view["input"], view["output"]))))

@@ -25,7 +25,8 @@ Applied to the paper's own published numbers, every rule gives "reproduced"
 reading.
 
 Pure and plain data: tables in (with ``None`` or NaN for a missing value, as read back from
-the report's strict JSON), dicts out. No import of the reports module (it imports this one).
+the report's strict JSON), dicts out. No import of the reports module (it imports this one);
+the metrics' best-value rules are :data:`pipeline.reporting.score_tables.BEST_RULE`.
 """
 
 from __future__ import annotations
@@ -37,8 +38,9 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from pipeline.core import catalogue
-from pipeline.core.conditions import NORMAL, canonical_condition
+from pipeline.core.conditions import NORMAL
 from pipeline.reporting import paper_values
+from pipeline.reporting.score_tables import BEST_RULE, condition_name
 
 #: Stabilization scores (Tables 2 and 4, in [0, 1]) closer than this are a tie.
 SCORE_TOL = 0.01
@@ -46,7 +48,7 @@ SCORE_TOL = 0.01
 ERROR_TOL = 0.05
 REPRODUCED, REFUTED, NOT_MEASURED = "reproduced", "refuted", "not measured"
 #: The paper's Table 2 metrics and which value is best: higher, or closer to 1 (distortion).
-BEST = {"stability": "max", "distortion": "one", "cropping": "max", "success_rate": "max"}
+BEST = {metric: BEST_RULE[metric] for metric in paper_values.TABLE2_METRICS}
 
 COMPLETE = "learned-paper"          # the paper's complete model: f_tr + f_rs, envelope smoothing
 MORE_DATA, NO_FLOW, SINGLE = "learned-vsac65", "learned-noflow", "learned-single"
@@ -88,13 +90,10 @@ def _num(value) -> float | None:
 
 def is_normal(condition: str) -> bool:
     """Whether a table column is good weather: the vocabulary's ``normal``, or a name stored
-    before it (``none``, ``clean``; :func:`pipeline.core.conditions.canonical_condition`).
+    before it (``none``, ``clean``; :func:`pipeline.reporting.score_tables.condition_name`).
     Every other condition column is adverse here, sensor noise and the paper's own Table 5
     columns included."""
-    try:
-        return canonical_condition(condition) == NORMAL
-    except ValueError:  # not a condition of ours (the paper's "LL", "LT", ...): not good weather
-        return False
+    return condition_name(condition) == NORMAL
 
 
 def _mean(values) -> float | None:

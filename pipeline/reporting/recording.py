@@ -27,7 +27,6 @@ import cv2
 import numpy as np
 
 from pipeline.core.atomic import atomic_path
-from pipeline.stabilizer.smoothing import envelope_savgol_details
 
 TIMELINE = "frame"
 PARAMS = ("tx", "ty", "theta", "log_s")
@@ -35,52 +34,6 @@ LAYERS = ("raw", "upper", "lower", "average", "smooth")
 # Viewer colours per layer (RGB): raw dark, envelopes light, average and smooth strong.
 _COLOURS = {"raw": (90, 90, 90), "upper": (120, 170, 230), "lower": (230, 160, 110), "average": (150, 100, 200),
             "smooth": (20, 150, 60)}
-
-
-def shot_bounds(n_frames: int, cuts) -> list[tuple[int, int]]:
-    """``[(start, stop), ...]`` frame ranges of the shots (a cut after frame i starts one at i + 1)."""
-    cuts = np.asarray(cuts if cuts is not None else np.zeros(max(n_frames - 1, 0), bool), dtype=bool)
-    bounds = [0, *(np.flatnonzero(cuts) + 1).tolist(), n_frames]
-    return [(a, b) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
-
-
-def trajectory_layers(raw_path, smooth_path, cuts=None, *, envelopes: bool = True, window: int = 51,
-                      polyorder: int = 1) -> dict[str, np.ndarray]:
-    """The signals to plot for one stabilization, each ``(N, 4)`` float64.
-
-    ``raw`` and ``smooth`` are the planned paths as given. With ``envelopes``, ``upper``,
-    ``lower`` and ``average`` are recomputed from ``raw`` shot by shot, exactly as the
-    stabilizer smooths (:func:`pipeline.stabilizer.plan.smooth_segments`), and ``recomputed`` holds
-    the Savitzky-Golay result of that recomputation (for checking it matches ``smooth``).
-
-    Parameters
-    ----------
-    raw_path, smooth_path : (N, 4) array_like
-        Additive paths ``(tx, ty, theta, log s)``.
-    cuts : (N-1,) bool array_like, optional
-        Pairs treated as shot cuts (``StabilizationPlan.cuts``).
-    envelopes : bool
-        Whether to compute the envelope layers.
-    window, polyorder : int
-        The Savitzky-Golay settings the path was smoothed with.
-
-    Returns
-    -------
-    dict of str to ndarray
-    """
-    raw = np.asarray(raw_path, dtype=np.float64)
-    smooth = np.asarray(smooth_path, dtype=np.float64)
-    if raw.ndim != 2 or raw.shape[1] != len(PARAMS) or smooth.shape != raw.shape:
-        raise ValueError(f"raw and smooth paths must both have shape (N, 4), got {raw.shape} and {smooth.shape}")
-    out = {"raw": raw, "smooth": smooth}
-    if envelopes:
-        parts = {k: np.empty_like(raw) for k in ("upper", "lower", "average", "recomputed")}
-        for start, stop in shot_bounds(len(raw), cuts):
-            d = envelope_savgol_details(raw[start:stop], window=window, polyorder=polyorder)
-            for key, src in (("upper", "upper"), ("lower", "lower"), ("average", "average"), ("recomputed", "smooth")):
-                parts[key][start:stop] = d[src]
-        out.update(parts)
-    return out
 
 
 def _small_jpeg(frame_bgr: np.ndarray, width: int, quality: int) -> bytes:

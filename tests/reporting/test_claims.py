@@ -17,7 +17,7 @@ def by_id(result):
 
 
 def affine_bed(title, conditions, errors):
-    """A Table 5 bed as :func:`reports.affine_tables` returns it: ``errors[method] = per-condition px``."""
+    """A Table 5 bed as :func:`pipeline.reporting.score_tables.affine_tables` returns it: ``errors[method] = per-condition px``."""
     rows = []
     for method, values in errors.items():
         row = {"method": method, **dict(zip(conditions, values))}

@@ -9,7 +9,6 @@ from pipeline.evaluation.sample import write_shaky_clip
 from pipeline.reporting import recording
 from pipeline.stabilizer.driver import stabilize_video
 from pipeline.stabilizer.plan import plan_stabilization
-from pipeline.stabilizer.smoothing import envelope_savgol_details
 
 N_FRAMES = 24
 
@@ -50,20 +49,6 @@ def test_other_smoothers_have_no_envelopes_and_frame_step(stabilized):
     assert read["trajectory/tx/raw"] == read["trajectory/tx/smooth"] == N_FRAMES
     assert "trajectory/tx/upper" not in read and "video/output" not in read
     assert read["video/input"] == len(range(0, N_FRAMES, 5))
-
-
-def test_layers_follow_shots():
-    rng = np.random.default_rng(0)
-    raw = np.cumsum(rng.normal(size=(40, 4)), axis=0)
-    cuts = np.zeros(39, bool)
-    cuts[19] = True  # shots 0..19 and 20..39
-    layers = recording.trajectory_layers(raw, raw, cuts, window=11)
-    second = envelope_savgol_details(raw[20:], window=11)
-    np.testing.assert_allclose(layers["upper"][20:], second["upper"])
-    np.testing.assert_allclose(layers["recomputed"][20:], second["smooth"])
-    assert recording.shot_bounds(40, cuts) == [(0, 20), (20, 40)]
-    with pytest.raises(ValueError, match="shape"):
-        recording.trajectory_layers(raw[:, :3], raw[:, :3])
 
 
 def test_failed_write_leaves_nothing(tmp_path):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from pipeline.evaluation import affine_benchmark
-from pipeline.reporting import reports
+from pipeline.reporting import datasets, figures, reports, score_tables
 from pipeline.silver.recipe import sample_recipe
 
 
@@ -36,60 +36,60 @@ ROWS = [
 
 
 def test_methods_and_conditions_come_from_the_data():
-    assert reports.methods_in(ROWS) == ["klt", "learned-vsac65", "zz-new"]
-    assert reports.conditions_in(ROWS) == ["fog", "normal"]
+    assert score_tables.methods_in(ROWS) == ["klt", "learned-vsac65", "zz-new"]
+    assert score_tables.conditions_in(ROWS) == ["fog", "normal"]
 
 
 def test_table2_average_is_the_mean_of_condition_means():
-    rows = {r["method"]: r for r in reports.condition_table(ROWS, "stability")}
+    rows = {r["method"]: r for r in score_tables.condition_table(ROWS, "stability")}
     assert rows["klt"]["fog"] == pytest.approx(0.6)
     assert rows["klt"]["normal"] == pytest.approx(0.9)
     assert rows["klt"]["average"] == pytest.approx(0.75)  # not (0.6 + 0.8 + 1.0) / 3
     # Failures: excluded from metric means, counted in the success rate.
     assert rows["zz-new"]["normal"] == pytest.approx(0.7)
-    success = {r["method"]: r for r in reports.condition_table(ROWS, "success_rate")}
+    success = {r["method"]: r for r in score_tables.condition_table(ROWS, "success_rate")}
     assert success["zz-new"]["normal"] == pytest.approx(0.5) and success["zz-new"]["average"] == pytest.approx(0.75)
-    assert set(reports.table2(ROWS)) == set(reports.METRICS)
+    assert set(score_tables.table2(ROWS)) == set(score_tables.METRICS)
     with pytest.raises(ValueError, match="unknown metric"):
-        reports.condition_table(ROWS, "speed")
+        score_tables.condition_table(ROWS, "speed")
 
 
 def test_condition_without_valid_videos_is_nan_and_skipped_in_average():
     rows = ROWS + [_row("d", "snow", "klt", float("nan"), valid=False)]
-    klt = {r["method"]: r for r in reports.condition_table(rows, "stability")}["klt"]
+    klt = {r["method"]: r for r in score_tables.condition_table(rows, "stability")}["klt"]
     assert math.isnan(klt["snow"]) and klt["average"] == pytest.approx(0.75)
     # zz-new has no snow clip at all: also NaN.
-    assert math.isnan({r["method"]: r for r in reports.condition_table(rows, "stability")}["zz-new"]["snow"])
+    assert math.isnan({r["method"]: r for r in score_tables.condition_table(rows, "stability")}["zz-new"]["snow"])
 
 
 def test_ablation_table_has_every_method_paper_ones_first():
-    table = reports.ablation_table(ROWS)
+    table = score_tables.ablation_table(ROWS)
     assert [r["method"] for r in table] == ["learned-vsac65", "klt", "zz-new"]
     by = {r["method"]: r for r in table}
     assert by["learned-vsac65"]["variant"] == "more data (VSNC35 + VSAC65)"
     assert by["zz-new"]["variant"] == "zz-new" and by["zz-new"]["videos"] == 3
-    t1 = {r["method"]: r["average"] for r in reports.condition_table(ROWS, "cropping")}
+    t1 = {r["method"]: r["average"] for r in score_tables.condition_table(ROWS, "cropping")}
     assert by["klt"]["cropping"] == pytest.approx(t1["klt"])
 
 
 def test_load_scores_json_and_csv(tmp_path):
     (tmp_path / "s.json").write_text(json.dumps(ROWS))
-    assert reports.load_scores(tmp_path / "s.json")[0]["method"] == "klt"
+    assert score_tables.load_scores(tmp_path / "s.json")[0]["method"] == "klt"
     with (tmp_path / "s.csv").open("w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(ROWS[0]))
         writer.writeheader()
         writer.writerows(ROWS)
-    rows = reports.load_scores(tmp_path / "s.csv")
+    rows = score_tables.load_scores(tmp_path / "s.csv")
     assert rows[0]["valid"] is True and rows[0]["stability"] == pytest.approx(0.6)
-    assert reports.condition_table(rows, "stability")[0]["average"] == pytest.approx(0.75)
+    assert score_tables.condition_table(rows, "stability")[0]["average"] == pytest.approx(0.75)
     with pytest.raises(FileNotFoundError, match="no metric table"):
-        reports.load_scores(tmp_path / "missing.json")
+        score_tables.load_scores(tmp_path / "missing.json")
 
 
 def test_affine_tables_from_the_benchmark_summary():
     errors = {"klt": {"fog": [1.0, 3.0], "rain": [2.0]}, "learned": {"fog": [4.0]}}
     results = {"synthetic": {"title": "Synthetic (2 videos)", "sources": 2, **affine_benchmark.summarize(errors)}}
-    (bed,) = reports.affine_tables(json.loads(json.dumps(results)))  # survives a JSON round trip
+    (bed,) = score_tables.affine_tables(json.loads(json.dumps(results)))  # survives a JSON round trip
     assert bed["columns"] == ["method", "fog", "rain", "mean"]
     klt, learned = bed["rows"]
     assert klt["fog"] == pytest.approx(2.0) and klt["mean"] == pytest.approx(2.0)
@@ -114,33 +114,38 @@ def test_dataset_statistics(tmp_path):
     index = tmp_path / "index.json"
     index.write_text(json.dumps([{"key": "x", "condition": "rain", "frames": 100, "width": 320, "height": 180},
                                  {"key": "y", "condition": "fog", "frames": 50, "width": 320, "height": 180}]))
-    rows = {r["dataset"]: r for r in reports.dataset_statistics(root, index)}
+    rows = {r["dataset"]: r for r in datasets.dataset_statistics(root, index)}
     assert list(rows) == ["VSNC35Synth", "adverse test (held out)", "real clips"]
     assert rows["VSNC35Synth"]["videos"] == 2 and rows["VSNC35Synth"]["rendered"] == 1
     assert rows["VSNC35Synth"]["avg_frames"] == 15 and rows["VSNC35Synth"]["total_frames"] == 30
     assert rows["adverse test (held out)"]["conditions"] == "fog 1, night 1"
     assert rows["real clips"]["total_frames"] == 150 and rows["real clips"]["size"] == "320x180"
-    assert reports.dataset_statistics(tmp_path / "nothing") == []
+    assert datasets.dataset_statistics(tmp_path / "nothing") == []
 
 
-def test_plot_layers_keep_envelopes_only_when_they_reproduce_the_path():
-    rng = np.random.default_rng(1)
-    raw = np.cumsum(rng.normal(size=(60, 4)), axis=0)
-    from pipeline.stabilizer.smoothing import envelope_savgol, gaussian
-
-    layers = reports.plot_layers(raw, envelope_savgol(raw))
+def test_trajectory_figure_plots_the_plans_own_layers(tmp_path):
+    _stabilized_clip(tmp_path, "a")  # klt + the paper's envelopes: the plan holds them
+    layers = figures.transforms_layers(figures.read_transforms_csv(tmp_path / "stabilized" / "a" / "klt.transforms.csv"))
     assert set(layers) == {"raw", "upper", "lower", "average", "smooth"}
-    assert set(reports.plot_layers(raw, gaussian(raw))) == {"raw", "smooth"}
-    fig = reports.trajectory_figure(layers, "t")
-    assert reports.figure_png(fig)[:4] == b"\x89PNG"
+    fig = figures.trajectory_figure(layers, "t")
+    assert figures.figure_png(fig)[:4] == b"\x89PNG"
+
+
+def test_affine_tables_read_results_stored_with_the_old_condition_names():
+    errors = {"klt": {"none": [1.0], "lowlight": [3.0], "noise": [2.0]}}
+    results = {"real": {"title": "Real", "sources": 1, **affine_benchmark.summarize(errors)}}
+    (bed,) = reports.affine_tables(json.loads(json.dumps(results)))
+    assert bed["columns"] == ["method", "night", "noise", "normal", "mean"]
+    (klt,) = bed["rows"]
+    assert (klt["normal"], klt["night"], klt["noise"]) == (1.0, 3.0, 2.0)
 
 
 def test_pick_clips_covers_conditions_first_and_pick_method():
-    assert reports.pick_clips(ROWS, 2) == ["a", "b"]
-    assert reports.pick_clips(ROWS, 5) == ["a", "b", "c"]
-    assert reports.pick_method(["orb-ransac", "klt", "learned"]) == "learned"
-    assert reports.pick_method(["vidstab", "grundmann-l1", "sift-ransac"]) == "sift-ransac"
-    assert reports.pick_method(["vidstab"]) is None
+    assert figures.pick_clips(ROWS, 2) == ["a", "b"]
+    assert figures.pick_clips(ROWS, 5) == ["a", "b", "c"]
+    assert figures.pick_method(["orb-ransac", "klt", "learned"]) == "learned"
+    assert figures.pick_method(["vidstab", "grundmann-l1", "sift-ransac"]) == "sift-ransac"
+    assert figures.pick_method(["vidstab"]) is None
 
 
 def test_html_table_escapes_and_marks_best():
@@ -221,7 +226,7 @@ def test_affine_accuracy_asset_on_a_handmade_held_out_video(tmp_path):
     assert result.success
     meta = result.asset_materializations_for_node("affine_accuracy")[0].metadata
     assert meta["synthetic_videos"].value == 1 and "no-such-method" in meta["skipped"].value
-    data = reports.load_affine(storage / "metrics" / "affine_accuracy.json")
+    data = score_tables.load_affine(storage / "metrics" / "affine_accuracy.json")
     assert data["synthetic"]["conditions"] == ["fog"]
     klt = data["synthetic"]["methods"]["klt"]
     assert klt["pairs"]["fog"] == 11 and klt["mean"] < 2.0  # KLT recovers a known shake within ~px
@@ -265,7 +270,7 @@ def test_published_tables_cite_their_table_and_row():
 
 def test_ablation_rows_say_what_was_trained_on_what():
     rows = [_row("a", "fog", m, 0.5) for m in ("more-data", "l1-smoothing", "paper", "klt", "vidstab")]
-    table = {r["method"]: r for r in reports.ablation_table(rows)}
+    table = {r["method"]: r for r in score_tables.ablation_table(rows)}
     assert table["more-data"]["trained_on"] == "VSNC35Synth + VSAC65Synth"
     assert table["more-data"]["paper_column"] == "More Data"
     assert "FlowFitNet" in table["l1-smoothing"]["motion"] and table["l1-smoothing"]["smoothing"] == "l1"
@@ -307,18 +312,18 @@ def test_demo_clips_are_labelled_synthetic_sample_clips(tmp_path):
     from pipeline.core.layout import SAMPLE_VIDEOS
 
     sample = _index(tmp_path, sorted(SAMPLE_VIDEOS.glob("*.mp4")))
-    assert reports.clip_collection(sample)["label"] == reports.SAMPLE_LABEL
-    rows = reports.dataset_statistics(None, sample)
+    assert datasets.clip_collection(sample)["label"] == datasets.SAMPLE_LABEL
+    rows = datasets.dataset_statistics(None, sample)
     assert rows[-1]["dataset"] == "synthetic sample clips"
     real_dir = tmp_path / "real"
     real_dir.mkdir()
     (real_dir / "manifest.csv").write_text("file,condition,source\nx.mp4,rain,some archive\ny.mp4,normal,"
                                            "synthstab sample --seed 3\n")
-    assert reports.clip_collection(_index(tmp_path, [real_dir / "x.mp4"]))["label"] == reports.REAL_LABEL
-    assert reports.is_sample_clip(real_dir / "y.mp4")
-    mixed = reports.clip_collection(_index(tmp_path, [real_dir / "x.mp4", real_dir / "y.mp4"]))
+    assert datasets.clip_collection(_index(tmp_path, [real_dir / "x.mp4"]))["label"] == datasets.REAL_LABEL
+    assert datasets.is_sample_clip(real_dir / "y.mp4")
+    mixed = datasets.clip_collection(_index(tmp_path, [real_dir / "x.mp4", real_dir / "y.mp4"]))
     assert mixed["label"] == "clips (1 real, 1 synthetic sample)" and mixed["synthetic"] == 1
-    assert reports.clip_collection(None)["label"] == "clips"
+    assert datasets.clip_collection(None)["label"] == "clips"
 
 
 def test_empty_report_names_every_empty_table_and_its_command(tmp_path):
@@ -359,11 +364,11 @@ def test_size_of_an_unreadable_clip_is_a_dash_not_none_x_none(tmp_path):
     index.write_text(json.dumps([{"key": "x", "condition": "rain", "frames": 100, "width": 320, "height": 180},
                                  {"key": "bad", "condition": "fog", "frames": None, "width": None, "height": None,
                                   "error": "cannot read"}]))
-    row = reports.dataset_statistics(None, index)[0]
+    row = datasets.dataset_statistics(None, index)[0]
     assert row["size"] == "320x180, –" and row["videos"] == 2
     assert row["total_frames"] == 100 and row["avg_frames"] == 100  # the unreadable clip is no 0-frame clip
     index.write_text(json.dumps([{"key": "bad", "condition": "fog", "frames": None, "width": None, "height": None}]))
-    row = reports.dataset_statistics(None, index)[0]
+    row = datasets.dataset_statistics(None, index)[0]
     assert row["size"] == "–" and row["avg_frames"] is None
     html = reports.html_table([row], ["dataset", "avg_frames", "size"])
     assert "None" not in html and "<td>–</td>" in html
@@ -418,7 +423,7 @@ def test_report_tables_carry_the_crop_curve_beside_the_scores(tmp_path):
     assert tables["crop_curve"]["clip"] == "04.mp4" and len(tables["crop_curve"]["rows"]) == 4
     assert not any(e["table"] == "Shake-vs-crop curve" for e in tables["empty"])
     strict_dump_and_load(tables, tmp_path / reports.REPORT_TABLES)  # NaN points are null in the report JSON
-    assert reports.crop_curve_png(tables["crop_curve"])[:8] == b"\x89PNG\r\n\x1a\n"
+    assert figures.crop_curve_png(tables["crop_curve"])[:8] == b"\x89PNG\r\n\x1a\n"
     html = reports.html_table(tables["crop_curve"]["rows"], reports.CROP_CURVE_COLUMNS)
     assert "auto" in html and "<td>–</td>" in html and "nan" not in html.lower()
     # a broken file empties the section and says why; the report still renders
