@@ -25,6 +25,7 @@ import numpy as np
 
 from pipeline.core import degrade, motion, tables
 from pipeline.core.conditions import CONDITIONS, EXTRA_CONDITIONS, canonical_condition
+from pipeline.core.layout import SyntheticVideo
 from pipeline.estimation.factory import make_estimator
 from pipeline.estimation.refine import corner_distance_px
 
@@ -75,11 +76,11 @@ def synthetic_pairs(video_dirs, *, max_pairs_per_video: int | None = None):
     from pipeline.silver.recipe import SceneRecipe
 
     for vdir in video_dirs:
-        vdir = Path(vdir)
-        recipe = SceneRecipe.from_json((vdir / "recipe.json").read_text())
-        with np.load(vdir / "gt_motion.npz") as gt:
+        files = SyntheticVideo(Path(vdir))
+        recipe = SceneRecipe.from_json(files.recipe.read_text())
+        with np.load(files.gt_motion) as gt:
             params = gt["params"]
-        frames = first_frames(vdir / "frames.mp4", recipe.n_frames)
+        frames = first_frames(files.frames, recipe.n_frames)
         idx = np.flatnonzero(np.all(np.isfinite(params), axis=1))
         if max_pairs_per_video:
             idx = idx[np.linspace(0, len(idx) - 1, min(max_pairs_per_video, len(idx))).astype(int)]
