@@ -152,8 +152,14 @@ def _stabilization_beds(tables: Mapping) -> list[tuple[str, dict | None, list | 
              COMMANDS["synthetic"], "make evaluate", COMMANDS["synthetic"])]
 
 
-def _affine_beds(tables: Mapping) -> list[dict]:
-    return list(tables.get("table5") or [])
+def _affine_rows(tables: Mapping, missing: list[dict]) -> list[tuple[Mapping, str, dict]]:
+    """``(bed, title, rows by method)`` of each Table 5 test bed; without any, the command that
+    makes them is added to ``missing``."""
+    beds = list(tables.get("table5") or [])
+    if not beds:
+        missing.append(_missing("Table 5 (affine accuracy)", COMMANDS["table5"]))
+    return [(bed, bed.get("title", bed.get("bed", "")), {r["method"]: r for r in bed.get("rows", [])})
+            for bed in beds]
 
 
 def _affine_conditions(bed: Mapping) -> list[str]:
@@ -165,12 +171,7 @@ def _affine_conditions(bed: Mapping) -> list[str]:
 
 def _claim_features(tables: Mapping) -> tuple[list[dict], list[dict]]:
     measurements, missing = [], []
-    beds = _affine_beds(tables)
-    if not beds:
-        missing.append(_missing("Table 5 (affine accuracy)", COMMANDS["table5"]))
-    for bed in beds:
-        rows = {r["method"]: r for r in bed.get("rows", [])}
-        title = bed.get("title", bed.get("bed", ""))
+    for bed, title, rows in _affine_rows(tables, missing):
         if COMPLETE not in rows:
             missing.append(_missing(f"Table 5, {title}: {COMPLETE}",
                                     _train_command(COMPLETE, "make report AFFINE=1")))
@@ -341,12 +342,7 @@ def _ablation(tables: Mapping, variant: str, expect: str) -> tuple[list[dict], l
         text = f"{table}, {bed}: stability {label} {_sc(v)} vs complete model {_sc(c)}"
         measurements.append(_measurement(table, bed, text, agrees, {"variant": v, "complete": c,
                                                                      "metric": "stability"}))
-    beds = _affine_beds(tables)
-    if not beds:
-        missing.append(_missing("Table 5 (affine accuracy)", COMMANDS["table5"]))
-    for bed in beds:
-        by = {r["method"]: r for r in bed.get("rows", [])}
-        title = bed.get("title", bed.get("bed", ""))
+    for _, title, by in _affine_rows(tables, missing):
         lacking = [e for e in (COMPLETE, variant) if _num((by.get(e) or {}).get("mean")) is None]
         if lacking:
             missing.append(_missing(f"Table 5, {title}: {', '.join(lacking)}",

@@ -49,18 +49,9 @@ from pipeline.core import tables
 from pipeline.core.layout import Layout
 from pipeline.reporting import claims, paper_values
 from pipeline.reporting.datasets import clip_collection, dataset_statistics
-from pipeline.reporting.score_tables import (
-    PAPER_CONDITIONS,
-    SYNTHETIC_METRICS,
-    ablation_table,
-    affine_tables,
-    conditions_in,
-    load_affine,
-    load_scores,
-    methods_in,
-    table2,
-    table_conditions,
-)
+from pipeline.reporting.score_tables import (PAPER_CONDITIONS, SYNTHETIC_METRICS, ablation_table, affine_tables,
+                                             conditions_in, load_affine, load_scores, methods_in, table2,
+                                             table_conditions)
 
 #: What the report notebook writes beside its HTML: every table it shows, as JSON.
 REPORT_TABLES = "report_tables.json"

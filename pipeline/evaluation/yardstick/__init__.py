@@ -78,46 +78,17 @@ re-exported here.
 """
 
 from pipeline.evaluation.yardstick.conditions import CONDITIONS, render_condition, render_night
-from pipeline.evaluation.yardstick.measures import (
-                                                    BORDER_TOLERANCE_PX,
-                                                    HP_WINDOW,
-                                                    VIDSTAB_OPTIONS,
-                                                    border_from_matrices,
-                                                    measure_ours,
-                                                    measure_vidstab,
-                                                    residual_measures,
-)
+from pipeline.evaluation.yardstick.measures import (BORDER_TOLERANCE_PX, HP_WINDOW, VIDSTAB_OPTIONS,
+                                                    border_from_matrices, measure_ours, measure_vidstab,
+                                                    residual_measures)
 from pipeline.evaluation.yardstick.registration import MIN_CORRELATION, register_outputs, register_similarity
-from pipeline.evaluation.yardstick.rendering import (
-                                                    DEFAULT_SCENES,
-                                                    Scene,
-                                                    fit_scene,
-                                                    fit_still,
-                                                    pick_scenes,
-                                                    render_clean,
-                                                    render_exact,
-                                                    render_intended,
-                                                    render_views,
-                                                    required_still_size,
-)
-from pipeline.evaluation.yardstick.run import (
-                                                    DEFAULT_METHODS,
-                                                    INPUT,
-                                                    INPUT_CRF,
-                                                    VIDSTAB,
-                                                    format_tables,
-                                                    run_yardstick,
-                                                    summarise,
-                                                    write_input,
-)
-from pipeline.evaluation.yardstick.trajectory import (
-                                                    DEFAULT_FPS,
-                                                    DEFAULT_FRAMES,
-                                                    DEFAULT_SIZE,
-                                                    MotionSpec,
-                                                    Trajectory,
-                                                    make_trajectory,
-)
+from pipeline.evaluation.yardstick.rendering import (DEFAULT_SCENES, Scene, fit_scene, fit_still, pick_scenes,
+                                                     render_clean, render_exact, render_intended, render_views,
+                                                     required_still_size)
+from pipeline.evaluation.yardstick.run import (DEFAULT_METHODS, INPUT, INPUT_CRF, VIDSTAB, format_tables,
+                                               run_yardstick, summarise, write_input)
+from pipeline.evaluation.yardstick.trajectory import (DEFAULT_FPS, DEFAULT_FRAMES, DEFAULT_SIZE, MotionSpec,
+                                                      Trajectory, make_trajectory)
 
 __all__ = [
     "CONDITIONS", "render_condition", "render_night",

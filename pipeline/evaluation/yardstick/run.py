@@ -24,29 +24,12 @@ from pipeline.core.atomic import atomic_write_json
 from pipeline.core.errors import SynthstabError
 from pipeline.evaluation import baselines
 from pipeline.evaluation.yardstick.conditions import CONDITIONS, canonical, render_condition
-from pipeline.evaluation.yardstick.measures import (
-    HP_WINDOW,
-    VIDSTAB_OPTIONS,
-    measure_ours,
-    measure_vidstab,
-    residual_measures,
-)
-from pipeline.evaluation.yardstick.rendering import (
-    DEFAULT_SCENES,
-    Scene,
-    fit_scene,
-    pick_scenes,
-    render_clean,
-    render_intended,
-)
-from pipeline.evaluation.yardstick.trajectory import (
-    DEFAULT_FPS,
-    DEFAULT_FRAMES,
-    DEFAULT_SIZE,
-    MotionSpec,
-    Trajectory,
-    make_trajectory,
-)
+from pipeline.evaluation.yardstick.measures import (HP_WINDOW, VIDSTAB_OPTIONS, measure_ours, measure_vidstab,
+                                                    residual_measures)
+from pipeline.evaluation.yardstick.rendering import (DEFAULT_SCENES, Scene, fit_scene, pick_scenes, render_clean,
+                                                     render_intended)
+from pipeline.evaluation.yardstick.trajectory import (DEFAULT_FPS, DEFAULT_FRAMES, DEFAULT_SIZE, MotionSpec,
+                                                      Trajectory, make_trajectory)
 
 VIDSTAB = "vid.stab"
 INPUT = "input"
