@@ -123,7 +123,8 @@ else:
     display(HTML(reports.html_table(tables["table4"], [*t4_cols, *metric_cols], headers=score_tables.METRICS,
                                     best={m: score_tables.BEST_RULE[m] for m in metric_cols})))
 display(Markdown("### Published (paper Table 4, VSAC105Real averages)"))
-paper_block(tables["table4_paper"], ["variant", "what", "method", *score_tables.PAPER_METRICS, "source"], "paper Table 4")
+paper_block(tables["table4_paper"], ["variant", "what", "method", *score_tables.PAPER_METRICS, "source"],
+            "paper Table 4")
 
 # %% [markdown]
 # ## Held-out synthetic test set — metrics and camera-path error by condition
@@ -141,7 +142,8 @@ else:
     for metric in ["path_error_px", *score_tables.METRICS]:
         display(Markdown(f"### {score_tables.SYNTHETIC_METRICS[metric]}"))
         display(HTML(reports.html_table(tables["synthetic_table2"][metric], ["method", *syn_conditions, "average"],
-                                        best={c: score_tables.BEST_RULE[metric] for c in [*syn_conditions, "average"]})))
+                                        best={c: score_tables.BEST_RULE[metric]
+                                              for c in [*syn_conditions, "average"]})))
     display(Markdown("### All methods, condition-averaged"))
     syn_cols = list(score_tables.SYNTHETIC_METRICS)
     display(HTML(reports.html_table(tables["synthetic_table4"], [*t4_cols, *syn_cols],

@@ -16,10 +16,6 @@ from pipeline.evaluation.sample import make_shaky_frames, textured_canvas
 W, H = 320, 180
 
 
-def corner_error_px(a, b, w=W, h=H):
-    return corner_distance_px(a, b, w, h)
-
-
 def test_weighted_similarity_recovers_a_known_motion_and_ignores_zero_weights():
     rng = np.random.default_rng(0)
     truth = np.array([0.01, -0.02, 0.015, 1.01])
@@ -40,7 +36,7 @@ def test_refinement_sharpens_a_rough_start():
     rough = truth + np.array([1.0 / H, -0.8 / H, 0.002, 0.001])   # ~1-2 px off at the corners
     ref = refine_with_tracks(a, b, find_corners(a), rough)
     assert ref.ok and ref.n_agreeing >= 20
-    assert corner_error_px(ref.params, truth) < 0.1 < corner_error_px(rough, truth)
+    assert corner_distance_px(ref.params, truth, W, H) < 0.1 < corner_distance_px(rough, truth, W, H)
 
 
 def test_refinement_keeps_the_coarse_motion_when_nothing_agrees():
@@ -82,8 +78,8 @@ def test_klt_follows_coherent_flakes_the_default_does_not():
     k = klt.estimate(klt.prepare(frames[0]), klt.prepare(frames[1]))
     est = FlowFitEstimator(FlowFitNet(FlowFitConfig(iterations=0)))  # no training needed for this
     ours = est.estimate(est.prepare(frames[0]), est.prepare(frames[1]))
-    assert ours.ok and corner_error_px(ours.params, truth) < 1.0  # the flakes move 6 px
-    assert corner_error_px(k.params, truth) > 4 * corner_error_px(ours.params, truth)
+    assert ours.ok and corner_distance_px(ours.params, truth, W, H) < 1.0  # the flakes move 6 px
+    assert corner_distance_px(k.params, truth, W, H) > 4 * corner_distance_px(ours.params, truth, W, H)
 
 
 @pytest.mark.parametrize("haze", [0.0, 0.8])
@@ -91,7 +87,8 @@ def test_default_estimator_recovers_known_motion(haze):
     clip = make_shaky_frames(width=W, height=H, n_frames=6, seed=2, haze=haze)
     est = make_estimator("learned")
     states = [est.prepare(f) for f in clip.frames]
-    errs = [corner_error_px(est.estimate(a, b).params, t) for a, b, t in zip(states, states[1:], clip.pair_params)]
+    errs = [corner_distance_px(est.estimate(a, b).params, t, W, H)
+            for a, b, t in zip(states, states[1:], clip.pair_params)]
     assert max(errs) < 0.15, errs
 
 
@@ -107,7 +104,7 @@ def test_a_pair_the_guided_tracks_lose_is_recovered_by_the_wide_search(monkeypat
     lost = lambda prev, curr, corners, coarse, **kw: Refinement(np.asarray(coarse, float), False, 40, 3, float("nan"))  # noqa: E731
     monkeypatch.setattr(flowfit, "refine_with_tracks", lost)
     got = est.estimate(states[0], states[1])
-    assert got.ok and corner_error_px(got.params, clip.pair_params[0]) < 0.3
+    assert got.ok and corner_distance_px(got.params, clip.pair_params[0], W, H) < 0.3
 
 
 def two_layer_frames(n=12, near_px=9.0, far_px=2.0, seed=3):
@@ -135,7 +132,7 @@ def test_a_layer_switch_is_undone_and_the_layer_kept():
     images = (a.track, b.track, a.corners)
     switched = PairMotion(params=shift(9.0), ok=True, n_matches=len(a.corners), n_inliers=len(a.corners) // 2)
     kept = est._same_layer(switched, images, previous=shift(2.0))
-    assert corner_error_px(kept.params, shift(2.0)) < 0.3  # the far layer, where the clip was
+    assert corner_distance_px(kept.params, shift(2.0), W, H) < 0.3  # the far layer, where the clip was
     # a motion near the previous pair's is left alone
     assert est._same_layer(switched, images, previous=shift(8.0)) is switched
 
