@@ -25,7 +25,8 @@ Applied to the paper's own published numbers, every rule gives "reproduced"
 reading.
 
 Pure and plain data: tables in (with ``None`` or NaN for a missing value, as read back from
-the report's strict JSON), dicts out. No import of the reports module (it imports this one).
+the report's strict JSON), dicts out. No import of the reports module (it imports this one);
+the metrics' best-value rules are :data:`pipeline.reporting.score_tables.BEST_RULE`.
 """
 
 from __future__ import annotations
@@ -37,18 +38,17 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from pipeline.core import catalogue
+from pipeline.core.conditions import NORMAL
 from pipeline.reporting import paper_values
+from pipeline.reporting.score_tables import BEST_RULE, condition_name
 
 #: Stabilization scores (Tables 2 and 4, in [0, 1]) closer than this are a tie.
 SCORE_TOL = 0.01
 #: Pixel errors (Table 5) within this fraction of each other are a tie.
 ERROR_TOL = 0.05
 REPRODUCED, REFUTED, NOT_MEASURED = "reproduced", "refuted", "not measured"
-#: Conditions that are not adverse: "normal" weather (clips, Silver) and "none" (Table 5's
-#: real frames without degradation). Every other condition is adverse.
-NORMAL_CONDITIONS = ("normal", "none")
 #: The paper's Table 2 metrics and which value is best: higher, or closer to 1 (distortion).
-BEST = {"stability": "max", "distortion": "one", "cropping": "max", "success_rate": "max"}
+BEST = {metric: BEST_RULE[metric] for metric in paper_values.TABLE2_METRICS}
 
 COMPLETE = "learned-paper"          # the paper's complete model: f_tr + f_rs, envelope smoothing
 MORE_DATA, NO_FLOW, SINGLE = "learned-vsac65", "learned-noflow", "learned-single"
@@ -86,6 +86,14 @@ def _num(value) -> float | None:
         return None
     value = float(value)
     return value if math.isfinite(value) else None
+
+
+def is_normal(condition: str) -> bool:
+    """Whether a table column is good weather: the vocabulary's ``normal``, or a name stored
+    before it (``none``, ``clean``; :func:`pipeline.reporting.score_tables.condition_name`).
+    Every other condition column is adverse here, sensor noise and the paper's own Table 5
+    columns included."""
+    return condition_name(condition) == NORMAL
 
 
 def _mean(values) -> float | None:
@@ -144,8 +152,14 @@ def _stabilization_beds(tables: Mapping) -> list[tuple[str, dict | None, list | 
              COMMANDS["synthetic"], "make evaluate", COMMANDS["synthetic"])]
 
 
-def _affine_beds(tables: Mapping) -> list[dict]:
-    return list(tables.get("table5") or [])
+def _affine_rows(tables: Mapping, missing: list[dict]) -> list[tuple[Mapping, str, dict]]:
+    """``(bed, title, rows by method)`` of each Table 5 test bed; without any, the command that
+    makes them is added to ``missing``."""
+    beds = list(tables.get("table5") or [])
+    if not beds:
+        missing.append(_missing("Table 5 (affine accuracy)", COMMANDS["table5"]))
+    return [(bed, bed.get("title", bed.get("bed", "")), {r["method"]: r for r in bed.get("rows", [])})
+            for bed in beds]
 
 
 def _affine_conditions(bed: Mapping) -> list[str]:
@@ -157,18 +171,13 @@ def _affine_conditions(bed: Mapping) -> list[str]:
 
 def _claim_features(tables: Mapping) -> tuple[list[dict], list[dict]]:
     measurements, missing = [], []
-    beds = _affine_beds(tables)
-    if not beds:
-        missing.append(_missing("Table 5 (affine accuracy)", COMMANDS["table5"]))
-    for bed in beds:
-        rows = {r["method"]: r for r in bed.get("rows", [])}
-        title = bed.get("title", bed.get("bed", ""))
+    for bed, title, rows in _affine_rows(tables, missing):
         if COMPLETE not in rows:
             missing.append(_missing(f"Table 5, {title}: {COMPLETE}",
                                     _train_command(COMPLETE, "make report AFFINE=1")))
             continue
         adverse = [c for c in _affine_conditions(bed)
-                   if c not in NORMAL_CONDITIONS and _num(rows[COMPLETE].get(c)) is not None]
+                   if not is_normal(c) and _num(rows[COMPLETE].get(c)) is not None]
         if not adverse:
             missing.append(_missing(f"Table 5, {title}: adverse pairs", COMMANDS["table5"]))
             continue
@@ -198,7 +207,7 @@ def _claim_features(tables: Mapping) -> tuple[list[dict], list[dict]]:
             missing.append(_missing(f"Table 2 ({bed}): the complete model", _train_command(COMPLETE, then)))
             continue
         adverse = [c for c, v in rows[complete].items()
-                   if c not in ("method", "average", *NORMAL_CONDITIONS) and _num(v) is not None]
+                   if c not in ("method", "average") and not is_normal(c) and _num(v) is not None]
         if not adverse:
             missing.append(_missing(f"Table 2 ({bed}): adverse clips", add_adverse))
             continue
@@ -263,7 +272,7 @@ def _claim_best(tables: Mapping) -> tuple[list[dict], list[dict]]:
             continue
         conditions = [c for c, v in stability[complete].items()
                       if c not in ("method", "average") and _num(v) is not None]
-        adverse = [c for c in conditions if c not in NORMAL_CONDITIONS]
+        adverse = [c for c in conditions if not is_normal(c)]
         if not adverse:
             missing.append(_missing(f"{table} ({bed}): adverse clips",
                                     add_adverse))
@@ -333,12 +342,7 @@ def _ablation(tables: Mapping, variant: str, expect: str) -> tuple[list[dict], l
         text = f"{table}, {bed}: stability {label} {_sc(v)} vs complete model {_sc(c)}"
         measurements.append(_measurement(table, bed, text, agrees, {"variant": v, "complete": c,
                                                                      "metric": "stability"}))
-    beds = _affine_beds(tables)
-    if not beds:
-        missing.append(_missing("Table 5 (affine accuracy)", COMMANDS["table5"]))
-    for bed in beds:
-        by = {r["method"]: r for r in bed.get("rows", [])}
-        title = bed.get("title", bed.get("bed", ""))
+    for _, title, by in _affine_rows(tables, missing):
         lacking = [e for e in (COMPLETE, variant) if _num((by.get(e) or {}).get("mean")) is None]
         if lacking:
             missing.append(_missing(f"Table 5, {title}: {', '.join(lacking)}",
@@ -428,7 +432,7 @@ CLAIMS = (
     {"id": "features", "claim": "The learned affine estimator (f_tr + f_rs) beats feature methods under adverse "
                                 "conditions",
      "paper_source": "paper Table 5; Table 4 column \"SIFT\"; Section \"Ablation Study\"",
-     "rule": "On each Table 5 test bed, the mean over the adverse conditions (all but normal / none) of "
+     "rule": "On each Table 5 test bed, the mean over the adverse conditions (every condition but normal) of "
              f"{COMPLETE}'s error is below the best feature method's ({', '.join(FEATURES)}) by more than "
              f"{100 * ERROR_TOL:.0f} %; on each Table 2 bed, the complete model's stability averaged over the "
              f"adverse conditions is above that of every feature method with the paper's smoothing "

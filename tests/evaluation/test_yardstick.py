@@ -4,13 +4,15 @@ agrees with the analytic maps, and a real tracker scores well below the input.""
 import json
 import math
 
+import cv2
 import numpy as np
 import pytest
 
-from pipeline.core import motion, video_io
+from pipeline.core import geometry, motion, video_io
 from pipeline.evaluation import baselines
 from pipeline.evaluation import yardstick as Y
 from pipeline.evaluation.sample import textured_canvas
+from pipeline.evaluation.yardstick import registration, rendering, trajectory
 
 W, H, N = 160, 90, 30
 
@@ -31,13 +33,18 @@ def tiny(tmp_path_factory):
     return traj, scene, clean, refs, video
 
 
+def corner_rms(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N,) RMS over the four corners of the distance between two map sequences."""
+    return np.sqrt(np.mean(geometry.corner_distances(a, b, W, H) ** 2, axis=1))
+
+
 def _zoom(z: float) -> np.ndarray:
     return motion.params_to_matrix(np.array([0.0, 0.0, 0.0, z]), W, H)
 
 
 def test_high_pass_removes_constant_velocity_and_keeps_fast_shake():
     t = np.arange(100.0)
-    assert np.allclose(Y.high_pass(3.0 + 0.7 * t), 0.0, atol=1e-9)
+    assert np.allclose(geometry.high_pass(3.0 + 0.7 * t, Y.HP_WINDOW), 0.0, atol=1e-9)
     # A 5-frame period: 3 whole periods in the 15-frame window, so the average is 0 inside.
     a = 2.0
     maps = np.tile(np.eye(3), (100, 1, 1))
@@ -53,7 +60,7 @@ def test_a_fixed_crop_scores_zero_and_the_input_scores_its_injected_shake(tiny):
     measured = Y.residual_measures(traj.shake, W, H)
     # Injected: the RMS corner displacement of the shake about its mean (the high-pass keeps
     # most of a 1.5-8 Hz shake; it cannot keep all of it on 30 frames).
-    q = np.column_stack([Y._corners(W, H), np.ones(4)])
+    q = np.column_stack([geometry.frame_corners(W, H), np.ones(4)])
     disp = np.einsum("nij,kj->nki", traj.shake[:, :2], q) - q[None, :, :2]
     injected = float(np.sqrt(np.mean(np.sum((disp - disp.mean(axis=0)) ** 2, axis=-1))))
     assert 0.6 * injected < measured["shake_px"] <= 1.05 * injected
@@ -64,22 +71,24 @@ def test_registration_of_intended_and_shaky_views_is_exact(tiny):
     traj, scene, clean, refs, _ = tiny
     # A perfect stabilizer's output: the intended views behind a fixed 1.1 zoom.
     zoom = _zoom(1.1)
-    gray = Y.cv2.cvtColor(scene.image, Y.cv2.COLOR_BGR2GRAY)
-    still = Y._still_traj(scene.image, traj)
-    outputs = Y.render_exact(Y._spline(gray), Y._full(zoom)[None] @ still.intended, W, H)[..., 0]
+    gray = cv2.cvtColor(scene.image, cv2.COLOR_BGR2GRAY)
+    still = rendering.still_trajectory(scene.image, traj)
+    outputs = Y.render_exact(rendering.spline_coefficients(gray), trajectory.full_maps(zoom)[None] @ still.intended,
+                             W, H)[..., 0]
     perfect = Y.register_outputs(refs, outputs)
-    assert np.abs(Y.corner_difference(perfect, np.tile(zoom, (N, 1, 1)), W, H)).max() < 0.01
+    assert corner_rms(perfect, np.tile(zoom, (N, 1, 1))).max() < 0.01
     assert Y.residual_measures(perfect, W, H)["shake_px"] < 0.01
     # The shaky input itself, registered, scores what the known shake scores.
-    shaky = Y.register_outputs(refs, Y._gray(clean))
-    assert np.abs(Y.corner_difference(shaky, traj.shake, W, H)).max() < 0.02
+    shaky = Y.register_outputs(refs, registration.gray_frames(clean))
+    assert corner_rms(shaky, traj.shake).max() < 0.02
     assert Y.residual_measures(shaky, W, H)["shake_px"] == pytest.approx(
         Y.residual_measures(traj.shake, W, H)["shake_px"], abs=0.01)
 
 
 def test_overlays_change_pixels_and_are_deterministic_per_seed(tiny):
     traj, scene, clean, _, _ = tiny
-    assert np.array_equal(Y.render_condition(scene, traj, "clean", seed=1, clean=clean), clean)
+    assert np.array_equal(Y.render_condition(scene, traj, "normal", seed=1, clean=clean), clean)
+    assert np.array_equal(Y.render_condition(scene, traj, "clean", seed=1, clean=clean), clean)  # an alias, read
     for condition in ("fog", "rain", "snow", "night"):
         a = Y.render_condition(scene, traj, condition, seed=1, clean=clean)
         assert a.shape == clean.shape and a.dtype == np.uint8
@@ -129,11 +138,12 @@ def test_run_yardstick_writes_strict_json_and_a_table(tmp_path, capsys):
     data = json.loads(out.read_text(), parse_constant=refuse)
     assert data["scenes"][0]["key"] == "canvas0"
     assert {(r["method"], r["condition"]) for r in data["rows"]} == {
-        (m, c) for m in ("input", "klt") for c in ("clean", "fog")}
-    assert data["summary"]["klt"]["clean"]["shake_px"] < data["summary"]["input"]["clean"]["shake_px"]
+        (m, c) for m in ("input", "klt") for c in ("normal", "fog")}  # the alias "clean" is written "normal"
+    assert data["config"]["conditions"] == ["normal", "fog"]
+    assert data["summary"]["klt"]["normal"]["shake_px"] < data["summary"]["input"]["normal"]["shake_px"]
     assert results["registration_check"]["rms_px"] < 0.05
     printed = capsys.readouterr().out
-    assert "| method | clean | fog |" in printed and "| klt |" in printed
+    assert "| method | normal | fog |" in printed and "| klt |" in printed
 
 
 @pytest.mark.skipif(not baselines.has_vidstab(), reason="no ffmpeg")
