@@ -130,12 +130,35 @@ def cmd_stabilize(args: argparse.Namespace) -> int:
     return 0
 
 
+def _score_length_check(n_frames: int, original: str) -> None:
+    """Refuse a clip too short for the motion scores to mean anything; warn when stability can't.
+
+    From the metric's own definitions (:mod:`pipeline.evaluation.metrics`): residual shake is
+    the path's deviation from its centred moving average, whose two end samples are zero by
+    construction, so under 3 frames it is 0 px whatever the video (and stability 1.0: a
+    perfect, meaningless score). Stability's low-frequency ratio is 1.0 by construction while
+    ``n // 2 <= N_LOW_BINS``, i.e. under ``2 * (N_LOW_BINS + 1)`` = 12 frames.
+    """
+    from pipeline.evaluation import metrics
+
+    if n_frames < 3:
+        raise SynthstabError(f"cannot score '{original}': it has {n_frames} frame(s); the motion scores need at "
+                             "least 3 (residual shake is 0 by construction below that)")
+    stable_from = 2 * (metrics.N_LOW_BINS + 1)
+    if n_frames < stable_from:
+        logging.getLogger("pipeline.cli").warning(
+            f"'{original}' has {n_frames} frames: stability is 1.0 by construction below {stable_from} frames; "
+            "read residual shake, cropping and distortion instead")
+
+
 def cmd_score(args: argparse.Namespace) -> int:
     from pipeline.core import video_io
     from pipeline.core.atomic import strict_json_dumps
+    from pipeline.core.console import check_stdout, print_result
     from pipeline.evaluation import metrics
 
     _check_options(args)
+    check_stdout()  # before the work: with stdout closed the scores would go nowhere
     original, stabilized = (video_io.probe_video(p) for p in (args.original, args.stabilized))
     if (original.width, original.height) != (stabilized.width, stabilized.height):
         raise SynthstabError(f"cannot score '{args.stabilized}' against '{args.original}': their frame sizes differ "
@@ -148,23 +171,31 @@ def cmd_score(args: argparse.Namespace) -> int:
         if isinstance(err, SynthstabError):
             raise
         raise SynthstabError(f"cannot score '{args.stabilized}' against '{args.original}': {err}") from err
+    _score_length_check(scores.n_frames, args.original)
     data = scores.as_dict()
     if args.json:  # strict JSON: a score that could not be computed is null, never NaN
-        print(strict_json_dumps(data))
+        print_result(strict_json_dumps(data))
     else:
         width = max(len(k) for k in data)
-        for key, value in data.items():
-            print(f"{key:<{width}}  {value:.4f}" if isinstance(value, float) else f"{key:<{width}}  {value}")
+        print_result("\n".join(f"{key:<{width}}  {value:.4f}" if isinstance(value, float) else
+                                f"{key:<{width}}  {value}" for key, value in data.items()))
     return 0
 
 
+#: ``synthstab sample`` options by the keyword of :func:`pipeline.evaluation.sample.make_shaky_frames` they set.
+SAMPLE_OPTIONS = {"width": "--width", "height": "--height", "n_frames": "--frames", "seed": "--seed",
+                  "shake_px": "--shake-px", "haze": "--haze"}
+
+
 def cmd_sample(args: argparse.Namespace) -> int:
-    from pipeline.evaluation.sample import write_shaky_clip
+    from pipeline.evaluation.sample import check_sample_options, write_shaky_clip
 
     out = Path(args.output)
+    options = dict(width=args.width, height=args.height, n_frames=args.frames, seed=args.seed,
+                   shake_px=args.shake_px, haze=args.haze)
+    check_sample_options(**options, names=SAMPLE_OPTIONS)  # before any rendering, named as options
     _check_output(out)
-    write_shaky_clip(out, width=args.width, height=args.height, n_frames=args.frames, seed=args.seed,
-                     shake_px=args.shake_px, haze=args.haze)
+    write_shaky_clip(out, **options)
     print(f"wrote {out}", file=sys.stderr)
     return 0
 

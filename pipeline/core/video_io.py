@@ -743,10 +743,33 @@ class VideoWriter:
             self.abort()
 
 
-def trim_video(src: PathLike, dst: PathLike, *, max_frames: int, crf: int = 12) -> None:
-    """The first ``max_frames`` frames of ``src`` re-encoded (near-lossless) into ``dst``,
-    so every method of a comparison sees exactly the same frames."""
+def trim_video(src: PathLike, dst: PathLike, *, max_frames: int | None, crf: int = 12,
+               size: tuple[int, int] | None = None) -> None:
+    """The first ``max_frames`` frames of ``src`` (None: all) re-encoded (near-lossless) into
+    ``dst``, so every method of a comparison sees exactly the same frames.
+
+    The same call always writes the same bytes: x264's macroblock tree (``mbtree``) is off,
+    because in this x264 it reads memory it never wrote, so its output followed the heap's
+    leftovers (two trims of one clip in one busy process differed in 135 of 150 frames; a
+    run with ``MALLOC_PERTURB_`` set differs too). ``size`` ``(width, height)`` scales the frames
+    first: oriented like the clip (a portrait clip gets ``(height, width)``), scaled to cover
+    it with the aspect ratio kept, and centre-cropped to exactly that size.
+    """
     info = probe_video(src)
-    with VideoWriter(dst, fps=info.fps_fraction, width=info.width, height=info.height, crf=crf) as writer:
+    width, height = info.width, info.height
+    if size is not None:
+        width, height = (int(v) for v in size)
+        if width <= 0 or height <= 0:
+            raise ValueError(f"size must be positive, got {size}")
+        if (info.height > info.width) != (height > width):  # keep the clip's orientation
+            width, height = height, width
+    scale = max(width / info.width, height / info.height)
+    cover = (max(width, round(info.width * scale)), max(height, round(info.height * scale)))
+    x0, y0 = (cover[0] - width) // 2, (cover[1] - height) // 2
+    interpolation = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
+    with VideoWriter(dst, fps=info.fps_fraction, width=width, height=height, crf=crf) as writer:
+        writer._video.options = {**writer._video.options, "x264-params": "mbtree=0"}  # before the first frame
         for frame in iter_frames(src, max_frames=max_frames):
+            if (width, height) != (info.width, info.height):
+                frame = cv2.resize(frame, cover, interpolation=interpolation)[y0:y0 + height, x0:x0 + width]
             writer.write(frame)

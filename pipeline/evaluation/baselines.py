@@ -31,31 +31,61 @@ def has_vidstab() -> bool:
     return "vidstabdetect" in out and "vidstabtransform" in out
 
 
+#: The encoder settings of every output compared (ours: VideoWriter's defaults and
+#: ``stabilize --crf``'s default), so speed and quality compare like with like.
+OUTPUT_PRESET, OUTPUT_CRF = "veryfast", 18
+
+
+def _encode_args(crf: int, preset: str) -> list[str]:
+    # passthrough: one output frame per input frame (a variable-rate phone clip must not
+    # gain duplicated frames in a constant-rate mp4)
+    return ["-fps_mode", "passthrough", "-c:v", "libx264", "-preset", preset, "-crf", str(crf), "-pix_fmt", "yuv420p",
+            "-c:a", "copy"]
+
+
+def vidstab_commands(input_path: str | os.PathLike, output_path: str | os.PathLike, trf_path: str | os.PathLike, *,
+                     smoothing: int = 30, optzoom: int = 1, shakiness: int = 5, accuracy: int = 15,
+                     crf: int = OUTPUT_CRF, preset: str = OUTPUT_PRESET, threads: int | None = None
+                     ) -> tuple[list[str], list[str]]:
+    """vid.stab's two ffmpeg command lines: ``vidstabdetect`` (writes ``trf_path``), then
+    ``vidstabtransform`` encoding ``output_path`` with libx264 (``crf``, ``preset``; audio copied).
+
+    The benchmark runs them as processes of their own, to time them as a user would.
+    """
+    exe = ffmpeg_binary()
+    thread_args = ["-threads", str(threads)] if threads else []
+    head = [exe, "-hide_banner", "-loglevel", "error", "-nostdin", "-y", *thread_args, "-i", os.fspath(input_path)]
+    detect = [*head, "-vf", f"vidstabdetect=shakiness={shakiness}:accuracy={accuracy}:result={os.fspath(trf_path)}",
+              "-f", "null", "-"]
+    transform = [*head, "-vf", f"vidstabtransform=input={os.fspath(trf_path)}:smoothing={smoothing}:optzoom={optzoom}",
+                 *_encode_args(crf, preset), os.fspath(output_path)]
+    return detect, transform
+
+
+def floor_command(input_path: str | os.PathLike, output_path: str | os.PathLike, *, crf: int = OUTPUT_CRF,
+                  preset: str = OUTPUT_PRESET) -> list[str]:
+    """ffmpeg decoding ``input_path`` and encoding it again, nothing else, with the same x264
+    settings as the stabilizers: the least time any stabilizer that writes H.264 can take."""
+    return [ffmpeg_binary(), "-hide_banner", "-loglevel", "error", "-nostdin", "-y", "-i", os.fspath(input_path),
+            *_encode_args(crf, preset), os.fspath(output_path)]
+
+
 def run_vidstab(input_path: str | os.PathLike, output_path: str | os.PathLike, *, smoothing: int = 30,
-                optzoom: int = 1, shakiness: int = 5, accuracy: int = 15, crf: int = 18,
-                preset: str = "veryfast", threads: int | None = None) -> None:
+                optzoom: int = 1, shakiness: int = 5, accuracy: int = 15, crf: int = OUTPUT_CRF,
+                preset: str = OUTPUT_PRESET, threads: int | None = None) -> None:
     """Stabilize with vid.stab: ``vidstabdetect`` then ``vidstabtransform``.
 
     Encoded like our output (libx264, same CRF and preset) so speed and quality compare
     fairly; audio is copied. The output is written atomically.
     """
-    exe = ffmpeg_binary()
     input_path, output_path = Path(input_path), Path(output_path)
     work = Path(tempfile.mkdtemp(prefix="vidstab-", dir=output_path.parent))
     try:
-        trf = work / "transforms.trf"
-        thread_args = ["-threads", str(threads)] if threads else []
-        detect = [exe, "-hide_banner", "-loglevel", "error", "-nostdin", "-y", *thread_args, "-i", str(input_path),
-                  "-vf", f"vidstabdetect=shakiness={shakiness}:accuracy={accuracy}:result={trf}", "-f", "null", "-"]
         tmp_out = work / f"out{output_path.suffix or '.mp4'}"
-        transform = [exe, "-hide_banner", "-loglevel", "error", "-nostdin", "-y", *thread_args, "-i", str(input_path),
-                     "-vf", f"vidstabtransform=input={trf}:smoothing={smoothing}:optzoom={optzoom}",
-                     # passthrough: one output frame per input frame (a variable-rate phone
-                     # clip must not gain duplicated frames in a constant-rate mp4)
-                     "-fps_mode", "passthrough",
-                     "-c:v", "libx264", "-preset", preset, "-crf", str(crf), "-pix_fmt", "yuv420p",
-                     "-c:a", "copy", str(tmp_out)]
-        for cmd in (detect, transform):
+        commands = vidstab_commands(input_path, tmp_out, work / "transforms.trf", smoothing=smoothing,
+                                    optzoom=optzoom, shakiness=shakiness, accuracy=accuracy, crf=crf, preset=preset,
+                                    threads=threads)
+        for cmd in commands:
             proc = subprocess.run(cmd, capture_output=True, text=True)
             if proc.returncode != 0:
                 last = (proc.stderr.strip().splitlines() or ["unknown error"])[-1]

@@ -8,13 +8,77 @@ It is the project's own embedded sample (no licence questions) and a test fixtur
 
 from __future__ import annotations
 
+import math
+import numbers
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from pipeline.core import motion
+from pipeline.core.errors import SynthstabError
+
+#: Smallest frame side the renderer can draw (its facades need a canvas 3 rows high).
+MIN_SIDE = 2
+#: Fewest frames of a shaky clip (one pair motion).
+MIN_FRAMES = 2
+#: The clip is rendered in memory (every frame, and a float canvas of twice the frame's
+#: size): refuse a request that needs more than this many bytes, instead of running out.
+MAX_BYTES = 4 * 2**30
+
+
+def _bytes_needed(width: int, height: int, n_frames: int) -> int:
+    """Bytes :func:`make_shaky_frames` holds at its peak: the frames, and the canvas's float64 noise."""
+    return n_frames * width * height * 3 + (2 * width) * (2 * height) * 3 * 8 * 2
+
+
+def check_sample_options(*, width, height, n_frames, seed, shake_px, haze, fps=24.0,
+                         names: Mapping[str, str] | None = None) -> None:
+    """Refuse, in one :class:`~pipeline.core.errors.SynthstabError` line, a parameter of
+    :func:`make_shaky_frames` it cannot render (NaN and infinities included).
+
+    ``names`` maps a parameter to what the caller calls it (the CLI passes its options,
+    ``{"n_frames": "--frames", ...}``); by default the messages name the keywords.
+    """
+    label = {k: (names or {}).get(k, k) for k in ("width", "height", "n_frames", "seed", "shake_px", "haze", "fps")}
+
+    def integer(key: str, value, low: int) -> int:
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+            raise SynthstabError(f"{label[key]} must be an integer, got {value!r}")
+        if value < low:
+            raise SynthstabError(f"{label[key]} must be at least {low}, got {value}")
+        return int(value)
+
+    def real(key: str, value) -> float:
+        try:
+            number = float(value)
+        except (TypeError, ValueError, OverflowError):
+            number = math.nan
+        if isinstance(value, bool) or not math.isfinite(number):
+            raise SynthstabError(f"{label[key]} must be a finite number, got {value!r}")
+        return number
+
+    from pipeline.core.video_io import MAX_PIXELS  # the readers' own limit (8K UHD)
+
+    w, h = integer("width", width, MIN_SIDE), integer("height", height, MIN_SIDE)
+    n = integer("n_frames", n_frames, MIN_FRAMES)
+    integer("seed", seed, 0)
+    if w * h > MAX_PIXELS:
+        raise SynthstabError(f"{label['width']} x {label['height']} is {w}x{h}, more than the limit of "
+                             f"{MAX_PIXELS:,} pixels (8K UHD, 7680x4320)")
+    if real("shake_px", shake_px) < 0:
+        raise SynthstabError(f"{label['shake_px']} must be at least 0, got {shake_px!r}")
+    if not 0.0 <= real("haze", haze) < 1.0:
+        raise SynthstabError(f"{label['haze']} must be in [0, 1) (1 would be a blank grey clip), got {haze!r}")
+    if not real("fps", fps) > 0:
+        raise SynthstabError(f"{label['fps']} must be positive, got {fps!r}")
+    need = _bytes_needed(w, h, n)
+    if need > MAX_BYTES:
+        raise SynthstabError(f"{n} frames of {w}x{h} need {need / 2**30:.1f} GiB of memory to render "
+                             f"(at most {MAX_BYTES // 2**30} GiB): ask for fewer {label['n_frames']} "
+                             "or a smaller size")
 
 
 def textured_canvas(width: int, height: int, *, seed: int = 0) -> np.ndarray:
@@ -63,7 +127,21 @@ def make_shaky_frames(*, width: int = 480, height: int = 270, n_frames: int = 96
     the canvas through the similarity ``C_i``, so the pair motion is the difference of
     consecutive path rows composed exactly (computed from the matrices). ``haze`` in
     [0, 1) blends every frame towards a grey airlight (a uniform fog: low contrast).
+
+    Sizes are at least :data:`MIN_SIDE` pixels (an odd size is fine), at least
+    :data:`MIN_FRAMES` frames; ``shake_px`` >= 0 and ``haze`` in [0, 1) are finite; ``seed``
+    is an integer >= 0. Anything else raises one :class:`~pipeline.core.errors.SynthstabError` line
+    (:func:`check_sample_options`).
     """
+    check_sample_options(width=width, height=height, n_frames=n_frames, seed=seed, shake_px=shake_px, haze=haze,
+                         fps=fps)
+    for key, value in (("shake_deg", shake_deg), ("pan_px", pan_px)):
+        try:
+            finite = math.isfinite(float(value))
+        except (TypeError, ValueError, OverflowError):
+            finite = False
+        if not finite:
+            raise SynthstabError(f"{key} must be a finite number, got {value!r}")
     rng = np.random.default_rng(seed)
     cw, ch = width * 2, height * 2
     canvas = textured_canvas(cw, ch, seed=seed)
