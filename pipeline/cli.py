@@ -201,22 +201,51 @@ def cmd_sample(args: argparse.Namespace) -> int:
 
 
 def cmd_benchmark(args: argparse.Namespace) -> int:
-    from pipeline.evaluation.benchmark import run_benchmark, run_synthetic_benchmark
+    from pipeline.core.console import check_stdout
+    from pipeline.evaluation.benchmark import check_benchmark_options, run_benchmark, run_synthetic_benchmark
 
-    if args.synthetic_sizes:  # throughput on generated clips instead of the real folder
-        sizes = [s.strip() for s in args.synthetic_sizes.split(",") if s.strip()]
-        run_synthetic_benchmark(sizes=sizes, n_frames=args.synthetic_frames, repeats=args.repeats,
-                                methods=args.methods or ("klt",), out_dir=args.out,
+    # every option before the first clip: a bad one must not fail minutes into the run
+    check_benchmark_options(methods=args.methods, max_frames=args.max_frames, repeats=args.repeats, sizes=args.sizes)
+    if args.no_timing and args.no_quality:
+        raise SynthstabError("--no-timing and --no-quality together leave nothing to measure")
+    check_stdout()
+    if args.synthetic_sizes:  # whole-process timing on generated clips instead of the real folder
+        if args.sizes or args.max_frames or args.no_timing:
+            raise SynthstabError("--synthetic-sizes times generated clips: it takes no --sizes, --max-frames "
+                                 "or --no-timing (use --synthetic-frames for their length)")
+        run_synthetic_benchmark(sizes=args.synthetic_sizes.split(","), n_frames=args.synthetic_frames,
+                                repeats=args.repeats, methods=args.methods or ("klt",), out_dir=args.out,
                                 include_vidstab=not args.no_vidstab, markdown=args.markdown)
         return 0
-    run_benchmark(videos=args.videos, methods=args.methods, out_dir=args.out, max_frames=args.max_frames,
-                  include_vidstab=not args.no_vidstab, markdown=args.markdown)
+    result = run_benchmark(videos=args.videos, methods=args.methods, out_dir=args.out, max_frames=args.max_frames,
+                           sizes=args.sizes, repeats=args.repeats, timing=not args.no_timing,
+                           quality=not args.no_quality, include_vidstab=not args.no_vidstab, markdown=args.markdown)
+    if not result.benchmarked:  # the table above lists every clip with its error
+        raise SynthstabError(f"nothing could be benchmarked: all {len(result.failed) or 'the'} clip(s) failed "
+                             "(the table lists each with its error)")
     return 0
 
 
 def cmd_memory_benchmark(args: argparse.Namespace) -> int:
-    from pipeline.evaluation.memory_benchmark import run_memory_benchmark
+    import math
 
+    from pipeline.core import catalogue
+    from pipeline.core.console import check_stdout
+    from pipeline.evaluation.memory_benchmark import run_memory_benchmark
+    from pipeline.evaluation.shaky_clips import parse_size
+
+    if not all(math.isfinite(s) and s > 0 for s in args.seconds):
+        raise SynthstabError(f"--seconds must be positive numbers, got {' '.join(map(str, args.seconds))}")
+    if not (math.isfinite(args.fps) and args.fps > 0):
+        raise SynthstabError(f"--fps must be a positive number, got {args.fps}")
+    if args.motion not in catalogue.ESTIMATORS:
+        raise SynthstabError(f"--motion: unknown estimator '{args.motion}' "
+                             f"(one of {', '.join(sorted(catalogue.ESTIMATORS))})")
+    try:
+        parse_size(args.size)
+    except ValueError as err:
+        raise SynthstabError(f"--size: {err}") from None
+    check_stdout()
     run_memory_benchmark(seconds=args.seconds, size=args.size, fps=args.fps, out_dir=args.out,
                          motion=args.motion, markdown=args.markdown)
     return 0
@@ -271,9 +300,13 @@ def cmd_crop_curve(args: argparse.Namespace) -> int:
     import tempfile
 
     from pipeline.core import video_io
+    from pipeline.core.console import check_stdout, print_result
     from pipeline.evaluation import crop_curve
     from pipeline.stabilizer.plan import check_crop_ratio
 
+    if args.max_frames != 0 and args.max_frames < 3:
+        raise SynthstabError(f"--max-frames must be 0 (all frames) or at least 3 (the scores need 3), "
+                             f"got {args.max_frames}")
     src = Path(args.input)
     video_io.probe_video(src)
     for option, path in (("--plot", args.plot), ("--json", args.json)):
@@ -281,6 +314,7 @@ def cmd_crop_curve(args: argparse.Namespace) -> int:
             _check_writable_file(Path(path), option)
     for crop in args.crops:
         check_crop_ratio(crop, "--crops")
+    check_stdout()
     with tempfile.TemporaryDirectory(prefix="synthstab-crop-curve-") as work:
         source = src
         if args.max_frames:
@@ -292,11 +326,12 @@ def cmd_crop_curve(args: argparse.Namespace) -> int:
     if args.json:
         crop_curve.write_json(args.json, rows, clip=src.name, motion=args.motion, frames=frames)
         print(f"json: {args.json}", file=sys.stderr)
-    print(crop_curve.format_rows(rows))
+    text = crop_curve.format_rows(rows)
     verdict = crop_curve.passes_below(rows)
     if verdict is not None:
-        print(f"\nsteadier than vid.stab at a cropping within {crop_curve.CROP_MARGIN} of its own: "
-              f"{'yes' if verdict else 'no'}")
+        text += (f"\n\nsteadier than vid.stab at a cropping within {crop_curve.CROP_MARGIN} of its own: "
+                 f"{'yes' if verdict else 'no'}")
+    print_result(text)
     if args.plot:
         crop_curve.save_plot(crop_curve.plot_crop_curve(rows, title=src.name), args.plot)
         print(f"plot: {args.plot}", file=sys.stderr)
@@ -304,17 +339,20 @@ def cmd_crop_curve(args: argparse.Namespace) -> int:
 
 
 def cmd_fuzz(args: argparse.Namespace) -> int:
+    from pipeline.core.console import check_stdout, print_result
     from pipeline.evaluation import fuzz
 
     if args.cases < 1 or args.jobs < 1 or not args.timeout > 0:
         raise SynthstabError("--cases and --jobs must be at least 1 and --timeout positive")
+    families = fuzz.parse_families(args.families)
     if args.keep:
         keep = Path(args.keep)
         if keep.exists() and not keep.is_dir():
             raise SynthstabError(f"--keep '{keep}' is not a folder")
+    check_stdout()
     report = fuzz.run_fuzz(cases=args.cases, seed=args.seed, jobs=args.jobs, timeout_s=args.timeout,
-                           keep_dir=args.keep, progress=None if args.quiet else sys.stderr)
-    print(report.summary())
+                           keep_dir=args.keep, families=families, progress=None if args.quiet else sys.stderr)
+    print_result(report.summary())
     return 0 if not report.failures else 1
 
 
@@ -383,26 +421,40 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("sample", help="render the embedded synthetic shaky sample clip")
     p.add_argument("output")
-    p.add_argument("--width", type=int, default=480)
-    p.add_argument("--height", type=int, default=270)
-    p.add_argument("--frames", type=int, default=144)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--shake-px", type=float, default=6.0, help="shake amplitude in pixels")
+    p.add_argument("--width", type=int, default=480, help="frame width, at least 2 (an odd size is written as 4:4:4)")
+    p.add_argument("--height", type=int, default=270, help="frame height, at least 2")
+    p.add_argument("--frames", type=int, default=144, help="number of frames, at least 2")
+    p.add_argument("--seed", type=int, default=0, help="an integer >= 0: the same seed gives the same clip")
+    p.add_argument("--shake-px", type=float, default=6.0, help="shake amplitude in pixels (>= 0)")
     p.add_argument("--haze", type=float, default=0.0, help="uniform fog in [0, 1)")
     p.set_defaults(func=cmd_sample)
 
-    p = sub.add_parser("benchmark", help="ours vs FFmpeg vid.stab on a folder of clips: fps and metrics")
+    p = sub.add_parser(
+        "benchmark", help="ours vs FFmpeg vid.stab timed as whole processes, with the field's metrics",
+        description="Times 'synthstab stabilize', FFmpeg vid.stab's two passes and the floor (ffmpeg decode + "
+                    "x264 encode alone; all x264 veryfast crf 18) as whole processes, start-up included, "
+                    "alternating ours and vid.stab in pairs; prints medians over --repeats, then the metrics "
+                    "of the same outputs. A clip or method that fails is a row with its error and the others "
+                    "still run. Exit status: 0 when at least one clip was benchmarked, 2 when none could be "
+                    "(or an option is wrong).")
     p.add_argument("--videos", default=None, help="folder of clips (default: ../shared/videos/real)")
-    p.add_argument("--methods", nargs="+", default=None, help="our motion estimators to run")
-    p.add_argument("--out", default=None, help="folder for outputs (default: a temp folder)")
-    p.add_argument("--max-frames", type=int, default=None, help="use at most this many frames per clip")
+    p.add_argument("--methods", nargs="+", default=None, help="our motion estimators to run "
+                   f"(default: {DEFAULT_METHOD} klt)")
+    p.add_argument("--out", default=None, help="folder for inputs and outputs, kept (default: a temp folder)")
+    p.add_argument("--max-frames", type=int, default=None, help="use the first N frames of each clip (N >= 3; "
+                   "a re-encode at crf 12 that writes the same frames on every call)")
+    p.add_argument("--sizes", metavar="WxH,...", default=None,
+                   help="scale each clip to these sizes first (e.g. 640x360,1920x1080,3840x2160; cover and centre-crop, "
+                        "a portrait clip turned to portrait)")
+    p.add_argument("--repeats", type=int, default=3, help="timed runs per method (the median is reported)")
+    p.add_argument("--no-timing", action="store_true", help="run each method once and report only the metrics")
+    p.add_argument("--no-quality", action="store_true", help="timing only: do not score the outputs")
     p.add_argument("--no-vidstab", action="store_true")
-    p.add_argument("--markdown", action="store_true", help="print a Markdown table")
+    p.add_argument("--markdown", action="store_true", help="print Markdown tables")
     p.add_argument("--synthetic-sizes", metavar="WxH,...", default=None,
-                   help="throughput on generated shaky clips of these sizes (e.g. 640x360,1920x1080) "
-                        "instead of the real folder")
+                   help="time generated shaky clips of these sizes (e.g. 640x360,1920x1080) instead of the "
+                        "clip folder")
     p.add_argument("--synthetic-frames", type=int, default=150, help="frames per generated clip")
-    p.add_argument("--repeats", type=int, default=3, help="runs per method on generated clips (median reported)")
     p.set_defaults(func=cmd_benchmark)
 
     p = sub.add_parser("memory-benchmark", help="peak RSS of 'synthstab stabilize' on a short and a long clip")
@@ -466,12 +518,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-vidstab", action="store_true")
     p.set_defaults(func=cmd_crop_curve)
 
-    p = sub.add_parser("fuzz", help="seeded mutation fuzzing of 'stabilize' and 'score' on damaged tiny clips")
-    p.add_argument("--cases", type=int, default=200, help="mutants to try")
-    p.add_argument("--seed", type=int, default=0, help="case i of seed S is always the same mutant")
+    from pipeline.evaluation.fuzz import FAMILIES
+
+    p = sub.add_parser("fuzz", help="seeded fuzzing of 'stabilize' and 'score': damaged bytes, timestamps, "
+                                    "aspect, stream layouts and file names")
+    p.add_argument("--cases", type=int, default=200, help="cases to try")
+    p.add_argument("--seed", type=int, default=0, help="case i of seed S is always the same case")
+    p.add_argument("--families", nargs="+", default=["all"], metavar="FAMILY",
+                   help=f"which cases: {', '.join(FAMILIES)}, or all (default); cases take the families in turn")
     p.add_argument("--jobs", type=int, default=max(1, min(4, os.cpu_count() or 1)), help="cases run at once")
     p.add_argument("--timeout", type=float, default=60.0, help="seconds one command may take (else: a hang)")
-    p.add_argument("--keep", metavar="DIR", default=None, help="copy each failing mutant here, to reproduce it")
+    p.add_argument("--keep", metavar="DIR", default=None, help="copy each failing case here, to reproduce it")
     p.add_argument("-q", "--quiet", action="store_true", help="no per-failure lines while running")
     p.set_defaults(func=cmd_fuzz)
     return parser

@@ -15,10 +15,16 @@ A case fails when a command
 - prints JSON that a strict parser refuses (``score --json``: ``NaN`` is not JSON),
 - changes the input file (its SHA-256), or peaks above ``rss_limit_mb`` of memory.
 
-Case ``i`` of seed ``S`` is always the same mutant of the same seed clips (for one FFmpeg
-and x264 version), so ``synthstab fuzz --seed S --cases N`` replays a run; ``--keep DIR``
-also copies each failing mutant there. :func:`run_fuzz` is the library entry (the test
-suite runs a small batch); ``synthstab fuzz`` is the longer benchmark run.
+These byte mutants are the ``bytes`` family. The other families
+(:mod:`pipeline.evaluation.media_fuzz`: ``timestamps``, ``vfr``, ``aspect``, ``layout``,
+``names``) are valid but unusual files, checked for what a user would notice: time, sound,
+shape and which file was read. A run takes its families in turn (case ``i`` is family
+``i % k``).
+
+Case ``i`` of seed ``S`` is always the same case (for one FFmpeg and x264 version), so
+``synthstab fuzz --seed S --cases N --families ...`` replays a run; ``--keep DIR`` also
+copies each failing input there. :func:`run_fuzz` is the library entry (the test suite
+runs small batches); ``synthstab fuzz`` is the longer benchmark run.
 """
 
 from __future__ import annotations
@@ -54,6 +60,23 @@ _CHILDREN_AT = {b"meta": 4, b"stsd": 8}
 _EXTREME_U32 = (0, 1, 2, 7, 8, 0xFF, 0xFFFF, 0x10000, 0x7FFFFFFF, 0x80000000, 0xFFFFFFFE, 0xFFFFFFFF)
 
 Rng = np.random.Generator
+
+#: Every family of cases: the byte mutants here, the media families of
+#: :mod:`pipeline.evaluation.media_fuzz`.
+FAMILIES = ("bytes", "timestamps", "vfr", "aspect", "layout", "names")
+
+
+def parse_families(names: Sequence[str]) -> tuple[str, ...]:
+    """``["all"]`` or family names -> the families, in :data:`FAMILIES` order; one line if unknown."""
+    from pipeline.core.errors import SynthstabError
+
+    wanted = [n.strip() for name in names for n in name.split(",") if n.strip()]
+    if not wanted or "all" in wanted:
+        return FAMILIES
+    unknown = [n for n in wanted if n not in FAMILIES]
+    if unknown:
+        raise SynthstabError(f"--families: unknown family {', '.join(unknown)} (one of {', '.join(FAMILIES)}, or all)")
+    return tuple(f for f in FAMILIES if f in wanted)
 
 
 # -- seeds ----------------------------------------------------------------------------------
@@ -363,14 +386,16 @@ class Completed:
 
 
 def run_command(command: Sequence[str], *, timeout_s: float, cwd: str | os.PathLike | None = None,
-                env: dict[str, str] | None = None) -> Completed:
+                env: dict[str, str] | None = None, stdin_path: str | os.PathLike | None = None) -> Completed:
     """Run ``command`` in its own session; killed (with its children) after ``timeout_s``.
 
-    On Linux the child's peak RSS comes from ``wait4`` (its own, not its children's).
+    Standard input is empty, or the file ``stdin_path``. On Linux the child's peak RSS
+    comes from ``wait4`` (its own, not its children's).
     """
     t0 = time.monotonic()
-    proc = subprocess.Popen(list(map(str, command)), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, cwd=cwd, env=env, start_new_session=True)
+    with open(stdin_path, "rb") if stdin_path is not None else open(os.devnull, "rb") as stdin:
+        proc = subprocess.Popen(list(map(str, command)), stdin=stdin, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, cwd=cwd, env=env, start_new_session=True)
     chunks: dict[str, bytes] = {}
 
     def drain(name: str, stream: IO[bytes]) -> None:
@@ -541,6 +566,7 @@ class FuzzReport:
     """What a run tried and found."""
 
     seed: int
+    families: tuple[str, ...] = ("bytes",)
     cases: int = 0
     seconds: float = 0.0
     failures: list[CaseResult] = field(default_factory=list)
@@ -554,6 +580,7 @@ class FuzzReport:
         """A few lines: cases, outcomes, failures (with how to replay them)."""
         lines = [f"fuzz: {self.cases} case(s) with seed {self.seed} in {self.seconds:.0f} s over "
                  f"{len(self.seeds)} seed clip(s): {len(self.failures)} failure(s)",
+                 "families: " + ", ".join(self.families),
                  "outcomes: " + ", ".join(f"{k}: {v}" for k, v in sorted(self.outcomes.items())),
                  "mutators: " + ", ".join(f"{k}: {v}" for k, v in sorted(self.mutators.items())),
                  f"slowest command {self.slowest_s:.1f} s, peak RSS {self.peak_rss_mb:.0f} MB"]
@@ -566,30 +593,43 @@ class FuzzReport:
 def run_fuzz(*, cases: int = 100, seed: int = 0, jobs: int = 2, timeout_s: float = 60.0,
              first_case: int = 0, keep_dir: str | os.PathLike | None = None,
              command: Sequence[str] | None = None, rss_limit_mb: float | None = 2048.0,
-             progress: IO[str] | None = None) -> FuzzReport:
-    """Fuzz ``cases`` mutants (cases ``first_case`` ... ``first_case + cases - 1`` of ``seed``).
+             families: Sequence[str] = ("bytes",), progress: IO[str] | None = None) -> FuzzReport:
+    """Fuzz ``cases`` cases (cases ``first_case`` ... ``first_case + cases - 1`` of ``seed``).
 
     Parameters
     ----------
     jobs : cases run at once (each runs its two commands one after the other).
     timeout_s : time bound of one command; beyond it the case is a hang.
-    keep_dir : copy each failing mutant (and its stderr) here.
+    keep_dir : copy each failing input (and its stderr) here.
     command : the command-line prefix (default :func:`default_command`; tests plant others).
     rss_limit_mb : peak memory of one command above which the case fails (None: no limit).
+    families : of :data:`FAMILIES`; case ``i`` is of family ``families[i % len(families)]``
+        (the default, the byte mutants alone, keeps every case of earlier runs).
     progress : a stream for one line per failure as it happens.
     """
-    report = FuzzReport(seed=seed)
+    from pipeline.evaluation import media_fuzz
+
+    families = tuple(families)
+    report = FuzzReport(seed=seed, families=families)
     t0 = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="synthstab-fuzz-") as tmp:
-        seed_paths = make_seeds(Path(tmp) / "seeds")
-        seeds = {name: path.read_bytes() for name, path in seed_paths.items()}
+        seeds: dict[str, bytes] = {}
+        if "bytes" in families:
+            seed_paths = make_seeds(Path(tmp) / "seeds")
+            seeds = {name: path.read_bytes() for name, path in seed_paths.items()}
         report.seeds = sorted(seeds)
         work = Path(tmp) / "cases"
         work.mkdir()
 
         def one(case: int) -> CaseResult:
-            mutant = make_mutant(seeds, seed, case)
-            result = run_case(mutant, work, timeout_s=timeout_s, command=command, rss_limit_mb=rss_limit_mb)
+            family = families[case % len(families)]
+            if family == "bytes":
+                result = run_case(make_mutant(seeds, seed, case), work, timeout_s=timeout_s, command=command,
+                                  rss_limit_mb=rss_limit_mb)
+            else:
+                scenario = media_fuzz.make_scenario(family, seed, case, Path(tmp) / "build")
+                result = media_fuzz.run_scenario(scenario, work, timeout_s=timeout_s, command=command,
+                                                 rss_limit_mb=rss_limit_mb)
             if not result.problems:
                 shutil.rmtree(work / f"case{case:06d}", ignore_errors=True)
             return result

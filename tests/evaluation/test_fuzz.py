@@ -101,3 +101,133 @@ def test_a_seeded_batch_through_the_cli_finds_nothing(tmp_path):
     assert not report.failures, report.summary()
     assert sum(report.outcomes.values()) == 20 and report.peak_rss_mb < 2048
     assert "20 case(s) with seed 2026" in report.summary()
+
+
+# -- the media families: time, sound, shape and names ------------------------------------------
+
+from pipeline.evaluation import media_fuzz  # noqa: E402
+
+needs_ffmpeg = pytest.mark.skipif(not media_fuzz.has_tools(), reason="the ffmpeg and ffprobe CLIs build and measure")
+
+#: A stand-in for the CLI built on ffmpeg: ``copy`` keeps every stream, frame time and tag
+#: (a faithful stabilizer as far as the oracle can tell); the other modes lose what a broken
+#: one loses. ``url`` hands the name to ffmpeg as it is (a protocol prefix is obeyed).
+FFMPEG_CLI = textwrap.dedent('''
+    import json, os, subprocess, sys
+    mode, command, args = sys.argv[1], sys.argv[2], sys.argv[3:]
+    def name(path):
+        return path if mode == "url" else "file:" + os.path.abspath(path)
+    if command == "score":
+        probe = subprocess.run(["ffprobe", "-v", "error", "-select_streams", "v", "-count_frames", "-show_entries",
+                                "stream=nb_read_frames:stream_disposition=default", "-of", "json", name(args[0])],
+                               capture_output=True, text=True, stdin=subprocess.DEVNULL)
+        streams = json.loads(probe.stdout or "{}").get("streams") or [{"nb_read_frames": 0}]
+        shown = next((s for s in streams if s.get("disposition", {}).get("default")), streams[0])
+        print(json.dumps({"n_frames": int(shown["nb_read_frames"])}))
+        sys.exit(0)
+    src, dst = args[0], os.path.abspath(args[2])
+    tmp = os.path.join(os.path.dirname(dst), ".partial" + os.path.splitext(dst)[1])
+    extra = {"copy": [], "url": [], "noaudio": ["-an"], "cfr": ["-r", "25"], "square": ["-vf", "setsar=1"]}[mode]
+    codec = ["-c", "copy"] if mode in ("copy", "url", "noaudio") else ["-c:a", "copy", "-c:v", "libx264"]
+    proc = subprocess.run(["ffmpeg", "-hide_banner", "-loglevel", "error", "-y", "-i", name(src), "-map", "0",
+                           *codec, *extra, "-map_chapters", "0", "file:" + tmp], capture_output=True, text=True)
+    if proc.returncode != 0:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        print("synthstab: error: " + (proc.stderr.strip().splitlines() or ["?"])[-1], file=sys.stderr)
+        sys.exit(2)
+    os.replace(tmp, dst)
+''')
+
+
+def ffmpeg_cli(tmp_path, mode: str) -> list[str]:
+    script = tmp_path / "ffmpeg_cli.py"
+    script.write_text(FFMPEG_CLI)
+    return [sys.executable, str(script), mode]
+
+
+def test_families_are_parsed_and_cover_the_media_builders():
+    assert fuzz.parse_families(["all"]) == fuzz.FAMILIES
+    assert fuzz.parse_families(["vfr,bytes", "names"]) == ("bytes", "vfr", "names")
+    assert set(media_fuzz.BUILDERS) == set(media_fuzz.FAMILIES) == set(fuzz.FAMILIES) - {"bytes"}
+    with pytest.raises(fuzz_errors(), match="nosuch"):
+        fuzz.parse_families(["nosuch"])
+
+
+def fuzz_errors():
+    from pipeline.core.errors import SynthstabError
+
+    return SynthstabError
+
+
+def facts(**overrides) -> media_fuzz.MediaFacts:
+    base = dict(video=[{"index": 0, "width": 64, "height": 48, "sar": 1.0, "rotation": 0, "default": True}],
+                frame_times=[i / 10 for i in range(12)], frame_durations=[0.1] * 12,
+                audio=[{"channels": 2, "start": 0.0, "duration": 1.2}], subtitles=0, chapters=0, title=None,
+                start=0.0)
+    base.update(overrides)
+    return media_fuzz.MediaFacts(**base)
+
+
+def test_the_media_oracle_on_measured_facts():
+    same = facts()
+    assert media_fuzz.compare_media(same, facts()) == []
+    squashed = facts(video=[{**same.video[0], "sar": 2.0}])
+    assert any("displayed at" in p for p in media_fuzz.compare_media(squashed, same))
+    turned = facts(video=[{**same.video[0], "rotation": 90}])
+    assert media_fuzz.compare_media(turned, facts(video=[{**same.video[0], "width": 48, "height": 64}])) == []
+    assert any("displayed at" in p for p in media_fuzz.compare_media(turned, same))
+    late = facts(audio=[{"channels": 2, "start": 0.3, "duration": 0.9}])
+    assert any("starts +0.00 s from the picture, in the input +0.30 s" in p
+               for p in media_fuzz.compare_media(late, facts(audio=[{"channels": 2, "start": 0.0, "duration": 0.9}])))
+    cut = facts(audio=[{"channels": 6, "start": 0.0, "duration": 0.6}])
+    problems = media_fuzz.compare_media(same, cut)
+    assert any("2 channel(s) became 6" in p for p in problems) and any("lasts 0.60 s" in p for p in problems)
+    # a 1-hour gap squeezed into a constant rate: every frame's time is kept, within one frame
+    gap = facts(frame_times=[*(i / 10 for i in range(6)), *(3600 + i / 10 for i in range(6, 12))])
+    cfr = facts(frame_times=[i * 3601.1 / 11 for i in range(12)])
+    assert any("is shown at" in p for p in media_fuzz.compare_media(gap, cfr))
+    with_chapters = facts(chapters=2, subtitles=1, title="A day out")
+    assert len(media_fuzz.compare_media(with_chapters, same)) == 3
+    assert media_fuzz.compare_media(with_chapters, same, stderr="synthstab: warning: subtitle track, chapters "
+                                                                "and the title are not kept") == []
+
+
+@needs_ffmpeg
+def test_a_faithful_copy_passes_every_family(tmp_path):
+    # one case of each media family through ffmpeg's stream copy: the oracle finds nothing
+    report = fuzz.run_fuzz(cases=5, seed=0, jobs=2, timeout_s=90, families=media_fuzz.FAMILIES,
+                           command=ffmpeg_cli(tmp_path, "copy"))
+    assert report.cases == 5 and set(report.mutators) == set(media_fuzz.FAMILIES)
+    assert not report.failures, report.summary()
+
+
+@needs_ffmpeg
+@pytest.mark.parametrize(("mode", "family", "case", "problem"), [
+    ("noaudio", "timestamps", 0, "audio stream(s) became 0"),   # late_audio: the sound dropped
+    ("cfr", "vfr", 1, "frames became"),                          # irregular times forced to 25 fps
+    ("square", "aspect", 7, "displayed at"),                     # SAR 1:2 + rotation: square pixels
+    ("url", "names", 19, "12 frames became 7"),                  # 'cache:b.mp4' read as b.mp4 (the decoy)
+])
+def test_the_media_oracle_catches_what_a_user_would_notice(tmp_path, mode, family, case, problem):
+    scenario = media_fuzz.make_scenario(family, 0, case, tmp_path / "build")
+    result = media_fuzz.run_scenario(scenario, tmp_path / "work", timeout_s=90, command=ffmpeg_cli(tmp_path, mode))
+    assert any(problem in p for p in result.problems), (scenario.detail, result.problems)
+
+
+@needs_ffmpeg
+def test_scenarios_are_the_same_for_a_seed_and_case(tmp_path):
+    a = media_fuzz.make_scenario("names", 3, 9, tmp_path / "a")
+    b = media_fuzz.make_scenario("names", 3, 9, tmp_path / "b")
+    assert (a.input_name, a.output_name, a.cwd, a.detail, sorted(a.files)) == \
+        (b.input_name, b.output_name, b.cwd, b.detail, sorted(b.files))
+
+
+@needs_ffmpeg
+@pytest.mark.xfail(strict=False, reason="waits for the lead's video_io fixes")
+def test_a_seeded_batch_of_the_media_families_finds_nothing(tmp_path):
+    # 10 cases (2 per family) x (stabilize + score) through the real CLI: about 25 s on two cores.
+    report = fuzz.run_fuzz(cases=10, seed=2026, jobs=2, timeout_s=90, families=media_fuzz.FAMILIES,
+                           keep_dir=tmp_path / "failures")
+    assert report.cases == 10 and set(report.mutators) == set(media_fuzz.FAMILIES)
+    assert not report.failures, report.summary()
