@@ -182,7 +182,7 @@ def _median(values: Sequence[float]) -> float:
 
 
 def time_methods(source: Path, out_dir: Path, *, methods: Sequence[str], repeats: int, include_vidstab: bool,
-                 include_floor: bool = True, label: str = "", progress=sys.stderr) -> dict[str, list[ProcessRun]]:
+                 include_floor: bool = True, label: str = "", progress=None) -> dict[str, list[ProcessRun]]:
     """Whole-process runs of each method, vid.stab and the floor on ``source`` (:func:`run_order`).
 
     Every run writes ``out_dir / <stem>.<name>.mp4``; the last run's file stays there (the
@@ -192,17 +192,17 @@ def time_methods(source: Path, out_dir: Path, *, methods: Sequence[str], repeats
     -------
     dict name -> its runs, in order.
     """
+    progress = progress or sys.stderr
     names = [*methods, *([VIDSTAB] if include_vidstab else []), *([FLOOR] if include_floor else [])]
     outputs = {name: out_dir / f"{source.stem}.{name}.mp4" for name in names}
     runners = _runners(source, outputs, methods, include_vidstab=include_vidstab, include_floor=include_floor)
     runs: dict[str, list[ProcessRun]] = {name: [] for name in names}
     order = run_order(methods, repeats, include_vidstab=include_vidstab, include_floor=include_floor)
-    for i, name in enumerate(order):
+    for name in order:
         run = runners[name]()
         runs[name].append(run)
-        if progress is not None:
-            what = f"failed: {run.error}" if run.error else f"{run.wall_s:.2f} s ({run.cpu_s:.2f} CPU s)"
-            print(f"  {label} {name} run {len(runs[name])}: {what}", file=progress)
+        what = f"failed: {run.error}" if run.error else f"{run.wall_s:.2f} s ({run.cpu_s:.2f} CPU s)"
+        print(f"  {label} {name} run {len(runs[name])}: {what}", file=progress)
     return runs
 
 
@@ -285,7 +285,7 @@ def quality_rows(source: Path, out_dir: Path, *, clip: str, condition: str, size
 
 def benchmark_input(source: Path, out_dir: Path, *, clip: str, condition: str, size: str, methods: Sequence[str],
                     repeats: int, timing: bool, quality: bool, include_vidstab: bool,
-                    progress=sys.stderr) -> tuple[list[dict], list[dict]]:
+                    progress=None) -> tuple[list[dict], list[dict]]:
     """Timing rows and quality rows of one prepared input (``repeats`` runs each, or one when
     ``timing`` is off: its output is still scored)."""
     frames = video_io.count_frames(source)
@@ -357,7 +357,7 @@ def check_benchmark_options(*, methods=None, max_frames=None, repeats: int = 1, 
 
 def run_benchmark(*, videos=None, methods=None, out_dir=None, max_frames: int | None = None, sizes=None,
                   repeats: int = 3, timing: bool = True, quality: bool = True, include_vidstab: bool = True,
-                  markdown: bool = False, progress=sys.stderr) -> BenchmarkResult:
+                  markdown: bool = False, progress=None) -> BenchmarkResult:
     """Benchmark every clip of ``videos`` (as it is, trimmed to ``max_frames``, or scaled to each of ``sizes``).
 
     Parameters
@@ -374,6 +374,7 @@ def run_benchmark(*, videos=None, methods=None, out_dir=None, max_frames: int | 
     -------
     BenchmarkResult (its tables are printed on stdout).
     """
+    progress = progress or sys.stderr
     methods = tuple(methods or DEFAULT_METHODS)
     check_benchmark_options(methods=methods, max_frames=max_frames, repeats=repeats, sizes=sizes)
     selected = clips.list_clips(videos)
@@ -386,8 +387,7 @@ def run_benchmark(*, videos=None, methods=None, out_dir=None, max_frames: int | 
         for clip in selected:
             for label, width, height in targets:
                 what = f"{clip.key}" + (f" at {label}" if label else "")
-                if progress is not None:
-                    print(f"benchmarking {what} ({clip.condition})", file=progress)
+                print(f"benchmarking {what} ({clip.condition})", file=progress)
                 try:  # one clip that cannot be read must not hide the others
                     source = clip.path
                     if max_frames or label:  # the same frames for every method, on every call
@@ -401,8 +401,7 @@ def run_benchmark(*, videos=None, methods=None, out_dir=None, max_frames: int | 
                                                     progress=progress)
                 except (SynthstabError, OSError) as err:
                     message = str(err) if isinstance(err, SynthstabError) else (err.strerror or str(err))
-                    if progress is not None:
-                        print(f"  {what}: failed: {message}", file=progress)
+                    print(f"  {what}: failed: {message}", file=progress)
                     result.failed.append({"clip": clip.key, "condition": clip.condition, "size": label or "",
                                           "method": "-", "error": message})
                     continue
@@ -554,7 +553,7 @@ SYNTHETIC_SIZES = ("640x360", "1920x1080")
 
 def run_synthetic_benchmark(*, sizes=SYNTHETIC_SIZES, n_frames: int = 150, fps: float = 30.0, repeats: int = 3,
                             methods=("klt",), out_dir=None, include_vidstab=True, markdown=False,
-                            seed: int = 0, progress=sys.stderr) -> list[dict]:
+                            seed: int = 0, progress=None) -> list[dict]:
     """Whole-process timing on generated shaky clips (:mod:`pipeline.evaluation.shaky_clips`) of each size.
 
     Parameters
@@ -570,6 +569,7 @@ def run_synthetic_benchmark(*, sizes=SYNTHETIC_SIZES, n_frames: int = 150, fps: 
     """
     from pipeline.evaluation.shaky_clips import write_shaky_video
 
+    progress = progress or sys.stderr
     parsed = parse_sizes(list(sizes), "--synthetic-sizes")
     check_benchmark_options(methods=methods, repeats=repeats)
     if n_frames < 3:
@@ -579,8 +579,7 @@ def run_synthetic_benchmark(*, sizes=SYNTHETIC_SIZES, n_frames: int = 150, fps: 
     with work_folder(out_dir, prefix="synthstab-throughput-") as out:
         for label, width, height in parsed:
             clip = out / f"shaky_{label}.mp4"
-            if progress is not None:
-                print(f"generating {clip.name} ({n_frames} frames)", file=progress)
+            print(f"generating {clip.name} ({n_frames} frames)", file=progress)
             write_shaky_video(clip, width=width, height=height, n_frames=n_frames, fps=fps, seed=seed)
             runs = time_methods(clip, out, methods=methods, repeats=repeats, include_vidstab=include_vidstab,
                                 label=label, progress=progress)

@@ -1,4 +1,10 @@
-"""The throughput benchmark on generated clips: runs, medians, ratios (never asserts on speed)."""
+"""The benchmark: whole-process runs, medians, ratios (never asserts on speed), its tables, and
+inputs that are the same on every call."""
+
+import hashlib
+import os
+import subprocess
+import sys
 
 import pytest
 
@@ -12,9 +18,11 @@ def test_synthetic_benchmark_reports_every_method_and_the_ratio(tmp_path, capsys
     rows = run_synthetic_benchmark(sizes=["96x64"], n_frames=12, repeats=2, out_dir=tmp_path,
                                    include_vidstab=vidstab, markdown=True)
     methods = [r["method"] for r in rows]
-    assert methods == (["klt", "vidstab"] if vidstab else ["klt"])
+    assert methods == (["klt", "vidstab", "floor"] if vidstab else ["klt", "floor"])
     klt = rows[0]
     assert klt["frames"] == 12 and len(klt["runs_s"]) == 2 and klt["fps"] > 0 and klt["cpu_ms_per_frame"] > 0
+    # whole processes: start-up included, and the CPU time of the child itself
+    assert klt["wall_s"] > 0.2 and klt["cpu_s"] > 0.1 and rows[-1]["wall_s"] > 0 and rows[-1]["error"] is None
     if vidstab:
         assert klt["ratio"] > 0 and klt["cpu_ratio"] > 0
     assert "| 96x64 | 12 | klt |" in capsys.readouterr().out
@@ -70,3 +78,80 @@ def test_table_separates_shakier_clips_within_the_metrics_re_encode_noise():
     line = [ln for ln in text.splitlines() if ln.startswith("CHECK") and "learned" in ln][0]
     assert "2 shakier than input (19, 22), 1 beyond re-encode noise (22)" in line
     assert not any(ln.startswith("CHECK") and REENCODED in ln.split()[2] for ln in text.splitlines())
+
+
+def test_runs_alternate_in_pairs_and_flip_every_repeat():
+    from pipeline.evaluation.benchmark import run_order
+
+    assert run_order(["learned", "klt"], 2, include_vidstab=True, include_floor=True) == [
+        "learned", "vidstab", "klt", "vidstab", "floor", "vidstab", "learned", "vidstab", "klt", "floor"]
+    assert run_order(["klt"], 2, include_vidstab=False, include_floor=False) == ["klt", "klt"]
+
+
+def test_a_process_is_timed_whole_with_its_own_cpu_time():
+    from pipeline.evaluation.benchmark import run_process
+
+    busy = run_process([sys.executable, "-c", "import time\nt = time.process_time()\n"
+                                              "while time.process_time() - t < 0.3: pass"])
+    assert busy.error is None and busy.cpu_s >= 0.25 and busy.wall_s >= busy.cpu_s * 0.9
+    failed = run_process([sys.executable, "-c", "import sys; print('first'); sys.exit('the reason')"])
+    assert failed.error == "exit 1: the reason" and failed.wall_s != failed.wall_s  # NaN
+
+
+def _trim_in_a_fresh_process(src, dst, perturb: int, **kwargs) -> str:
+    code = ("import sys; from pipeline.core.video_io import trim_video; "
+            f"trim_video(sys.argv[1], sys.argv[2], **{kwargs!r})")
+    env = {**os.environ, "MALLOC_PERTURB_": str(perturb),
+           "PYTHONPATH": os.pathsep.join(filter(None, [os.getcwd(), os.environ.get("PYTHONPATH")]))}
+    subprocess.run([sys.executable, "-c", code, str(src), str(dst)], check=True, env=env, timeout=300)
+    return hashlib.sha256(dst.read_bytes()).hexdigest()
+
+
+def test_trims_are_bit_identical_whatever_the_heap_holds(tmp_path):
+    # Was: x264's macroblock tree read memory it never wrote, so a trim followed the heap's
+    # leftovers: two trims in one busy process differed in 135 of 150 frames, and this clip
+    # gave three different files for three MALLOC_PERTURB_ values.
+    from pipeline.evaluation.sample import write_shaky_clip
+
+    src = tmp_path / "src.mp4"
+    write_shaky_clip(src, width=160, height=96, n_frames=30, seed=5)
+    digests = {_trim_in_a_fresh_process(src, tmp_path / f"t{p}.mp4", p, max_frames=24) for p in (0, 85, 170)}
+    assert len(digests) == 1
+
+
+def test_a_trim_scales_to_a_size_keeping_the_orientation(tmp_path):
+    from pipeline.core.video_io import count_frames, iter_frames, probe_video, trim_video
+    from pipeline.evaluation.sample import write_shaky_clip
+
+    wide, tall = tmp_path / "wide.mp4", tmp_path / "tall.mp4"
+    write_shaky_clip(wide, width=160, height=96, n_frames=6, seed=1)
+    write_shaky_clip(tall, width=90, height=160, n_frames=6, seed=1)
+    trim_video(wide, tmp_path / "a.mp4", max_frames=None, size=(64, 36))
+    trim_video(tall, tmp_path / "b.mp4", max_frames=4, size=(64, 36))
+    a, b = probe_video(tmp_path / "a.mp4"), probe_video(tmp_path / "b.mp4")
+    assert (a.width, a.height, count_frames(tmp_path / "a.mp4")) == (64, 36, 6)
+    assert (b.width, b.height, count_frames(tmp_path / "b.mp4")) == (36, 64, 4)  # portrait stays portrait
+    assert next(iter_frames(tmp_path / "a.mp4")).std() > 10  # a picture, not a blank
+
+
+@pytest.mark.skipif(not baselines.has_vidstab(), reason="needs ffmpeg with vid.stab")
+def test_the_same_benchmark_twice_gives_the_same_numbers(tmp_path, capsys):
+    # Issue 24: per-clip readings moved 10-30 % between runs because the trim did not repeat.
+    import math
+
+    from pipeline.evaluation.benchmark import run_benchmark
+    from pipeline.evaluation.sample import write_shaky_clip
+
+    folder = tmp_path / "clips"
+    folder.mkdir()
+    # 320x180: on smaller frames vid.stab's detection fields reach past the picture and its
+    # transforms change from run to run (not the benchmark's doing)
+    write_shaky_clip(folder / "a.mp4", width=320, height=180, n_frames=24, seed=4)
+    runs = [run_benchmark(videos=folder, methods=["klt"], max_frames=20, timing=False, out_dir=tmp_path / f"o{i}")
+            for i in range(2)]
+    assert (tmp_path / "o0" / "a.input.mp4").read_bytes() == (tmp_path / "o1" / "a.input.mp4").read_bytes()
+    first, second = ([{k: v for k, v in r.items() if k != "fps"} for r in run.quality] for run in runs)
+    assert [r["method"] for r in first] == ["input", "re-encoded", "klt", "vidstab"]
+    assert all(math.isfinite(r["shake_px"]) for r in first[:3])
+    assert first == second
+    assert not runs[0].timing and "fps ratio" not in capsys.readouterr().out
