@@ -44,6 +44,7 @@ from pipeline.core.catalogue import DEFAULT_ESTIMATOR
 from pipeline.core.console import print_result
 from pipeline.core.errors import SynthstabError
 from pipeline.evaluation import baselines, metrics
+from pipeline.evaluation.cli_runs import synthstab_command, synthstab_env
 
 DEFAULT_METHODS = (DEFAULT_ESTIMATOR, "klt")  # the default, and the classical tracker beside it
 COLUMNS = ("fps", "stability", "shake_px", "distortion", "cropping", "valid")
@@ -92,31 +93,21 @@ def _vidstab_wanted(include_vidstab: bool) -> bool:
 
 @dataclass(frozen=True)
 class ProcessRun:
-    """One timed run (one or more processes back to back): wall and CPU seconds, or its error."""
+    """One timed run (one or more processes back to back): wall and CPU seconds, or its error;
+    the peak resident set (MiB) of its largest process."""
 
     wall_s: float
     cpu_s: float
     error: str | None = None
-
-
-def synthstab_command() -> list[str]:
-    """How a benchmark starts the command line: this interpreter, ``-m pipeline.cli``."""
-    return [sys.executable, "-m", "pipeline.cli"]
-
-
-def synthstab_env() -> dict[str, str]:
-    """The environment of a ``synthstab`` child: ours, with this checkout first on the path."""
-    repo = str(Path(__file__).resolve().parents[2])
-    env = dict(os.environ)
-    env["PYTHONPATH"] = repo + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    return env
+    peak_rss_mib: float = float("nan")
 
 
 def run_process(command: Sequence[str | os.PathLike], *, env: dict[str, str] | None = None) -> ProcessRun:
     """Run ``command`` to its end: wall time around it, CPU time from ``wait4``.
 
     ``wait4`` reports the child's own user + system time (all its threads, and its own
-    children that it waited for), so nothing else on the machine is counted.
+    children that it waited for), so nothing else on the machine is counted, and its own
+    peak RSS (``getrusage(RUSAGE_CHILDREN)`` would be the largest child ever waited for).
     """
     with tempfile.TemporaryFile(mode="w+b") as err:
         t0 = time.perf_counter()
@@ -125,23 +116,23 @@ def run_process(command: Sequence[str | os.PathLike], *, env: dict[str, str] | N
         _, status, usage = os.wait4(proc.pid, 0)
         wall = time.perf_counter() - t0
         proc.returncode = os.waitstatus_to_exitcode(status)  # already reaped: tell Popen
-        cpu = usage.ru_utime + usage.ru_stime
+        cpu, rss = usage.ru_utime + usage.ru_stime, usage.ru_maxrss / 1024.0  # Linux: KiB
         if proc.returncode == 0:
-            return ProcessRun(wall, cpu)
+            return ProcessRun(wall, cpu, peak_rss_mib=rss)
         err.seek(0)
         lines = [line for line in err.read().decode("utf-8", "replace").splitlines() if line.strip()]
-        return ProcessRun(float("nan"), float("nan"), f"exit {proc.returncode}: {(lines or ['no output'])[-1]}")
+        return ProcessRun(float("nan"), float("nan"), f"exit {proc.returncode}: {(lines or ['no output'])[-1]}", rss)
 
 
 def _run_all(commands: Sequence[Sequence], env: dict[str, str] | None = None) -> ProcessRun:
     """Commands one after the other (vid.stab's two passes): their summed times, or the first error."""
-    wall = cpu = 0.0
+    wall = cpu = rss = 0.0
     for command in commands:
         run = run_process(command, env=env)
         if run.error:
             return run
-        wall, cpu = wall + run.wall_s, cpu + run.cpu_s
-    return ProcessRun(wall, cpu)
+        wall, cpu, rss = wall + run.wall_s, cpu + run.cpu_s, max(rss, run.peak_rss_mib)
+    return ProcessRun(wall, cpu, peak_rss_mib=rss)
 
 
 def _runners(source: Path, outputs: dict[str, Path], methods: Sequence[str], *, include_vidstab: bool,

@@ -29,14 +29,11 @@ runs small batches); ``synthstab fuzz`` is the longer benchmark run.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
-import signal
 import struct
 import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -48,6 +45,14 @@ from pathlib import Path
 from typing import IO
 
 import numpy as np
+
+from pipeline.evaluation import media_fuzz
+from pipeline.evaluation.cli_runs import (CaseResult, Completed, Mutant, cli_problems, refuse_json_constant,
+                                          run_command, sha256_file, synthstab_command, synthstab_env)
+
+__all__ = ["FAMILIES", "MUTATORS", "CaseResult", "Completed", "FuzzReport", "Mutant", "cli_problems",
+           "default_command", "make_mutant", "make_seeds", "mp4_boxes", "parse_families", "patch_mpeg2_size",
+           "run_case", "run_command", "run_fuzz"]
 
 #: Seed clip size and length: small enough that a case takes about a second per command.
 SEED_WIDTH, SEED_HEIGHT, SEED_FRAMES = 64, 48, 12
@@ -63,7 +68,7 @@ Rng = np.random.Generator
 
 #: Every family of cases: the byte mutants here, the media families of
 #: :mod:`pipeline.evaluation.media_fuzz`.
-FAMILIES = ("bytes", "timestamps", "vfr", "aspect", "layout", "names")
+FAMILIES = ("bytes", *media_fuzz.FAMILIES)
 
 
 def parse_families(names: Sequence[str]) -> tuple[str, ...]:
@@ -336,21 +341,6 @@ MUTATORS: dict[str, Mutator] = {
 }
 
 
-@dataclass(frozen=True)
-class Mutant:
-    """One fuzz case: which seed, which mutation(s), and the bytes."""
-
-    case: int
-    seed_name: str
-    mutators: tuple[str, ...]
-    detail: str
-    data: bytes
-
-    @property
-    def suffix(self) -> str:
-        return Path(self.seed_name).suffix
-
-
 def make_mutant(seeds: dict[str, bytes], seed: int, case: int) -> Mutant:
     """Case ``case`` of run ``seed``: a seed clip with one to three mutations (deterministic)."""
     rng = np.random.default_rng([seed, case])
@@ -369,145 +359,13 @@ def make_mutant(seeds: dict[str, bytes], seed: int, case: int) -> Mutant:
 
 # -- running a case -------------------------------------------------------------------------
 
-@dataclass
-class Completed:
-    """One command's outcome (``returncode`` None: killed at the time bound)."""
-
-    command: list[str]
-    returncode: int | None
-    stdout: str
-    stderr: str
-    seconds: float
-    peak_rss_mb: float = 0.0
-
-    @property
-    def timed_out(self) -> bool:
-        return self.returncode is None
-
-
-def run_command(command: Sequence[str], *, timeout_s: float, cwd: str | os.PathLike | None = None,
-                env: dict[str, str] | None = None, stdin_path: str | os.PathLike | None = None) -> Completed:
-    """Run ``command`` in its own session; killed (with its children) after ``timeout_s``.
-
-    Standard input is empty, or the file ``stdin_path``. On Linux the child's peak RSS
-    comes from ``wait4`` (its own, not its children's).
-    """
-    t0 = time.monotonic()
-    with open(stdin_path, "rb") if stdin_path is not None else open(os.devnull, "rb") as stdin:
-        proc = subprocess.Popen(list(map(str, command)), stdin=stdin, stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE, cwd=cwd, env=env, start_new_session=True)
-    chunks: dict[str, bytes] = {}
-
-    def drain(name: str, stream: IO[bytes]) -> None:
-        chunks[name] = stream.read()
-
-    readers = [threading.Thread(target=drain, args=(n, s), daemon=True)
-               for n, s in (("out", proc.stdout), ("err", proc.stderr))]
-    for reader in readers:
-        reader.start()
-    state = {"done": False, "killed": False}
-    guard = threading.Lock()
-
-    def kill() -> None:
-        with guard:
-            if not state["done"]:
-                state["killed"] = True
-                try:
-                    os.killpg(proc.pid, signal.SIGKILL)  # its own session: the child and its children
-                except ProcessLookupError:
-                    pass
-
-    timer = threading.Timer(timeout_s, kill)
-    timer.start()
-    rss_mb = 0.0
-    try:
-        if hasattr(os, "wait4"):
-            _, status, usage = os.wait4(proc.pid, 0)
-            with guard:
-                state["done"] = True
-            proc.returncode = os.waitstatus_to_exitcode(status)
-            rss_mb = usage.ru_maxrss / 1024.0  # KiB on Linux
-        else:
-            proc.wait()
-            with guard:
-                state["done"] = True
-    finally:
-        timer.cancel()
-    for reader in readers:
-        reader.join(timeout=10)
-    for stream in (proc.stdout, proc.stderr):
-        stream.close()
-    if state["killed"]:  # its children may still hold the pipes: they were killed with it
-        returncode = None
-    else:
-        returncode = proc.returncode
-    return Completed(list(map(str, command)), returncode, chunks.get("out", b"").decode("utf-8", "replace"),
-                     chunks.get("err", b"").decode("utf-8", "replace"), time.monotonic() - t0, rss_mb)
-
-
-def _raise_constant(name: str):
-    raise ValueError(f"{name} is not JSON")
-
-
-def cli_problems(done: Completed, *, max_warnings: int = 2, rss_limit_mb: float | None = None) -> list[str]:
-    """What is wrong with one command's behaviour (empty: it behaved)."""
-    if done.timed_out:
-        return [f"hang: no answer within {done.seconds:.0f} s"]
-    problems = []
-    lines = [line for line in done.stderr.splitlines() if line.strip()]
-    if "Traceback" in done.stderr:
-        problems.append("traceback on stderr")
-    if done.returncode < 0:
-        problems.append(f"crashed: {signal.Signals(-done.returncode).name}")
-    elif done.returncode == 2:
-        if len(lines) != 1 or not lines[0].startswith("synthstab: error: "):
-            problems.append(f"the error is not one 'synthstab: error:' line ({len(lines)} lines)")
-    elif done.returncode == 0:
-        noise = [line for line in lines if not line.startswith("synthstab: warning: ")]
-        if noise:
-            problems.append(f"unexpected stderr on success: {noise[0][:120]!r}")
-        elif len(lines) > max_warnings:
-            problems.append(f"{len(lines)} warning lines (at most {max_warnings})")
-    else:
-        problems.append(f"exit status {done.returncode}" + (" (internal error)" if done.returncode == 1 else ""))
-    if rss_limit_mb is not None and done.peak_rss_mb > rss_limit_mb:
-        problems.append(f"peak RSS {done.peak_rss_mb:.0f} MB (limit {rss_limit_mb:.0f} MB)")
-    return problems
-
-
-@dataclass
-class CaseResult:
-    """One mutant through ``stabilize`` and ``score``."""
-
-    mutant: Mutant
-    stabilize: Completed
-    score: Completed
-    problems: list[str] = field(default_factory=list)
-
-    @property
-    def outcome(self) -> str:
-        return f"stabilize {_word(self.stabilize)}, score {_word(self.score)}"
-
-
-def _word(done: Completed) -> str:
-    return {0: "ok", 2: "refused", None: "hung"}.get(done.returncode, f"exit {done.returncode}")
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def default_command() -> list[str]:
-    """How the fuzzer starts the command line: this interpreter, ``-m pipeline.cli``."""
-    return [sys.executable, "-m", "pipeline.cli"]
+    """How the fuzzer starts the command line (:func:`pipeline.evaluation.cli_runs.synthstab_command`)."""
+    return synthstab_command()
 
 
 def _child_env() -> dict[str, str]:
-    repo = str(Path(__file__).resolve().parents[2])
-    env = dict(os.environ)
-    env["PYTHONPATH"] = repo + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    env.setdefault("OMP_NUM_THREADS", "1")
-    return env
+    return synthstab_env(OMP_NUM_THREADS=os.environ.get("OMP_NUM_THREADS", "1"))
 
 
 def run_case(mutant: Mutant, workdir: str | os.PathLike, *, timeout_s: float = 60.0,
@@ -523,7 +381,7 @@ def run_case(mutant: Mutant, workdir: str | os.PathLike, *, timeout_s: float = 6
     out_dir.mkdir()
     src = in_dir / f"mutant{mutant.suffix}"
     src.write_bytes(mutant.data)
-    digest = _sha256(src)
+    digest = sha256_file(src)
     out = out_dir / "stable.mp4"
     env = _child_env()
 
@@ -546,13 +404,13 @@ def run_case(mutant: Mutant, workdir: str | os.PathLike, *, timeout_s: float = 6
     problems += [f"score: {p}" for p in cli_problems(score, max_warnings=2, rss_limit_mb=rss_limit_mb)]
     if score.returncode == 0:
         try:
-            json.loads(score.stdout, parse_constant=_raise_constant)
+            json.loads(score.stdout, parse_constant=refuse_json_constant)
         except ValueError as err:
             problems.append(f"score: --json printed invalid JSON ({err})")
     beside = sorted(os.listdir(in_dir))
     if beside != [src.name]:
         problems.append(f"files appeared beside the input: {beside}")
-    if not src.is_file() or _sha256(src) != digest:
+    if not src.is_file() or sha256_file(src) != digest:
         problems.append("the input file was changed")
     if sorted(os.listdir(case_dir)) != ["in", "out"]:
         problems.append(f"files appeared in the working folder: {sorted(os.listdir(case_dir))}")
@@ -607,8 +465,6 @@ def run_fuzz(*, cases: int = 100, seed: int = 0, jobs: int = 2, timeout_s: float
         (the default, the byte mutants alone, keeps every case of earlier runs).
     progress : a stream for one line per failure as it happens.
     """
-    from pipeline.evaluation import media_fuzz
-
     families = tuple(families)
     report = FuzzReport(seed=seed, families=families)
     t0 = time.monotonic()

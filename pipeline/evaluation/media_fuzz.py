@@ -38,10 +38,10 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.evaluation import fuzz
+from pipeline.evaluation import cli_runs
 
-#: The families of this module (:data:`pipeline.evaluation.fuzz.FAMILIES` but the byte mutants).
-FAMILIES = tuple(f for f in fuzz.FAMILIES if f != "bytes")
+#: The families of this module (:data:`pipeline.evaluation.fuzz.FAMILIES` adds the byte mutants).
+FAMILIES = ("timestamps", "vfr", "aspect", "layout", "names")
 W, H, RATE = 64, 48, 10
 #: Frames of an ordinary case (1.2 s at 10 fps).
 FRAMES = 12
@@ -426,14 +426,14 @@ def compare_media(expected: MediaFacts, got: MediaFacts, *, stderr: str = "", fr
     return problems
 
 
-def _problem_lines(label: str, done: fuzz.Completed, max_warnings: int, rss_limit_mb: float | None) -> list[str]:
-    return [f"{label}: {p}" for p in fuzz.cli_problems(done, max_warnings=max_warnings, rss_limit_mb=rss_limit_mb)]
+def _problem_lines(label: str, done: cli_runs.Completed, max_warnings: int, rss_limit_mb: float | None) -> list[str]:
+    return [f"{label}: {p}" for p in cli_runs.cli_problems(done, max_warnings=max_warnings, rss_limit_mb=rss_limit_mb)]
 
 
 def run_scenario(scenario: Scenario, workdir: str | os.PathLike, *, timeout_s: float = 60.0,
-                 command: Sequence[str] | None = None, rss_limit_mb: float | None = 2048.0) -> fuzz.CaseResult:
+                 command: Sequence[str] | None = None, rss_limit_mb: float | None = 2048.0) -> cli_runs.CaseResult:
     """Run one case through ``stabilize`` then ``score`` and check what a user would notice."""
-    prefix = list(command or fuzz.default_command())
+    prefix = list(command or cli_runs.synthstab_command())
     case_dir = Path(workdir) / f"case{scenario.case:06d}"
     in_dir, out_dir = case_dir / "in", case_dir / "out"
     in_dir.mkdir(parents=True)
@@ -441,15 +441,15 @@ def run_scenario(scenario: Scenario, workdir: str | os.PathLike, *, timeout_s: f
     for name, data in scenario.files.items():
         (in_dir / name).write_bytes(data)
     src = in_dir / scenario.input_name
-    digests = {name: fuzz._sha256(in_dir / name) for name in scenario.files}
+    digests = {name: cli_runs.sha256_file(in_dir / name) for name in scenario.files}
     out = out_dir / scenario.output_name
     cwd = in_dir if scenario.cwd == "in" else out_dir
     src_arg = scenario.input_name if scenario.cwd == "in" else str(src)
     out_arg = scenario.output_name if scenario.cwd == "out" else str(out)
     stdin = in_dir / scenario.stdin if scenario.stdin else None
-    env = fuzz._child_env()
+    env = cli_runs.synthstab_env(OMP_NUM_THREADS=os.environ.get("OMP_NUM_THREADS", "1"))
 
-    stab = fuzz.run_command([*prefix, "stabilize", src_arg, "-o", out_arg, "-q"], timeout_s=timeout_s, cwd=cwd,
+    stab = cli_runs.run_command([*prefix, "stabilize", src_arg, "-o", out_arg, "-q"], timeout_s=timeout_s, cwd=cwd,
                             env=env, stdin_path=stdin)
     problems = _problem_lines("stabilize", stab, 2, rss_limit_mb)
     if stab.stdout.strip():
@@ -481,12 +481,12 @@ def run_scenario(scenario: Scenario, workdir: str | os.PathLike, *, timeout_s: f
             problems.append(f"stabilize: refused a valid input: {line[:200]}")
     # score the output against its input (the input against itself when there is none)
     against = (out_arg if out.is_file() else src_arg) if stab.returncode == 0 else src_arg
-    score = fuzz.run_command([*prefix, "score", src_arg, against, "--json"], timeout_s=timeout_s, cwd=cwd, env=env,
+    score = cli_runs.run_command([*prefix, "score", src_arg, against, "--json"], timeout_s=timeout_s, cwd=cwd, env=env,
                              stdin_path=stdin)
     problems += _problem_lines("score", score, 2, rss_limit_mb)
     if score.returncode == 0:
         try:
-            scores = json.loads(score.stdout, parse_constant=fuzz._raise_constant)
+            scores = json.loads(score.stdout, parse_constant=cli_runs.refuse_json_constant)
             want = scenario.expected.get("frames", len(expected.frame_times) if expected else None)
             if want is not None and scores.get("n_frames") != want:
                 problems.append(f"score: scored {scores.get('n_frames')} frames of the input, it has {want}")
@@ -498,14 +498,14 @@ def run_scenario(scenario: Scenario, workdir: str | os.PathLike, *, timeout_s: f
     beside = sorted(os.listdir(in_dir))
     if beside != sorted(scenario.files):
         problems.append(f"files appeared beside the input: {sorted(set(beside) - set(scenario.files))}")
-    changed = [n for n, d in digests.items() if not (in_dir / n).is_file() or fuzz._sha256(in_dir / n) != d]
+    changed = [n for n, d in digests.items() if not (in_dir / n).is_file() or cli_runs.sha256_file(in_dir / n) != d]
     if changed:
         problems.append(f"the input folder's files were changed: {changed}")
     if sorted(os.listdir(case_dir)) != ["in", "out"]:
         problems.append(f"files appeared in the working folder: {sorted(os.listdir(case_dir))}")
-    mutant = fuzz.Mutant(scenario.case, scenario.seed_name, (scenario.family,), scenario.detail,
+    mutant = cli_runs.Mutant(scenario.case, scenario.seed_name, (scenario.family,), scenario.detail,
                          scenario.files[scenario.input_name])
-    return fuzz.CaseResult(mutant, stab, score, problems)
+    return cli_runs.CaseResult(mutant, stab, score, problems)
 
 
 def has_tools() -> bool:

@@ -3,20 +3,20 @@
 The stabilizer streams both passes, so its peak resident set should not depend on how
 long the video is. This generates shaky clips of each length (:mod:`pipeline.evaluation.shaky_clips`),
 stabilizes each in a fresh subprocess and reads that process's own peak RSS from
-``wait4`` (the kernel's ``ru_maxrss``: exact, no polling, threads included).
+``wait4`` (the kernel's ``ru_maxrss``: exact, no polling, threads included;
+:func:`pipeline.evaluation.benchmark.run_process`).
 """
 
 from __future__ import annotations
 
 import os
-import subprocess
 import sys
-import tempfile
-import time
 from dataclasses import dataclass
 
+from pipeline.core.console import print_result
 from pipeline.core.errors import SynthstabError
-from pipeline.evaluation.benchmark import work_folder
+from pipeline.evaluation.benchmark import run_process, work_folder
+from pipeline.evaluation.cli_runs import synthstab_command, synthstab_env
 
 
 @dataclass(frozen=True)
@@ -39,22 +39,11 @@ def stabilize_peak_rss(source: str | os.PathLike, output: str | os.PathLike, *, 
     """
     from pipeline.core.video_io import count_frames
 
-    cmd = [sys.executable, "-m", "pipeline.cli", "stabilize", os.fspath(source), "-o", os.fspath(output),
-           "-q", "--motion", motion, *extra_args]
-    with tempfile.TemporaryFile(mode="w+") as err:
-        t0 = time.perf_counter()
-        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err)
-        # wait4 reports this child's own rusage (getrusage(RUSAGE_CHILDREN) would be the
-        # maximum over every child ever waited for).
-        _, status, usage = os.wait4(proc.pid, 0)
-        proc.returncode = os.waitstatus_to_exitcode(status)  # already reaped: tell Popen
-        seconds = time.perf_counter() - t0
-        if proc.returncode != 0:
-            err.seek(0)
-            last = (err.read().strip().splitlines() or ["no output"])[-1]
-            raise SynthstabError(f"stabilize failed on '{source}' (exit {proc.returncode}): {last}")
-    # Linux reports ru_maxrss in KiB.
-    return MemoryRun(frames=count_frames(source), peak_rss_mib=usage.ru_maxrss / 1024.0, seconds=seconds)
+    run = run_process([*synthstab_command(), "stabilize", os.fspath(source), "-o", os.fspath(output), "-q",
+                       "--motion", motion, *extra_args], env=synthstab_env())
+    if run.error:
+        raise SynthstabError(f"stabilize failed on '{source}' ({run.error})")
+    return MemoryRun(frames=count_frames(source), peak_rss_mib=run.peak_rss_mib, seconds=run.wall_s)
 
 
 def format_table(rows: list[dict], *, markdown: bool = False) -> str:
@@ -107,5 +96,5 @@ def run_memory_benchmark(*, seconds=(10.0, 60.0), size: str = "1920x1080", fps: 
             (out / f"{clip.stem}.stable.mp4").unlink(missing_ok=True)
     for r in rows:
         r["delta_mib"] = r["peak_rss_mib"] - rows[0]["peak_rss_mib"]
-    print(format_table(rows, markdown=markdown))
+    print_result(format_table(rows, markdown=markdown))
     return rows
