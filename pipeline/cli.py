@@ -445,7 +445,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "a re-encode at crf 12 that writes the same frames on every call)")
     p.add_argument("--sizes", metavar="WxH,...", default=None,
                    help="scale each clip to these sizes first (e.g. 640x360,1920x1080,3840x2160; cover and centre-crop, "
-                        "a portrait clip turned to portrait)")
+                        "a portrait clip stays portrait)")
     p.add_argument("--repeats", type=int, default=3, help="timed runs per method (the median is reported)")
     p.add_argument("--no-timing", action="store_true", help="run each method once and report only the metrics")
     p.add_argument("--no-quality", action="store_true", help="timing only: do not score the outputs")

@@ -409,9 +409,10 @@ def run_benchmark(*, videos=None, methods=None, out_dir=None, max_frames: int | 
 
 # --------------------------------------------------------------------------- tables
 
-def _keys(rows: list[dict]) -> str:
-    """`` (13, 19)``: the clips' numbers (their keys' first field), or nothing for none."""
-    return f" ({', '.join(r['clip'].split('_')[0] for r in rows)})" if rows else ""
+def _keys(rows: list[dict], sized: bool = False) -> str:
+    """`` (13, 19)``: the clips' numbers (their keys' first field; ``13@640x360`` with sizes), or nothing."""
+    names = [r["clip"].split("_")[0] + (f"@{r.get('size', '')}" if sized else "") for r in rows]
+    return f" ({', '.join(names)})" if rows else ""
 
 
 def _mean(values) -> float:
@@ -446,53 +447,63 @@ def format_table(rows: list[dict], *, markdown: bool = False) -> str:
     """Quality rows + per-method means + ours/vid.stab ratios and checks, as text or Markdown.
 
     ``fps`` is the whole-process fps of the timed runs (frames over the median wall time).
-    A row with an ``error`` (a clip that cannot be read, a method that failed) shows it.
+    A row with an ``error`` (a clip that cannot be read, a method that failed) shows it. With
+    several sizes of a clip (``--sizes``), each size is an input of its own (a ``size`` column).
     """
     failed = [r for r in rows if r["method"] == "-"]
     rows = [r for r in rows if r["method"] != "-"]
     methods = list(dict.fromkeys(r["method"] for r in rows))
-    head = ["clip", "cond", "method", *COLUMNS]
+    sized = len({r.get("size", "") for r in rows}) > 1
+
+    def key(r: dict) -> tuple[str, str]:  # one input: a clip at one size
+        return r["clip"], r.get("size", "")
+
+    def keys(sel: list[dict]) -> str:
+        return _keys(sel, sized)
+
+    head = ["clip", *(["size"] if sized else []), "cond", "method", *COLUMNS]
     listed = [*rows, *failed]
-    table = [[r["clip"][:34], r["condition"], r["method"], *(_fmt(r.get(c, "")) if r["method"] != "-" else "-"
-                                                           for c in COLUMNS)] for r in listed]
+    table = [[r["clip"][:34], *([r.get("size", "")] if sized else []), r["condition"], r["method"],
+              *(_fmt(r.get(c, "")) if r["method"] != "-" else "-" for c in COLUMNS)] for r in listed]
+    pad = [""] if sized else []
     summary: list[list[str]] = []
     for m in methods:
         sel = [r for r in rows if r["method"] == m]
-        summary.append(["MEAN", "all", m, *(_fmt(_mean([r[c] for r in sel])) for c in COLUMNS)])
-    base = {r["clip"]: r for r in rows if r["method"] == VIDSTAB}  # vid.stab's row of each clip
-    inputs = {r["clip"]: r for r in rows if r["method"] == INPUT}
-    noise = {r["clip"]: abs(r["shake_px"] - inputs[r["clip"]]["shake_px"]) for r in rows
-             if r["method"] == REENCODED and r["clip"] in inputs and np.isfinite(r["shake_px"])}
+        summary.append(["MEAN", *pad, "all", m, *(_fmt(_mean([r[c] for r in sel])) for c in COLUMNS)])
+    base = {key(r): r for r in rows if r["method"] == VIDSTAB}  # vid.stab's row of each input
+    inputs = {key(r): r for r in rows if r["method"] == INPUT}
+    noise = {key(r): abs(r["shake_px"] - inputs[key(r)]["shake_px"]) for r in rows
+             if r["method"] == REENCODED and key(r) in inputs and np.isfinite(r["shake_px"])}
     if base:
         for m in methods:
             if m in (VIDSTAB, INPUT, REENCODED):
                 continue
             ratios = {c: [] for c in COLUMNS if c != "valid"}
             for r in rows:
-                if r["method"] == m and r["clip"] in base:
+                if r["method"] == m and key(r) in base:
                     for c in ratios:
-                        b = base[r["clip"]][c]
+                        b = base[key(r)][c]
                         ratios[c].append(r[c] / b if b else float("nan"))
-            summary.append(["RATIO", "ours/vidstab", m,
+            summary.append(["RATIO", *pad, "ours/vidstab", m,
                             *(_fmt(_mean(ratios[c])) if c in ratios else "" for c in COLUMNS)])
     for m in methods:
         if m in (INPUT, REENCODED):
             continue
         sel = [r for r in rows if r["method"] == m]
-        shakier = [r for r in sel if r["clip"] in inputs
-                   and not r["shake_px"] <= inputs[r["clip"]]["shake_px"]]  # NaN (failed) counts as shakier
+        shakier = [r for r in sel if key(r) in inputs
+                   and not r["shake_px"] <= inputs[key(r)]["shake_px"]]  # NaN (failed) counts as shakier
         beyond = [r for r in shakier
-                  if not r["shake_px"] <= inputs[r["clip"]]["shake_px"] + noise.get(r["clip"], 0.0)]
+                  if not r["shake_px"] <= inputs[key(r)]["shake_px"] + noise.get(key(r), 0.0)]
         warped = [r for r in sel if not r["distortion"] >= MIN_DISTORTION]
-        summary.append(["CHECK", "all", m, "", "",
-                        f"{len(shakier)} shakier than input{_keys(shakier)}, {len(beyond)} beyond re-encode noise"
-                        f"{_keys(beyond)}", f"{len(warped)} below {MIN_DISTORTION}{_keys(warped)}", "", ""])
+        summary.append(["CHECK", *pad, "all", m, "", "",
+                        f"{len(shakier)} shakier than input{keys(shakier)}, {len(beyond)} beyond re-encode noise"
+                        f"{keys(beyond)}", f"{len(warped)} below {MIN_DISTORTION}{keys(warped)}", "", ""])
         if m != VIDSTAB and base:
             # the planner's bar: no shakier than vid.stab at a crop no more than 0.02 tighter
-            behind = [r for r in sel if r["clip"] in base
-                      and not (r["shake_px"] <= base[r["clip"]]["shake_px"]
-                               and r["cropping"] >= base[r["clip"]]["cropping"] - CROP_SLACK)]
-            summary.append(["CHECK", "vs vidstab", m, "", "", f"{len(behind)} behind vid.stab{_keys(behind)}",
+            behind = [r for r in sel if key(r) in base
+                      and not (r["shake_px"] <= base[key(r)]["shake_px"]
+                               and r["cropping"] >= base[key(r)]["cropping"] - CROP_SLACK)]
+            summary.append(["CHECK", *pad, "vs vidstab", m, "", "", f"{len(behind)} behind vid.stab{keys(behind)}",
                             "", "", ""])
     head, table = _with_errors(head, table, listed)
     return _render(head, table + [line + [""] * (len(head) - len(line)) for line in summary], markdown)

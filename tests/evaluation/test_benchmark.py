@@ -155,3 +155,35 @@ def test_the_same_benchmark_twice_gives_the_same_numbers(tmp_path, capsys):
     assert all(math.isfinite(r["shake_px"]) for r in first[:3])
     assert first == second
     assert not runs[0].timing and "fps ratio" not in capsys.readouterr().out
+
+
+def test_each_size_of_a_clip_is_checked_against_its_own_input_and_vidstab():
+    from pipeline.evaluation.benchmark import INPUT, format_table
+
+    def row(size, method, shake):
+        return {"clip": "05_street", "size": size, "condition": "normal", "method": method, "fps": 30.0,
+                "stability": 0.9, "shake_px": shake, "distortion": 1.0, "cropping": 0.9, "valid": True}
+
+    rows = [row("640x360", INPUT, 2.0), row("640x360", "klt", 1.0), row("640x360", "vidstab", 1.5),
+            row("1920x1080", INPUT, 6.0), row("1920x1080", "klt", 7.0), row("1920x1080", "vidstab", 1.0)]
+    text = format_table(rows)
+    assert text.splitlines()[0].split()[:2] == ["clip", "size"]
+    checks = [line for line in text.splitlines() if line.startswith("CHECK") and " klt " in line]
+    assert "1 shakier than input (05@1920x1080)" in checks[0] and "1 behind vid.stab (05@1920x1080)" in checks[1]
+
+
+def test_the_timing_table_lists_failed_clips_and_the_median_ratio():
+    from pipeline.evaluation.benchmark import format_throughput_table
+
+    def row(clip, method, wall, ratio=float("nan"), error=None):
+        return {"clip": clip, "size": "640x360", "frames": 10, "method": method, "wall_s": wall, "cpu_s": wall,
+                "runs_s": [wall], "ratio": ratio, "error": error}
+
+    rows = [row("a", "klt", 2.0, 1.5), row("a", "vidstab", 3.0), row("a", "floor", 1.0),
+            row("b", "klt", 4.0, 0.5), row("b", "vidstab", 2.0), row("b", "floor", 1.0, error="exit 1: no x264"),
+            {"clip": "c", "condition": "normal", "size": "", "method": "-", "error": "cannot open 'c.mp4'"}]
+    lines = format_throughput_table(rows).splitlines()
+    assert lines[0].split()[-1] == "error"
+    assert lines[1].split()[:8] == ["a", "640x360", "10", "klt", "2.000", "3.000", "1.000", "1.500"]
+    assert lines[2].endswith("floor: exit 1: no x264") and "cannot open 'c.mp4'" in lines[3]
+    assert lines[4].split() == ["ALL", "klt", "1.000"]  # the median of 1.5 and 0.5
