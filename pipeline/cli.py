@@ -188,12 +188,12 @@ SAMPLE_OPTIONS = {"width": "--width", "height": "--height", "n_frames": "--frame
 
 
 def cmd_sample(args: argparse.Namespace) -> int:
-    from pipeline.evaluation.sample import check_sample_options, write_shaky_clip
+    from pipeline.evaluation.sample import MIN_FRAMES, check_sample_options, write_shaky_clip
 
     out = Path(args.output)
     options = dict(width=args.width, height=args.height, n_frames=args.frames, seed=args.seed,
                    shake_px=args.shake_px, haze=args.haze)
-    check_sample_options(**options, names=SAMPLE_OPTIONS)  # before any rendering, named as options
+    check_sample_options(**options, min_frames=MIN_FRAMES, names=SAMPLE_OPTIONS)  # before any rendering
     _check_output(out)
     write_shaky_clip(out, **options)
     print(f"wrote {out}", file=sys.stderr)

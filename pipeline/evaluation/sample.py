@@ -22,7 +22,8 @@ from pipeline.core.errors import SynthstabError
 
 #: Smallest frame side the renderer can draw (its facades need a canvas 3 rows high).
 MIN_SIDE = 2
-#: Fewest frames of a shaky clip (one pair motion).
+#: Fewest frames of a shaky clip ``synthstab sample`` writes (one pair motion); the library
+#: renders a single frame too (a still for tests).
 MIN_FRAMES = 2
 #: The clip is rendered in memory (every frame, and a float canvas of twice the frame's
 #: size): refuse a request that needs more than this many bytes, instead of running out.
@@ -34,7 +35,7 @@ def _bytes_needed(width: int, height: int, n_frames: int) -> int:
     return n_frames * width * height * 3 + (2 * width) * (2 * height) * 3 * 8 * 2
 
 
-def check_sample_options(*, width, height, n_frames, seed, shake_px, haze, fps=24.0,
+def check_sample_options(*, width, height, n_frames, seed, shake_px, haze, fps=24.0, min_frames: int = 1,
                          names: Mapping[str, str] | None = None) -> None:
     """Refuse, in one :class:`~pipeline.core.errors.SynthstabError` line, a parameter of
     :func:`make_shaky_frames` it cannot render (NaN and infinities included).
@@ -63,7 +64,7 @@ def check_sample_options(*, width, height, n_frames, seed, shake_px, haze, fps=2
     from pipeline.core.video_io import MAX_PIXELS  # the readers' own limit (8K UHD)
 
     w, h = integer("width", width, MIN_SIDE), integer("height", height, MIN_SIDE)
-    n = integer("n_frames", n_frames, MIN_FRAMES)
+    n = integer("n_frames", n_frames, min_frames)
     integer("seed", seed, 0)
     if w * h > MAX_PIXELS:
         raise SynthstabError(f"{label['width']} x {label['height']} is {w}x{h}, more than the limit of "
@@ -128,8 +129,8 @@ def make_shaky_frames(*, width: int = 480, height: int = 270, n_frames: int = 96
     consecutive path rows composed exactly (computed from the matrices). ``haze`` in
     [0, 1) blends every frame towards a grey airlight (a uniform fog: low contrast).
 
-    Sizes are at least :data:`MIN_SIDE` pixels (an odd size is fine), at least
-    :data:`MIN_FRAMES` frames; ``shake_px`` >= 0 and ``haze`` in [0, 1) are finite; ``seed``
+    Sizes are at least :data:`MIN_SIDE` pixels (an odd size is fine), at least one frame;
+    ``shake_px`` >= 0 and ``haze`` in [0, 1) are finite; ``seed``
     is an integer >= 0. Anything else raises one :class:`~pipeline.core.errors.SynthstabError` line
     (:func:`check_sample_options`).
     """
