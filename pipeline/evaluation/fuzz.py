@@ -15,22 +15,25 @@ A case fails when a command
 - prints JSON that a strict parser refuses (``score --json``: ``NaN`` is not JSON),
 - changes the input file (its SHA-256), or peaks above ``rss_limit_mb`` of memory.
 
-Case ``i`` of seed ``S`` is always the same mutant of the same seed clips (for one FFmpeg
-and x264 version), so ``synthstab fuzz --seed S --cases N`` replays a run; ``--keep DIR``
-also copies each failing mutant there. :func:`run_fuzz` is the library entry (the test
-suite runs a small batch); ``synthstab fuzz`` is the longer benchmark run.
+These byte mutants are the ``bytes`` family. The other families
+(:mod:`pipeline.evaluation.media_fuzz`: ``timestamps``, ``vfr``, ``aspect``, ``layout``,
+``names``) are valid but unusual files, checked for what a user would notice: time, sound,
+shape and which file was read. A run takes its families in turn (case ``i`` is family
+``i % k``).
+
+Case ``i`` of seed ``S`` is always the same case (for one FFmpeg and x264 version), so
+``synthstab fuzz --seed S --cases N --families ...`` replays a run; ``--keep DIR`` also
+copies each failing input there. :func:`run_fuzz` is the library entry (the test suite
+runs small batches); ``synthstab fuzz`` is the longer benchmark run.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
-import signal
 import struct
 import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -43,6 +46,14 @@ from typing import IO
 
 import numpy as np
 
+from pipeline.evaluation import media_fuzz
+from pipeline.evaluation.cli_runs import (CaseResult, Completed, Mutant, cli_problems, refuse_json_constant,
+                                          run_command, sha256_file, synthstab_command, synthstab_env)
+
+__all__ = ["FAMILIES", "MUTATORS", "CaseResult", "Completed", "FuzzReport", "Mutant", "cli_problems",
+           "default_command", "make_mutant", "make_seeds", "mp4_boxes", "parse_families", "patch_mpeg2_size",
+           "run_case", "run_command", "run_fuzz"]
+
 #: Seed clip size and length: small enough that a case takes about a second per command.
 SEED_WIDTH, SEED_HEIGHT, SEED_FRAMES = 64, 48, 12
 #: mp4 / mov boxes that hold other boxes (walked to find size fields).
@@ -54,6 +65,23 @@ _CHILDREN_AT = {b"meta": 4, b"stsd": 8}
 _EXTREME_U32 = (0, 1, 2, 7, 8, 0xFF, 0xFFFF, 0x10000, 0x7FFFFFFF, 0x80000000, 0xFFFFFFFE, 0xFFFFFFFF)
 
 Rng = np.random.Generator
+
+#: Every family of cases: the byte mutants here, the media families of
+#: :mod:`pipeline.evaluation.media_fuzz`.
+FAMILIES = ("bytes", *media_fuzz.FAMILIES)
+
+
+def parse_families(names: Sequence[str]) -> tuple[str, ...]:
+    """``["all"]`` or family names -> the families, in :data:`FAMILIES` order; one line if unknown."""
+    from pipeline.core.errors import SynthstabError
+
+    wanted = [n.strip() for name in names for n in name.split(",") if n.strip()]
+    if not wanted or "all" in wanted:
+        return FAMILIES
+    unknown = [n for n in wanted if n not in FAMILIES]
+    if unknown:
+        raise SynthstabError(f"--families: unknown family {', '.join(unknown)} (one of {', '.join(FAMILIES)}, or all)")
+    return tuple(f for f in FAMILIES if f in wanted)
 
 
 # -- seeds ----------------------------------------------------------------------------------
@@ -313,21 +341,6 @@ MUTATORS: dict[str, Mutator] = {
 }
 
 
-@dataclass(frozen=True)
-class Mutant:
-    """One fuzz case: which seed, which mutation(s), and the bytes."""
-
-    case: int
-    seed_name: str
-    mutators: tuple[str, ...]
-    detail: str
-    data: bytes
-
-    @property
-    def suffix(self) -> str:
-        return Path(self.seed_name).suffix
-
-
 def make_mutant(seeds: dict[str, bytes], seed: int, case: int) -> Mutant:
     """Case ``case`` of run ``seed``: a seed clip with one to three mutations (deterministic)."""
     rng = np.random.default_rng([seed, case])
@@ -346,143 +359,13 @@ def make_mutant(seeds: dict[str, bytes], seed: int, case: int) -> Mutant:
 
 # -- running a case -------------------------------------------------------------------------
 
-@dataclass
-class Completed:
-    """One command's outcome (``returncode`` None: killed at the time bound)."""
-
-    command: list[str]
-    returncode: int | None
-    stdout: str
-    stderr: str
-    seconds: float
-    peak_rss_mb: float = 0.0
-
-    @property
-    def timed_out(self) -> bool:
-        return self.returncode is None
-
-
-def run_command(command: Sequence[str], *, timeout_s: float, cwd: str | os.PathLike | None = None,
-                env: dict[str, str] | None = None) -> Completed:
-    """Run ``command`` in its own session; killed (with its children) after ``timeout_s``.
-
-    On Linux the child's peak RSS comes from ``wait4`` (its own, not its children's).
-    """
-    t0 = time.monotonic()
-    proc = subprocess.Popen(list(map(str, command)), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, cwd=cwd, env=env, start_new_session=True)
-    chunks: dict[str, bytes] = {}
-
-    def drain(name: str, stream: IO[bytes]) -> None:
-        chunks[name] = stream.read()
-
-    readers = [threading.Thread(target=drain, args=(n, s), daemon=True)
-               for n, s in (("out", proc.stdout), ("err", proc.stderr))]
-    for reader in readers:
-        reader.start()
-    state = {"done": False, "killed": False}
-    guard = threading.Lock()
-
-    def kill() -> None:
-        with guard:
-            if not state["done"]:
-                state["killed"] = True
-                try:
-                    os.killpg(proc.pid, signal.SIGKILL)  # its own session: the child and its children
-                except ProcessLookupError:
-                    pass
-
-    timer = threading.Timer(timeout_s, kill)
-    timer.start()
-    rss_mb = 0.0
-    try:
-        if hasattr(os, "wait4"):
-            _, status, usage = os.wait4(proc.pid, 0)
-            with guard:
-                state["done"] = True
-            proc.returncode = os.waitstatus_to_exitcode(status)
-            rss_mb = usage.ru_maxrss / 1024.0  # KiB on Linux
-        else:
-            proc.wait()
-            with guard:
-                state["done"] = True
-    finally:
-        timer.cancel()
-    for reader in readers:
-        reader.join(timeout=10)
-    for stream in (proc.stdout, proc.stderr):
-        stream.close()
-    if state["killed"]:  # its children may still hold the pipes: they were killed with it
-        returncode = None
-    else:
-        returncode = proc.returncode
-    return Completed(list(map(str, command)), returncode, chunks.get("out", b"").decode("utf-8", "replace"),
-                     chunks.get("err", b"").decode("utf-8", "replace"), time.monotonic() - t0, rss_mb)
-
-
-def _raise_constant(name: str):
-    raise ValueError(f"{name} is not JSON")
-
-
-def cli_problems(done: Completed, *, max_warnings: int = 2, rss_limit_mb: float | None = None) -> list[str]:
-    """What is wrong with one command's behaviour (empty: it behaved)."""
-    if done.timed_out:
-        return [f"hang: no answer within {done.seconds:.0f} s"]
-    problems = []
-    lines = [line for line in done.stderr.splitlines() if line.strip()]
-    if "Traceback" in done.stderr:
-        problems.append("traceback on stderr")
-    if done.returncode < 0:
-        problems.append(f"crashed: {signal.Signals(-done.returncode).name}")
-    elif done.returncode == 2:
-        if len(lines) != 1 or not lines[0].startswith("synthstab: error: "):
-            problems.append(f"the error is not one 'synthstab: error:' line ({len(lines)} lines)")
-    elif done.returncode == 0:
-        noise = [line for line in lines if not line.startswith("synthstab: warning: ")]
-        if noise:
-            problems.append(f"unexpected stderr on success: {noise[0][:120]!r}")
-        elif len(lines) > max_warnings:
-            problems.append(f"{len(lines)} warning lines (at most {max_warnings})")
-    else:
-        problems.append(f"exit status {done.returncode}" + (" (internal error)" if done.returncode == 1 else ""))
-    if rss_limit_mb is not None and done.peak_rss_mb > rss_limit_mb:
-        problems.append(f"peak RSS {done.peak_rss_mb:.0f} MB (limit {rss_limit_mb:.0f} MB)")
-    return problems
-
-
-@dataclass
-class CaseResult:
-    """One mutant through ``stabilize`` and ``score``."""
-
-    mutant: Mutant
-    stabilize: Completed
-    score: Completed
-    problems: list[str] = field(default_factory=list)
-
-    @property
-    def outcome(self) -> str:
-        return f"stabilize {_word(self.stabilize)}, score {_word(self.score)}"
-
-
-def _word(done: Completed) -> str:
-    return {0: "ok", 2: "refused", None: "hung"}.get(done.returncode, f"exit {done.returncode}")
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def default_command() -> list[str]:
-    """How the fuzzer starts the command line: this interpreter, ``-m pipeline.cli``."""
-    return [sys.executable, "-m", "pipeline.cli"]
+    """How the fuzzer starts the command line (:func:`pipeline.evaluation.cli_runs.synthstab_command`)."""
+    return synthstab_command()
 
 
 def _child_env() -> dict[str, str]:
-    repo = str(Path(__file__).resolve().parents[2])
-    env = dict(os.environ)
-    env["PYTHONPATH"] = repo + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    env.setdefault("OMP_NUM_THREADS", "1")
-    return env
+    return synthstab_env(OMP_NUM_THREADS=os.environ.get("OMP_NUM_THREADS", "1"))
 
 
 def run_case(mutant: Mutant, workdir: str | os.PathLike, *, timeout_s: float = 60.0,
@@ -498,7 +381,7 @@ def run_case(mutant: Mutant, workdir: str | os.PathLike, *, timeout_s: float = 6
     out_dir.mkdir()
     src = in_dir / f"mutant{mutant.suffix}"
     src.write_bytes(mutant.data)
-    digest = _sha256(src)
+    digest = sha256_file(src)
     out = out_dir / "stable.mp4"
     env = _child_env()
 
@@ -521,13 +404,13 @@ def run_case(mutant: Mutant, workdir: str | os.PathLike, *, timeout_s: float = 6
     problems += [f"score: {p}" for p in cli_problems(score, max_warnings=2, rss_limit_mb=rss_limit_mb)]
     if score.returncode == 0:
         try:
-            json.loads(score.stdout, parse_constant=_raise_constant)
+            json.loads(score.stdout, parse_constant=refuse_json_constant)
         except ValueError as err:
             problems.append(f"score: --json printed invalid JSON ({err})")
     beside = sorted(os.listdir(in_dir))
     if beside != [src.name]:
         problems.append(f"files appeared beside the input: {beside}")
-    if not src.is_file() or _sha256(src) != digest:
+    if not src.is_file() or sha256_file(src) != digest:
         problems.append("the input file was changed")
     if sorted(os.listdir(case_dir)) != ["in", "out"]:
         problems.append(f"files appeared in the working folder: {sorted(os.listdir(case_dir))}")
@@ -541,6 +424,7 @@ class FuzzReport:
     """What a run tried and found."""
 
     seed: int
+    families: tuple[str, ...] = ("bytes",)
     cases: int = 0
     seconds: float = 0.0
     failures: list[CaseResult] = field(default_factory=list)
@@ -554,6 +438,7 @@ class FuzzReport:
         """A few lines: cases, outcomes, failures (with how to replay them)."""
         lines = [f"fuzz: {self.cases} case(s) with seed {self.seed} in {self.seconds:.0f} s over "
                  f"{len(self.seeds)} seed clip(s): {len(self.failures)} failure(s)",
+                 "families: " + ", ".join(self.families),
                  "outcomes: " + ", ".join(f"{k}: {v}" for k, v in sorted(self.outcomes.items())),
                  "mutators: " + ", ".join(f"{k}: {v}" for k, v in sorted(self.mutators.items())),
                  f"slowest command {self.slowest_s:.1f} s, peak RSS {self.peak_rss_mb:.0f} MB"]
@@ -566,30 +451,41 @@ class FuzzReport:
 def run_fuzz(*, cases: int = 100, seed: int = 0, jobs: int = 2, timeout_s: float = 60.0,
              first_case: int = 0, keep_dir: str | os.PathLike | None = None,
              command: Sequence[str] | None = None, rss_limit_mb: float | None = 2048.0,
-             progress: IO[str] | None = None) -> FuzzReport:
-    """Fuzz ``cases`` mutants (cases ``first_case`` ... ``first_case + cases - 1`` of ``seed``).
+             families: Sequence[str] = ("bytes",), progress: IO[str] | None = None) -> FuzzReport:
+    """Fuzz ``cases`` cases (cases ``first_case`` ... ``first_case + cases - 1`` of ``seed``).
 
     Parameters
     ----------
     jobs : cases run at once (each runs its two commands one after the other).
     timeout_s : time bound of one command; beyond it the case is a hang.
-    keep_dir : copy each failing mutant (and its stderr) here.
+    keep_dir : copy each failing input (and its stderr) here.
     command : the command-line prefix (default :func:`default_command`; tests plant others).
     rss_limit_mb : peak memory of one command above which the case fails (None: no limit).
+    families : of :data:`FAMILIES`; case ``i`` is of family ``families[i % len(families)]``
+        (the default, the byte mutants alone, keeps every case of earlier runs).
     progress : a stream for one line per failure as it happens.
     """
-    report = FuzzReport(seed=seed)
+    families = tuple(families)
+    report = FuzzReport(seed=seed, families=families)
     t0 = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="synthstab-fuzz-") as tmp:
-        seed_paths = make_seeds(Path(tmp) / "seeds")
-        seeds = {name: path.read_bytes() for name, path in seed_paths.items()}
+        seeds: dict[str, bytes] = {}
+        if "bytes" in families:
+            seed_paths = make_seeds(Path(tmp) / "seeds")
+            seeds = {name: path.read_bytes() for name, path in seed_paths.items()}
         report.seeds = sorted(seeds)
         work = Path(tmp) / "cases"
         work.mkdir()
 
         def one(case: int) -> CaseResult:
-            mutant = make_mutant(seeds, seed, case)
-            result = run_case(mutant, work, timeout_s=timeout_s, command=command, rss_limit_mb=rss_limit_mb)
+            family = families[case % len(families)]
+            if family == "bytes":
+                result = run_case(make_mutant(seeds, seed, case), work, timeout_s=timeout_s, command=command,
+                                  rss_limit_mb=rss_limit_mb)
+            else:
+                scenario = media_fuzz.make_scenario(family, seed, case, Path(tmp) / "build")
+                result = media_fuzz.run_scenario(scenario, work, timeout_s=timeout_s, command=command,
+                                                 rss_limit_mb=rss_limit_mb)
             if not result.problems:
                 shutil.rmtree(work / f"case{case:06d}", ignore_errors=True)
             return result

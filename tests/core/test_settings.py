@@ -69,5 +69,5 @@ def test_no_other_module_reads_the_environment():
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.Attribute) and node.attr in ("getenv", "environ"):
                 readers.append(f"{path.relative_to(PIPELINE.parent)}:{node.lineno}")
-    allowed = {"pipeline/silver/render.py", "pipeline/evaluation/fuzz.py"}
+    allowed = {"pipeline/silver/render.py", "pipeline/evaluation/fuzz.py", "pipeline/evaluation/cli_runs.py"}
     assert {r.split(":")[0] for r in readers} <= allowed, readers

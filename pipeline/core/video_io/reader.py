@@ -53,6 +53,11 @@ DECODER_THREADS = 2
 #: is a broken timestamp, not a pause: it is closed to one frame duration. Shorter gaps
 #: (frames lost to damage, a variable frame rate) are kept, so sound stays in sync.
 JUMP_S, JUMP_FRAMES = 10.0, 100
+#: The step a repeated or reversed timestamp is moved to after the previous frame's (s).
+MIN_STEP_S = 0.001
+#: A timestamp this many frame durations behind the previous one is a clock that starts
+#: again (recordings joined back to back), not a frame out of order.
+RESTART_FRAMES = 4
 #: How much of a stream (a pipe) FFmpeg reads before it says what the stream holds: the
 #: defaults (5 MB, 5 s) would hold a live picture back by seconds; Matroska, NUT and
 #: MPEG-TS headers say it in far less.
@@ -133,9 +138,10 @@ class FrameClock:
     """Presentation times of the decoded frames, in seconds from the first one, repaired.
 
     Times are the frames' own timestamps, so a variable frame rate and frames lost to
-    damage keep their place against the sound. Two things are repaired, each reported once
-    in :attr:`notes`: a timestamp that is missing or does not advance (a reversal) gets the
-    previous one plus a frame duration, and a forward jump of more than :data:`JUMP_S`
+    damage keep their place against the sound. Three things are repaired, each reported once
+    in :attr:`notes` (but the first): a missing timestamp gets the previous one plus a frame duration, one
+    that does not advance (repeated or reversed) is put :data:`MIN_STEP_S` after the
+    previous one, and a forward jump of more than :data:`JUMP_S`
     seconds (and :data:`JUMP_FRAMES` frames) is closed to one frame duration. The frame
     duration is the median of the recent intervals (the nominal rate before any).
     """
@@ -161,12 +167,20 @@ class FrameClock:
             return 0.0
         step = self.frame_s
         t = None if stamp_s is None else stamp_s - self.origin_s - self._offset
-        if t is None or t <= self._last:
-            if t is not None and "backwards" not in " ".join(self.notes):
-                self.notes.append(f"timestamps go backwards at frame {self.index} (re-timed)")
-            elif t is None and "missing" not in " ".join(self.notes):
-                self.notes.append(f"frame {self.index} has no timestamp (re-timed)")
+        if t is None:  # an elementary stream (raw H.264) has none: the nominal rate, as ffmpeg does
             t = self._last + step
+        elif t < self._last - RESTART_FRAMES * step:
+            # the clock starts again (two recordings back to back): the next one follows on
+            self.notes.append(f"the timestamps start again at frame {self.index} ({t - self._last:+.1f} s): "
+                              "joined on after the frames before")
+            self._offset += t - (self._last + step)
+            t = self._last + step
+        elif t <= self._last:
+            # a repeated or reversed stamp: just after the previous frame, as ffprobe's best
+            # effort timestamp does (a frame's worth would push the rest of the clip late)
+            if "do not advance" not in " ".join(self.notes):
+                self.notes.append(f"timestamps do not advance at frame {self.index} (re-timed)")
+            t = self._last + MIN_STEP_S
         elif t - self._last > max(JUMP_S, JUMP_FRAMES * step):
             gap = t - self._last
             self.notes.append(f"a timestamp jump of {gap:.1f} s after frame {self.index - 1} was closed")

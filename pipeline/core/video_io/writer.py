@@ -44,6 +44,8 @@ _AAC_RATES = (96000, 88200, 64000, 48000, 44100, 32000, 24000, 22050, 16000, 120
 _AAC_MAX_CHANNELS = 8
 #: Container tags that describe the old file's muxer, not its content: not copied.
 _MUXER_TAGS = {"encoder", "major_brand", "minor_version", "compatible_brands", "creation_time", "duration"}
+#: A copied packet this far (s) behind the last one of its stream is a clock that started again.
+RESTART_S = 0.5
 #: Time base of the output video (ticks per second) for containers that keep any timestamp.
 _FINE_TIME_BASE = Fraction(1, 90000)
 
@@ -83,6 +85,8 @@ class _Track:
     samples: int = 0
     packets: int = 0
     damaged: int = 0
+    offset_s: float = 0.0  # added after the source's clock started again
+    last_s: float | None = None
 
 
 class _FileSide:
@@ -146,6 +150,7 @@ class VideoWriter:
     audio_from : str or os.PathLike, optional
         Copy every audio stream of this file instead.
     metadata, chapters : container tags and chapters to copy.
+    x264_params : extra libx264 options (``"mbtree=0"``: the same bytes on every run).
 
     Raises
     ------
@@ -158,7 +163,7 @@ class VideoWriter:
                  preset: str = "veryfast", tune: str | None = None, layout: PlaneLayout | None = None,
                  colour: ColourTags | None = None, sar: Fraction | float = 1, side=None,
                  audio_from: PathLike | None = None, metadata: dict | None = None, chapters: list | None = None,
-                 container_format: str | None = None):
+                 container_format: str | None = None, x264_params: str | None = None):
         if int(width) <= 0 or int(height) <= 0:
             raise ValueError(f"width and height must be positive, got {width}x{height}")
         self.stream_output = hasattr(path, "write") and not isinstance(path, (str, bytes, os.PathLike))
@@ -187,7 +192,7 @@ class VideoWriter:
             self._tmp = self._temp_target()
             self._format = container_format or CONTAINER_FORMATS.get(os.path.splitext(self.path)[1].lower(), "mp4")
         try:
-            self._open(path, crf, preset, tune, sar)
+            self._open(path, crf, preset, tune, sar, x264_params)
             if audio_from is not None:
                 self._owned_side = _FileSide(audio_from)
                 side = self._owned_side
@@ -213,7 +218,7 @@ class VideoWriter:
         except OSError as err:
             raise VideoError(f"cannot write {quoted(self.path)}: {reason(err)} (in '{directory}')") from err
 
-    def _open(self, path, crf: int, preset: str, tune: str | None, sar) -> None:
+    def _open(self, path, crf: int, preset: str, tune: str | None, sar, x264_params: str | None) -> None:
         if self.stream_output:
             options = {"flush_packets": "1"}
             if self._format == "matroska":
@@ -238,6 +243,8 @@ class VideoWriter:
         options = {"crf": str(crf), "preset": str(preset)}
         if tune:
             options["tune"] = str(tune)
+        if x264_params:
+            options["x264-params"] = str(x264_params)
         self._video.options = options
         # x264's own threads (0 = one per core): measured 1.7x faster than PyAV's default.
         context.thread_type, context.thread_count = "AUTO", 0
@@ -331,7 +338,14 @@ class VideoWriter:
         if not track.transcode:
             if packet.stream.type == "audio":
                 self._check_audio(packet, track)
-            shift = round(self._side.shift_s / packet.time_base) if self._side.shift_s else 0
+            t_out = t + track.offset_s
+            if track.last_s is not None and t_out < track.last_s - RESTART_S:
+                # the source's clock started again (recordings joined): follow on, as the video does
+                step = float(packet.duration * packet.time_base) if packet.duration else 0.02
+                track.offset_s += track.last_s + step - t_out
+                t_out = track.last_s + step
+            track.last_s = t_out
+            shift = round((self._side.shift_s - track.offset_s) / packet.time_base)
             if shift:
                 packet.pts = None if packet.pts is None else packet.pts - shift
                 packet.dts = None if packet.dts is None else packet.dts - shift
@@ -509,12 +523,37 @@ def _as_fraction(fps: float | Fraction) -> Fraction:
     return rate
 
 
-def trim_video(src: PathLike, dst: PathLike, *, max_frames: int, crf: int = 12) -> None:
-    """The first ``max_frames`` frames of ``src`` re-encoded (near-lossless) into ``dst``,
-    so every method of a comparison sees exactly the same frames."""
-    from pipeline.core.video_io.reader import probe_video, iter_frames
+def trim_video(src: PathLike, dst: PathLike, *, max_frames: int | None, crf: int = 12,
+               size: tuple[int, int] | None = None) -> None:
+    """The first ``max_frames`` frames of ``src`` (None: all) re-encoded (near-lossless) into
+    ``dst``, so every method of a comparison sees exactly the same frames.
+
+    The same call always writes the same bytes: x264's macroblock tree (``mbtree``) is off,
+    because in this x264 it reads memory it never wrote, so its output followed the heap's
+    leftovers (two trims of one clip in one busy process differed in 135 of 150 frames; a
+    run with ``MALLOC_PERTURB_`` set differs too). ``size`` ``(width, height)`` scales the frames
+    first: oriented like the clip (a portrait clip gets ``(height, width)``), scaled to cover
+    it with the aspect ratio kept, and centre-cropped to exactly that size.
+    """
+    import cv2
+
+    from pipeline.core.video_io.reader import iter_frames, probe_video
 
     info = probe_video(src)
-    with VideoWriter(dst, fps=info.fps_fraction, width=info.width, height=info.height, crf=crf) as writer:
+    width, height = info.width, info.height
+    if size is not None:
+        width, height = (int(v) for v in size)
+        if width <= 0 or height <= 0:
+            raise ValueError(f"size must be positive, got {size}")
+        if (info.height > info.width) != (height > width):  # keep the clip's orientation
+            width, height = height, width
+    scale = max(width / info.width, height / info.height)
+    cover = (max(width, round(info.width * scale)), max(height, round(info.height * scale)))
+    x0, y0 = (cover[0] - width) // 2, (cover[1] - height) // 2
+    interpolation = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
+    with VideoWriter(dst, fps=info.fps_fraction, width=width, height=height, crf=crf,
+                     x264_params="mbtree=0") as writer:
         for frame in iter_frames(src, max_frames=max_frames):
+            if (width, height) != (info.width, info.height):
+                frame = cv2.resize(frame, cover, interpolation=interpolation)[y0:y0 + height, x0:x0 + width]
             writer.write(frame)
