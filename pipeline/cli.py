@@ -324,7 +324,8 @@ def cmd_yardstick(args: argparse.Namespace) -> int:
     yardstick.run_yardstick(methods=args.methods, conditions=args.conditions, n_scenes=args.scenes,
                             scenes=args.scene or None, videos=args.videos, seed=args.seed, width=width,
                             height=height, n_frames=args.frames, weights=args.weights, json_path=args.json,
-                            out_dir=args.out, verify=not args.no_verify, keep_videos=args.keep_videos)
+                            out_dir=args.out, verify=not args.no_verify, keep_videos=args.keep_videos,
+                            lookahead=args.lookahead)
     return 0
 
 
@@ -432,19 +433,14 @@ def _dash_hint(argv: list[str]) -> str:
     return ""
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from pipeline.core import catalogue
-    from pipeline.evaluation.metrics import DEFAULT_MAX_SIDE
-    from pipeline.stabilizer.plan import DEFAULT_MIN_CROP, MIN_CROP_RATIO
+def _args_stabilize(p: argparse.ArgumentParser) -> None:
+    from pipeline.core.catalogue import DEFAULT_ESTIMATOR as DEFAULT_METHOD
+    from pipeline.core.catalogue import ESTIMATORS
+    from pipeline.core.catalogue import SMOOTHERS
+    from pipeline.core.catalogue import DEFAULT_SMOOTHER as DEFAULT_SMOOTHING
+    from pipeline.stabilizer.options import MIN_CROP_RATIO
+    from pipeline.stabilizer.options import DEFAULT_MIN_CROP
 
-    ESTIMATORS, SMOOTHERS = catalogue.ESTIMATORS, catalogue.SMOOTHERS
-    DEFAULT_METHOD, DEFAULT_SMOOTHING = catalogue.DEFAULT_ESTIMATOR, catalogue.DEFAULT_SMOOTHER
-
-    parser = _ArgumentParser(prog="synthstab", description="Video stabilization that holds up in bad weather.")
-    parser.add_argument("--debug", action="store_true", help="show tracebacks")
-    sub = parser.add_subparsers(dest="command", required=True)
-
-    p = sub.add_parser("stabilize", help="stabilize a video (a file, or a live stream with '-')")
     p.add_argument("input", help="shaky input video, or '-' to read a stream (Matroska, NUT, MPEG-TS...) "
                    "from standard input")
     p.add_argument("-o", "--output", required=True, help="output video (.mp4, .mkv, .mov, .avi, .nut), "
@@ -470,7 +466,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_stabilize)
 
-    p = sub.add_parser("score", help="score a stabilized video against its original")
+
+def _args_score(p: argparse.ArgumentParser) -> None:
+    from pipeline.evaluation.metrics import DEFAULT_MAX_SIDE
+
     p.add_argument("original")
     p.add_argument("stabilized")
     p.add_argument("--json", action="store_true", help="print JSON")
@@ -479,7 +478,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"frames are scored at this longer side (default: {DEFAULT_MAX_SIDE})")
     p.set_defaults(func=cmd_score)
 
-    p = sub.add_parser("sample", help="render the embedded synthetic shaky sample clip")
+
+def _args_sample(p: argparse.ArgumentParser) -> None:
     p.add_argument("output")
     p.add_argument("--width", type=int, default=480, help="frame width, at least 2 (an odd size is written as 4:4:4)")
     p.add_argument("--height", type=int, default=270, help="frame height, at least 2")
@@ -489,15 +489,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--haze", type=float, default=0.0, help="uniform fog in [0, 1)")
     p.set_defaults(func=cmd_sample)
 
-    p = sub.add_parser(
-        "benchmark", help="ours vs FFmpeg vid.stab timed as whole processes, with the field's metrics",
-        description="Times 'synthstab stabilize', FFmpeg vid.stab's two passes and the floor (ffmpeg decode + "
-                    "x264 encode alone; all x264 veryfast crf 18) as whole processes, start-up included, "
-                    "alternating ours and vid.stab in pairs; prints medians over --repeats, then the metrics "
-                    "of the same outputs. A clip or method that fails is a row with its error and the others "
-                    "still run. Exit status: 0 when at least one clip was benchmarked, 2 when none could be "
-                    "(or an option is wrong).")
-    p.add_argument("--videos", default=None, help="folder of clips (default: ../shared/videos/real)")
+
+def _args_benchmark(p: argparse.ArgumentParser) -> None:
+    from pipeline.core.catalogue import DEFAULT_ESTIMATOR as DEFAULT_METHOD
+
+    p.add_argument("--videos", default=None, help="folder of clips (default: $SYNTHSTAB_REAL_VIDEOS, else the embedded sample)")
     p.add_argument("--methods", nargs="+", default=None, help="our motion estimators to run "
                    f"(default: {DEFAULT_METHOD} klt)")
     p.add_argument("--out", default=None, help="folder for inputs and outputs, kept (default: a temp folder)")
@@ -517,7 +513,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--synthetic-frames", type=int, default=150, help="frames per generated clip")
     p.set_defaults(func=cmd_benchmark)
 
-    p = sub.add_parser("memory-benchmark", help="peak RSS of 'synthstab stabilize' on a short and a long clip")
+
+def _args_memory_benchmark(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seconds", type=float, nargs="+", default=[10.0, 60.0], help="clip lengths in seconds")
     p.add_argument("--size", default="1920x1080", help="frame size WxH")
     p.add_argument("--fps", type=float, default=30.0)
@@ -526,10 +523,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--markdown", action="store_true", help="print a Markdown table")
     p.set_defaults(func=cmd_memory_benchmark)
 
-    p = sub.add_parser("affine-benchmark", help="affine-estimation accuracy per condition (paper Table 5)")
+
+def _args_affine_benchmark(p: argparse.ArgumentParser) -> None:
     p.add_argument("--synthetic", default=None, help="folder of rendered synthetic videos "
                    "(default: <storage>/synthetic/<profile>)")
-    p.add_argument("--videos", default=None, help="folder of real clips (default: ../shared/videos/real)")
+    p.add_argument("--videos", default=None, help="folder of real clips (default: $SYNTHSTAB_REAL_VIDEOS, else the embedded sample)")
     p.add_argument("--no-real", action="store_true", help="skip the real-frames test bed")
     p.add_argument("--methods", nargs="+", default=None, help="estimators (default: all classical + learned)")
     p.add_argument("--weights", default=None, help="folder with the learned estimators' checkpoints "
@@ -540,20 +538,22 @@ def build_parser() -> argparse.ArgumentParser:
                         "data/metrics/affine_accuracy.json)")
     p.set_defaults(func=cmd_affine_benchmark)
 
-    p = sub.add_parser("render-benchmark", help="Silver rendering speed per condition and size")
+
+def _args_render_benchmark(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frames", type=int, default=24, help="frames rendered per measurement")
     p.add_argument("--jobs", type=int, default=2,
                    help="processes side by side for the paper-profile projection (partitions in parallel)")
     p.add_argument("--paper-only", action="store_true", help="skip the per-size table; only the paper projection")
     p.set_defaults(func=cmd_render_benchmark)
 
-    from pipeline.evaluation.crop_curve import DEFAULT_CROPS
 
-    p = sub.add_parser("yardstick", help="exact residual shake on real stills moved along a known path, "
-                                         "clean and under fog, rain, snow and night, beside vid.stab")
+def _args_yardstick(p: argparse.ArgumentParser) -> None:
+    from pipeline.core.conditions import CONDITIONS
+
     p.add_argument("--methods", nargs="+", default=["klt", "learned", "vid.stab"],
                    help="estimators (any --motion name) and/or vid.stab")
-    p.add_argument("--conditions", nargs="+", default=["clean", "fog", "rain", "snow", "night"])
+    p.add_argument("--conditions", nargs="+", default=list(CONDITIONS),
+                   help=f"conditions to render: {', '.join(CONDITIONS)} (older names such as 'clean' are read too)")
     p.add_argument("--scenes", type=int, default=3, help="stills drawn from the clip folder")
     p.add_argument("--scene", action="append", default=None, metavar="KEY", help="take this clip's still (repeatable)")
     p.add_argument("--videos", default=None, help="folder of clips for the stills (default: the real clip folder)")
@@ -565,9 +565,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", default=None, help="keep the degraded inputs here")
     p.add_argument("--keep-videos", action="store_true", help="with --out: keep vid.stab's real outputs too")
     p.add_argument("--no-verify", action="store_true", help="skip the registration self-check on our outputs")
+    p.add_argument("--lookahead", default="auto", metavar="SECONDS",
+                   help="our stabilizer's --lookahead (default: auto, as 'synthstab stabilize')")
     p.set_defaults(func=cmd_yardstick)
 
-    p = sub.add_parser("crop-curve", help="residual shake against cropping ratio for one clip, with vid.stab's point")
+
+def _args_crop_curve(p: argparse.ArgumentParser) -> None:
+    from pipeline.core.catalogue import DEFAULT_ESTIMATOR as DEFAULT_METHOD
+    from pipeline.core.catalogue import ESTIMATORS
+    from pipeline.evaluation.crop_curve import DEFAULT_CROPS
+
     p.add_argument("input")
     p.add_argument("--crops", type=float, nargs="+", default=list(DEFAULT_CROPS), help="fixed crop ratios to try")
     p.add_argument("--motion", default=DEFAULT_METHOD, choices=sorted(ESTIMATORS))
@@ -578,8 +585,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-vidstab", action="store_true")
     p.set_defaults(func=cmd_crop_curve)
 
-    p = sub.add_parser("live-benchmark", help="latency of live stabilization: clips sent through a pipe at their "
-                                              "frame rate to 'stabilize - -o -', each frame timed")
+
+def _args_live_benchmark(p: argparse.ArgumentParser) -> None:
     p.add_argument("inputs", nargs="*", help="clips (default: the configured clip folder)")
     p.add_argument("--lookahead", type=float, nargs="+", default=[1.0], help="lookaheads to try, seconds")
     p.add_argument("--size", default=None, help="scale the clips to WxH first (e.g. 1280x720)")
@@ -589,10 +596,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=cmd_live_benchmark)
 
+
+def _args_fuzz(p: argparse.ArgumentParser) -> None:
     from pipeline.evaluation.fuzz import FAMILIES
 
-    p = sub.add_parser("fuzz", help="seeded fuzzing of 'stabilize' and 'score': damaged bytes, timestamps, "
-                                    "aspect, stream layouts and file names")
     p.add_argument("--cases", type=int, default=200, help="cases to try")
     p.add_argument("--seed", type=int, default=0, help="case i of seed S is always the same case")
     p.add_argument("--families", nargs="+", default=["all"], metavar="FAMILY",
@@ -602,6 +609,55 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--keep", metavar="DIR", default=None, help="copy each failing case here, to reproduce it")
     p.add_argument("-q", "--quiet", action="store_true", help="no per-failure lines while running")
     p.set_defaults(func=cmd_fuzz)
+
+
+#: Every command: the keywords of its sub-parser (help, description) and the function that adds
+#: its arguments. Only the command being run has its arguments built (each builder imports what
+#: its defaults come from), so ``synthstab stabilize`` does not import what ``score`` needs.
+COMMANDS = {
+    "stabilize": (dict(help="stabilize a video (a file, or a live stream with '-')"), _args_stabilize),
+    "score": (dict(help="score a stabilized video against its original"), _args_score),
+    "sample": (dict(help="render the embedded synthetic shaky sample clip"), _args_sample),
+    "benchmark": (dict(help="ours vs FFmpeg vid.stab timed as whole processes, with the field's metrics",
+        description="Times 'synthstab stabilize', FFmpeg vid.stab's two passes and the floor (ffmpeg decode + "
+                    "x264 encode alone; all x264 veryfast crf 18) as whole processes, start-up included, "
+                    "alternating ours and vid.stab in pairs; prints medians over --repeats, then the metrics "
+                    "of the same outputs. A clip or method that fails is a row with its error and the others "
+                    "still run. Exit status: 0 when at least one clip was benchmarked, 2 when none could be "
+                    "(or an option is wrong)."), _args_benchmark),
+    "memory-benchmark": (dict(help="peak RSS of 'synthstab stabilize' on a short and a long clip"), _args_memory_benchmark),
+    "affine-benchmark": (dict(help="affine-estimation accuracy per condition (paper Table 5)"), _args_affine_benchmark),
+    "render-benchmark": (dict(help="Silver rendering speed per condition and size"), _args_render_benchmark),
+    "yardstick": (dict(help="exact residual shake on real stills moved along a known path, "
+                                         "in normal weather and under fog, rain, snow and night, beside vid.stab"), _args_yardstick),
+    "crop-curve": (dict(help="residual shake against cropping ratio for one clip, with vid.stab's point"), _args_crop_curve),
+    "live-benchmark": (dict(help="latency of live stabilization: clips sent through a pipe at their "
+                                              "frame rate to 'stabilize - -o -', each frame timed"), _args_live_benchmark),
+    "fuzz": (dict(help="seeded fuzzing of 'stabilize' and 'score': damaged bytes, timestamps, "
+                                    "aspect, stream layouts and file names"), _args_fuzz),
+}
+
+
+def _command_of(argv: list[str]) -> str | None:
+    """The command word of ``argv`` (the first word that is not a global option), if known."""
+    for word in argv:
+        if word in COMMANDS:
+            return word
+        if not word.startswith("-"):
+            return None
+    return None
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``synthstab`` parser; with ``command``, only that command's arguments are built
+    (the others are listed, with their help, for ``synthstab --help`` and usage errors)."""
+    parser = _ArgumentParser(prog="synthstab", description="Video stabilization that holds up in bad weather.")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name, (keywords, add_arguments) in COMMANDS.items():
+        p = sub.add_parser(name, **keywords)
+        if command is None or command == name:
+            add_arguments(p)
     return parser
 
 
@@ -655,8 +711,8 @@ def _os_error_text(err: OSError) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
     argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(_command_of(argv) or "")
     try:
         args = parser.parse_args(argv)
     except _UsageError as err:  # one line, with the valid choices argparse names

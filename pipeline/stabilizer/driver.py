@@ -62,16 +62,12 @@ from pipeline.stabilizer.plan import (
     parse_crop,
     check_crop_ratio,
 )
+from pipeline.stabilizer.options import DEFAULT_LOOKAHEAD_S, LIVE_LOOKAHEAD_S
 from pipeline.stabilizer.rolling import RollingPlanner
 from pipeline.stabilizer.smoothing import SMOOTHERS
 
 log = logging.getLogger(__name__)
 
-#: Lookahead of a file's run, seconds: each frame is decided with this much of the clip
-#: after it known (measured: docs/benchmarks.md, residual shake against lookahead).
-DEFAULT_LOOKAHEAD_S = 2.0
-#: Lookahead of a live run (a stream on standard input): the delay a viewer sees.
-LIVE_LOOKAHEAD_S = 1.0
 #: Frames in flight between two stages.
 QUEUE_DEPTH = 4
 

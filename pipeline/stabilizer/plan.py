@@ -22,13 +22,10 @@ from pipeline.core.errors import SynthstabError
 from pipeline.estimation.protocol import MotionTrack, bridge_failures
 from pipeline.stabilizer import planner, warp
 from pipeline.stabilizer.cuts import find_cuts
+from pipeline.stabilizer.options import DEFAULT_MIN_CROP, MIN_CROP_RATIO
 from pipeline.stabilizer.smoothing import SMOOTHERS, smooth_path_details
 
 DEFAULT_SMOOTHING = catalogue.DEFAULT_SMOOTHER
-#: Smallest crop ratio ``--crop auto`` may choose. The choice itself is the knee of the
-#: clip's residual-shake curve (:func:`pipeline.stabilizer.planner.choose_crop`): mild clips
-#: stop at a few percent; this bound only caps what strong shake may take.
-DEFAULT_MIN_CROP = 0.8
 #: Whether the target path smooths the log scale too: ``"auto"`` (default), ``True`` or
 #: ``False``. Hand shake is mostly rotation and translation; the zoom jitter a hand adds
 #: (the camera bobbing along its axis) is a small share of it. A pair's scale on real footage
@@ -45,9 +42,6 @@ STABILIZE_ZOOM = "auto"
 #: walks and pans (and the hail clip) and 0.47-11.5 for forward walks and drives, night
 #: clips and the fast camera past a car park; 0.3 sits in the gap.
 ZOOM_SHARE = 0.3
-#: Smallest crop ratio, fixed or ``auto``'s ``min_crop``: below it the window is under a
-#: tenth of each side (a 10x upscale of a few pixels), not a stabilized video.
-MIN_CROP_RATIO = 0.1
 
 __all__ = ["DEFAULT_MIN_CROP", "DEFAULT_SMOOTHING", "MIN_CROP_RATIO", "STABILIZE_ZOOM", "ZOOM_SHARE",
            "StabilizationPlan", "check_crop_ratio", "check_zoom_option", "find_cuts", "parse_crop",

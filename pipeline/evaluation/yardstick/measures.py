@@ -63,7 +63,7 @@ def border_from_matrices(input_to_output: np.ndarray, width: int, height: int, *
 
 def measure_ours(method: str, degraded_video: Path, work: Path, traj: Trajectory, *, weights=None,
                  clean: np.ndarray | None = None, references: np.ndarray | None = None,
-                 check_output: bool = False, keep_output: bool = False) -> tuple[dict, dict]:
+                 check_output: bool = False, keep_output: bool = False, lookahead="auto") -> tuple[dict, dict]:
     """Stabilize ``degraded_video`` with estimator ``method``; (measures, extras).
 
     The measures come from ``plan.matrices`` (exact). With ``clean`` and ``references`` the
@@ -76,12 +76,13 @@ def measure_ours(method: str, degraded_video: Path, work: Path, traj: Trajectory
     from pipeline.stabilizer.driver import stabilize_video
 
     out = work / f"{method}.mp4"
-    result = stabilize_video(degraded_video, out, motion_method=method, weights=weights)
+    result = stabilize_video(degraded_video, out, motion_method=method, weights=weights, lookahead=lookahead)
     w, h = traj.width, traj.height
     m = full_maps(result.plan.matrices)
     view_to_output = m @ traj.shake
     measures = residual_measures(view_to_output, w, h)
     extra = {"border": float(np.mean(border_from_matrices(m, w, h))), "crop": float(result.plan.crop),
+             "crop_first": float(result.plan.crops[0] if result.plan.crops is not None else result.plan.crop),
              "failed_pairs": int(result.track.n_failed)}
     if references is not None:
         masks = np.stack([valid_mask(mi, w, h) for mi in m])

@@ -149,14 +149,14 @@ def format_tables(summary: dict, conditions: Sequence[str]) -> str:
 
 def _measure_method(method: str, video: Path, work: Path, traj: Trajectory, clean: np.ndarray,
                     references: np.ndarray, *, check_output: bool, weights, verify: bool,
-                    keep_videos: bool) -> tuple[dict, dict]:
+                    keep_videos: bool, lookahead="auto") -> tuple[dict, dict]:
     """(measures, extras) of one method on one degraded input; a failure is a row of Nones."""
     try:
         if method == VIDSTAB:
             return measure_vidstab(video, work, traj, clean, references, keep_output=keep_videos)
         return measure_ours(method, video, work, traj, weights=weights, clean=clean if verify else None,
                             references=references if verify else None, check_output=verify and check_output,
-                            keep_output=keep_videos)
+                            keep_output=keep_videos, lookahead=lookahead)
     except SynthstabError as err:
         print(f"  {method} failed: {err}", file=sys.stderr)
         return {"shake_px": None, "roll_deg": None, "zoom": None}, {"error": str(err)}
@@ -206,7 +206,7 @@ def run_yardstick(*, methods: Sequence[str] = DEFAULT_METHODS, conditions: Seque
                   width: int = DEFAULT_SIZE[0], height: int = DEFAULT_SIZE[1], n_frames: int = DEFAULT_FRAMES,
                   fps: float = DEFAULT_FPS, spec: MotionSpec | None = None, weights=None,
                   json_path=None, out_dir=None, verify: bool = True, keep_videos: bool = False,
-                  markdown: bool = True) -> dict:
+                  markdown: bool = True, lookahead="auto") -> dict:
     """Run the yardstick; print the tables; return (and optionally write) the results.
 
     Parameters
@@ -239,14 +239,16 @@ def run_yardstick(*, methods: Sequence[str] = DEFAULT_METHODS, conditions: Seque
             traj = make_trajectory(width, height, n_frames, fps=fps, spec=spec, seed=seed * 1000 + si)
             scene = chosen[si] = fit_scene(scene, traj)  # each shake has its own footprint
             rows += _scene_rows(scene, traj, conditions, methods, seed=seed * 1000 + si, work_root=work_root,
-                                keep_work=bool(out_dir), weights=weights, verify=verify, keep_videos=keep_videos)
+                                keep_work=bool(out_dir), weights=weights, verify=verify, keep_videos=keep_videos,
+                                lookahead=lookahead)
     finally:
         if not out_dir:
             shutil.rmtree(work_root, ignore_errors=True)
     results = _clean_json({
         "config": {"methods": [INPUT, *methods], "conditions": conditions, "seed": seed, "width": width,
                    "height": height, "frames": n_frames, "fps": fps, "hp_window": HP_WINDOW,
-                   "motion": vars(spec or MotionSpec()), "vidstab": VIDSTAB_OPTIONS, "input_crf": INPUT_CRF},
+                   "motion": vars(spec or MotionSpec()), "vidstab": VIDSTAB_OPTIONS, "input_crf": INPUT_CRF,
+                   "lookahead": lookahead},
         "scenes": [{"key": s.key, "source": s.source, "frame": s.frame_index, "scale": s.scale} for s in chosen],
         "rows": rows, "summary": summarise(rows), "registration_check": _pooled([r.get("registration_check_px")
                                                                                   for r in rows]),
