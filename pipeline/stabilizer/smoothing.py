@@ -62,10 +62,55 @@ def _extrema(signal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _interpolate(anchors: np.ndarray, signal: np.ndarray) -> np.ndarray:
-    kind = "quadratic" if len(anchors) >= 3 else "linear"
-    from scipy.interpolate import interp1d  # lazy: scipy.interpolate is slow to import
+    at = np.arange(len(signal), dtype=np.float64)
+    x, y = np.asarray(anchors, dtype=np.float64), signal[anchors]
+    if len(anchors) >= 3:
+        return quadratic_spline(x, y, at)
+    return np.interp(at, x, y)
 
-    return interp1d(anchors, signal[anchors], kind=kind)(np.arange(len(signal), dtype=np.float64))
+
+def quadratic_spline(x: np.ndarray, y: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """The interpolating quadratic B-spline through ``(x, y)``, evaluated at ``at``.
+
+    The spline of ``scipy.interpolate.interp1d(x, y, kind="quadratic")`` (scipy's
+    ``make_interp_spline(x, y, k=2)``: knots at the data's midpoints but the first and the
+    last, tripled at the ends), written in numpy because importing ``scipy.interpolate``
+    costs ~0.45 s of every run; ``tests/stabilizer/test_smoothing.py`` checks it against scipy.
+
+    Parameters
+    ----------
+    x : (m,) strictly increasing, m >= 3; y : (m,); at : (p,) points within ``[x[0], x[-1]]``.
+    """
+    x, y, at = (np.asarray(v, dtype=np.float64) for v in (x, y, at))
+    m = len(x)
+    mid = (x[1:] + x[:-1]) / 2.0
+    knots = np.r_[[x[0]] * 3, mid[1:-1], [x[-1]] * 3]           # m + 3 knots, m coefficients
+    collocation = np.zeros((m, m))
+    span, basis = _quadratic_basis(knots, x, m)
+    for j in range(3):
+        collocation[np.arange(m), span - 2 + j] = basis[:, j]
+    coeffs = np.linalg.solve(collocation, y)
+    span, basis = _quadratic_basis(knots, at, m)
+    return np.sum(basis * coeffs[span[:, None] - 2 + np.arange(3)], axis=1)
+
+
+def _quadratic_basis(knots: np.ndarray, at: np.ndarray, n_coeffs: int) -> tuple[np.ndarray, np.ndarray]:
+    """For each point, its knot span ``i`` (t[i] <= u < t[i+1], the last span closed) and the
+    three non-zero degree-2 B-splines there, ``B_{i-2}, B_{i-1}, B_i`` (Cox-de Boor)."""
+    span = np.clip(np.searchsorted(knots, at, side="right") - 1, 2, n_coeffs - 1)
+    t = knots
+    left1, right1 = at - t[span], t[span + 1] - at
+    left2, right2 = at - t[span - 1], t[span + 2] - at
+    # degree 1: N_{i-1,1}, N_{i,1}
+    d = right1 + left1
+    n_a = np.divide(right1, d, out=np.zeros_like(d), where=d > 0)
+    n_b = np.divide(left1, d, out=np.zeros_like(d), where=d > 0)
+    # degree 2: N_{i-2,2}, N_{i-1,2}, N_{i,2}
+    d_a = right1 + left2  # t[i+1] - t[i-1]
+    d_b = right2 + left1  # t[i+2] - t[i]
+    term_a = np.divide(n_a, d_a, out=np.zeros_like(d_a), where=d_a > 0)
+    term_b = np.divide(n_b, d_b, out=np.zeros_like(d_b), where=d_b > 0)
+    return span, np.column_stack([right1 * term_a, left2 * term_a + right2 * term_b, left1 * term_b])
 
 
 def signal_envelopes(signal_1d) -> tuple[np.ndarray, np.ndarray]:

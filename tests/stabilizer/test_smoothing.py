@@ -183,3 +183,19 @@ def test_own_savgol_matches_scipy(n, window, polyorder):
     x = np.random.default_rng(n).normal(size=(n, 3)).cumsum(axis=0)
     np.testing.assert_allclose(savgol(x, window, polyorder), savgol_filter(x, window, polyorder, axis=0),
                                atol=1e-9)
+
+
+def test_quadratic_spline_is_scipys():
+    # the envelopes' interpolation, written in numpy (importing scipy.interpolate costs ~0.45 s a run)
+    from scipy.interpolate import interp1d
+
+    from pipeline.stabilizer.smoothing import quadratic_spline
+
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        inner = np.sort(rng.choice(np.arange(1, 300), int(rng.integers(1, 40)), replace=False))
+        x = np.r_[0, inner, 300].astype(float)
+        y = rng.standard_normal(len(x))
+        at = np.arange(301, dtype=float)
+        np.testing.assert_allclose(quadratic_spline(x, y, at), interp1d(x, y, kind="quadratic")(at),
+                                   rtol=1e-12, atol=1e-12)

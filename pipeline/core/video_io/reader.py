@@ -44,11 +44,12 @@ log = logging.getLogger("pipeline.core.video_io")
 _NOT_VIDEO_CODECS = {"ansi", "bintext", "xbin", "idf"}
 #: cv2.rotate codes that apply a counter-clockwise display rotation of 90/180/270 degrees.
 _APPLY_ROTATION = {90: cv2.ROTATE_90_COUNTERCLOCKWISE, 180: cv2.ROTATE_180, 270: cv2.ROTATE_90_CLOCKWISE}
-#: Decoder frame threads. Decoding is ~40 % of the motion work, and frame threading halves it
-#: at 640x360 and 1080p; each frame thread keeps its own per-macroblock tables, allocated for
-#: a new SPS before max_pixels refuses the frame (+210 MB with 3 threads for a 16000x16000
-#: switch, +1.25 GB with 16), so the count is fixed, not one per core.
-DECODER_THREADS = 2
+#: Decoder threads. The stabilizer decodes in a stage of its own beside the motion, warp and
+#: encode stages, so one thread is enough and cheapest (measured at 640x360: 2 frame threads
+#: cost 0.4 CPU s more per 300 frames and made the run slower); each frame thread would also
+#: keep its own per-macroblock tables, allocated for a new SPS before max_pixels refuses the
+#: frame (+210 MB with 3 threads for a 16000x16000 switch).
+DECODER_THREADS = 1
 #: A forward timestamp jump longer than this (seconds, and than JUMP_FRAMES frame durations)
 #: is a broken timestamp, not a pause: it is closed to one frame duration. Shorter gaps
 #: (frames lost to damage, a variable frame rate) are kept, so sound stays in sync.
@@ -154,10 +155,13 @@ class FrameClock:
         self._steps: collections.deque[float] = collections.deque(maxlen=31)
         self.notes: list[str] = []
         self.index = -1
+        self._median: float | None = None
 
     @property
     def frame_s(self) -> float:
-        return float(np.median(self._steps)) if self._steps else self.nominal_s
+        if self._median is None:  # the median of the recent steps, recomputed only when they change
+            self._median = float(np.median(self._steps)) if self._steps else self.nominal_s
+        return self._median
 
     def time(self, stamp_s: float | None) -> float:
         self.index += 1
@@ -188,6 +192,7 @@ class FrameClock:
             t = self._last + step
         else:
             self._steps.append(t - self._last)
+            self._median = None
         self._last = t
         return t
 

@@ -246,8 +246,10 @@ class VideoWriter:
         if x264_params:
             options["x264-params"] = str(x264_params)
         self._video.options = options
-        # x264's own threads (0 = one per core): measured 1.7x faster than PyAV's default.
-        context.thread_type, context.thread_count = "AUTO", 0
+        # x264's own threads: all cores but the two the stabilizer's other stages keep busy
+        # (at least 2). Measured at 640x360 on 2 cores: 3 threads (x264's auto) cost 0.5 CPU s
+        # more per 300 frames than 2, for no gain in wall time.
+        context.thread_type, context.thread_count = "AUTO", encoder_threads()
 
     def _copy_tags(self, metadata: dict | None, chapters: list | None) -> None:
         for key, value in (metadata or {}).items():
@@ -514,6 +516,11 @@ class VideoWriter:
             self.close()
         else:
             self.abort()
+
+
+def encoder_threads() -> int:
+    """libx264 threads: ``max(2, cores - 2)``."""
+    return max(2, (os.cpu_count() or 2) - 2)
 
 
 def _as_fraction(fps: float | Fraction) -> Fraction:
