@@ -65,7 +65,9 @@ def _interpolate(anchors: np.ndarray, signal: np.ndarray) -> np.ndarray:
     at = np.arange(len(signal), dtype=np.float64)
     x, y = np.asarray(anchors, dtype=np.float64), signal[anchors]
     if len(anchors) >= 3:
-        return quadratic_spline(x, y, at)
+        out = quadratic_spline(x, y, at)
+        out[anchors] = y  # through its anchors exactly, not to the last bit of the solve
+        return out
     return np.interp(at, x, y)
 
 
