@@ -279,7 +279,7 @@ def ship_weights(profile: str, names, destination: str | os.PathLike | None = No
     """Export trained checkpoints of ``profile`` (storage root) into ``destination`` (default
     ``assets/models``): each without its optimizer state, FlowFitNet's also as numpy weights."""
     from pipeline.core import catalogue
-    from pipeline.core.layout import SHIPPED_WEIGHTS, Layout
+    from pipeline.core.layout import SHIPPED_WEIGHTS, Layout, inference_weights
 
     folder = Path(destination) if destination else SHIPPED_WEIGHTS
     written = []
@@ -288,7 +288,7 @@ def ship_weights(profile: str, names, destination: str | os.PathLike | None = No
         source = Layout.at().checkpoint(profile, name)
         written.append(export_weights(source, folder / spec.file))
         if spec.head == "fit":
-            written.append(export_inference(source, (folder / spec.file).with_suffix(".npz")))
+            written.append(export_inference(source, inference_weights(folder / spec.file)))
     return written
 
 

@@ -13,7 +13,7 @@ from typing import Any
 
 from pipeline.core import catalogue
 from pipeline.core.errors import SynthstabError
-from pipeline.core.layout import SHIPPED_WEIGHTS
+from pipeline.core.layout import SHIPPED_WEIGHTS, inference_weights
 from pipeline.estimation.classical import FeatureEstimator, FlowTrackEstimator
 
 #: Estimator names, in catalogue order.
@@ -31,15 +31,10 @@ def weight_files(name: str, weights: str | os.PathLike | None = None) -> list[Pa
     return [folder / f for f in catalogue.estimator(name).files]
 
 
-def inference_file(checkpoint: Path) -> Path:
-    """The numpy export beside a FlowFitNet checkpoint (``f_fit.pt`` -> ``f_fit.npz``)."""
-    return checkpoint.with_suffix(".npz")
-
-
 def missing_weights(name: str, weights: str | os.PathLike | None = None) -> str | None:
     """Why a learned estimator cannot be built from ``weights`` (None when it can, or is not learned)."""
     files = weight_files(name, weights)
-    missing = [f.name for f in files if not f.is_file() and not inference_file(f).is_file()]
+    missing = [f.name for f in files if not f.is_file() and not inference_weights(f).is_file()]
     if not missing:
         return None
     folder = files[0].parent
@@ -80,7 +75,7 @@ def make_estimator(name: str, *, weights: str | os.PathLike | None = None, **opt
         if [catalogue.CHECKPOINTS[c].head for c in entry.checkpoints] == ["fit"]:
             from pipeline.estimation.flowfit import FlowFitEstimator
 
-            exported = inference_file(files[0])  # numpy weights: no torch import
+            exported = inference_weights(files[0])  # numpy weights: no torch import
             est = FlowFitEstimator.from_checkpoint(exported if exported.is_file() else files[0], **options)
         else:  # the paper's networks (and their ablations) see a 256x256 crop of their own
             from pipeline.estimation.learned import LearnedEstimator

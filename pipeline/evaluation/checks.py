@@ -55,7 +55,7 @@ import numpy as np
 
 from pipeline.core import catalogue, video_io
 from pipeline.core.errors import SynthstabError, VideoError
-from pipeline.estimation.factory import inference_file
+from pipeline.core.layout import inference_weights
 
 ERROR, WARN = "error", "warn"
 
@@ -235,7 +235,7 @@ def check_checkpoint(spec: catalogue.Checkpoint, path: str | os.PathLike) -> lis
     except SynthstabError as err:
         return [Outcome(name, False, str(err), {"path": str(path)}, WARN if name == "validation_error" else ERROR)
                 for name in CHECKPOINT_CHECKS]
-    npz = inference_file(path) if spec.head == "fit" else None
+    npz = inference_weights(path) if spec.head == "fit" else None
     npz = npz if npz is not None and npz.is_file() else None
     bad = _non_finite_tensors(ckpt["model"])
     if npz is not None:

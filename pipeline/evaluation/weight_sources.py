@@ -34,8 +34,8 @@ from pathlib import Path
 
 from pipeline.core import catalogue
 from pipeline.core.errors import SynthstabError
-from pipeline.core.layout import SHIPPED_WEIGHTS
-from pipeline.estimation.factory import inference_file, weight_files
+from pipeline.core.layout import SHIPPED_WEIGHTS, inference_weights
+from pipeline.estimation.factory import weight_files
 
 AUTO, TRAINED, SHIPPED, FOLDER = "auto", "trained", "shipped", "folder"
 #: The sources a configuration may name (``FOLDER`` is implied by an explicit folder).
@@ -84,8 +84,8 @@ def loaded_files(estimator: str, folder: str | os.PathLike) -> list[Path]:
     """The files ``make_estimator(estimator, weights=folder)`` reads: FlowFitNet's numpy
     export when it is there (as the factory prefers it), else each checkpoint's ``.pt``."""
     files = weight_files(estimator, folder)
-    if _is_flowfit(estimator) and inference_file(files[0]).is_file():
-        return [inference_file(files[0])]
+    if _is_flowfit(estimator) and inference_weights(files[0]).is_file():
+        return [inference_weights(files[0])]
     return files
 
 
@@ -106,8 +106,8 @@ def unfinished(estimator: str, trained_folder: str | os.PathLike) -> str | None:
     for name in catalogue.estimator(estimator).checkpoints:
         spec = catalogue.CHECKPOINTS[name]
         pt = folder / spec.file
-        if spec.head == "fit" and inference_file(pt).is_file():
-            npz = inference_file(pt)
+        if spec.head == "fit" and inference_weights(pt).is_file():
+            npz = inference_weights(pt)
             # the export follows the last epoch: a newer .pt is a training under way
             if pt.is_file() and pt.stat().st_mtime > npz.stat().st_mtime:
                 return f"{npz.name} is older than {pt.name} in '{folder}' (a training under way?)"
@@ -157,7 +157,7 @@ def choose(estimator: str, *, trained_folder: str | os.PathLike, source: str = A
 
 
 def training_schedule(estimator: str, folder: str | os.PathLike) -> str | None:
-    """The training schedule (a name of :data:`pipeline.training.config.PROFILES`, e.g.
+    """The training schedule (a name of :data:`pipeline.training.config.SCHEDULES`, e.g.
     ``paper-cpu``) that every ``.pt`` checkpoint of ``estimator`` in ``folder`` was trained
     with; ``"mixed"`` when they differ, ``None`` when a file is missing or matches none."""
     from pipeline.estimation.checkpoints import read_checkpoint  # torch: only for a .pt
