@@ -365,8 +365,8 @@ def _paper_ablation(column: str) -> str:
 
 # --- scale and deviations -------------------------------------------------------------------
 
-#: The networks' training schedule per Silver profile (pipeline/training/config.py PROFILES;
-#: tests/reporting/test_claims.py checks the numbers against it).
+#: The networks' training schedules in words, by schedule name
+#: (:data:`pipeline.training.config.SCHEDULES`; tests/reporting/test_claims.py checks the numbers against it).
 TRAINING = {
     "paper": "the paper's schedule: Adam 1e-4, batch 40, f_tr 65 epochs with 1e-5 after epoch 10, f_rs 2 epochs",
     "default": "CPU-sized: 20 epochs per head, Adam 1e-3 dropping to 1e-4 at epoch 15, batch 40, "
