@@ -16,7 +16,7 @@ from pathlib import Path
 
 from pipeline.core import settings
 from pipeline.core.conditions import NORMAL
-from pipeline.core.layout import SAMPLE_VIDEOS
+from pipeline.core.layout import SAMPLE_VIDEOS, clip_manifest
 
 VIDEO_SUFFIXES = (".mp4", ".mkv", ".mov", ".avi")
 
@@ -41,6 +41,17 @@ def clip_key(filename: str) -> str:
     return re.sub(r"[^A-Za-z0-9_-]+", "_", Path(filename).stem)
 
 
+def read_manifest(folder: str | os.PathLike) -> dict[str, dict[str, str]]:
+    """The rows of a clip folder's manifest (:func:`pipeline.core.layout.clip_manifest`) by
+    file name; columns as written (``file``, ``condition``, ``notes``, ``source``, ...).
+    Empty when the folder has none; rows without a file name are skipped."""
+    manifest = clip_manifest(folder)
+    if not manifest.is_file():
+        return {}
+    with manifest.open(newline="") as fh:
+        return {row["file"]: row for row in csv.DictReader(fh) if row.get("file")}
+
+
 def list_clips(folder: str | os.PathLike | None = None) -> list[Clip]:
     """Clips of ``folder`` sorted by name, labelled from ``manifest.csv`` when present.
 
@@ -53,13 +64,8 @@ def list_clips(folder: str | os.PathLike | None = None) -> list[Clip]:
     root = Path(folder) if folder is not None else default_video_folder()
     if not root.is_dir():
         return []
-    labels: dict[str, tuple[str, str]] = {}
-    manifest = root / "manifest.csv"
-    if manifest.is_file():
-        with manifest.open(newline="") as fh:
-            for row in csv.DictReader(fh):
-                if row.get("file"):
-                    labels[row["file"]] = ((row.get("condition") or NORMAL).strip(), (row.get("notes") or "").strip())
+    labels = {file: ((row.get("condition") or NORMAL).strip(), (row.get("notes") or "").strip())
+              for file, row in read_manifest(root).items()}
     clips = []
     for path in sorted(root.iterdir()):
         if not path.name.startswith(".") and path.suffix.lower() in VIDEO_SUFFIXES and path.is_file():

@@ -6,6 +6,9 @@ Repository paths (read-only inputs shipped with the code):
   (``assets/sample``, the clips used when no real-clip folder is configured),
   :data:`REPORT_NOTEBOOK` (``notebooks/report.py``).
 
+A clip folder (the configured one or the sample) holds its clips and an optional
+:data:`CLIP_MANIFEST` (:func:`clip_manifest`).
+
 No path points outside the repository: the real clips' folder comes only from the
 configuration (``SYNTHSTAB_REAL_VIDEOS``, :mod:`pipeline.core.settings`).
 
@@ -46,11 +49,19 @@ METRIC_TABLES = ("real_scores", "real_summary", "synthetic_scores", "synthetic_s
                  "yardstick", "crop_curve")
 #: Flow-cache folders of a synthetic video: the paper's centre crop and FlowFitNet's full frame.
 CROP_CACHE, FULL_FRAME_CACHE = "flow_cache", "flow_cache_full"
+#: A clip folder's optional labels, ``file,condition`` (and ``notes``, ``source``, ...):
+#: :func:`pipeline.core.clips.read_manifest`.
+CLIP_MANIFEST = "manifest.csv"
 
 
 def default_storage_root() -> Path:
     """``SYNTHSTAB_DATA`` when set, else ``<repo>/data`` (never the current directory)."""
     return settings.current().data_root or REPO_ROOT / "data"
+
+
+def clip_manifest(folder: str | os.PathLike) -> Path:
+    """The manifest of a clip folder (:data:`CLIP_MANIFEST`; it may not exist)."""
+    return Path(folder) / CLIP_MANIFEST
 
 
 def inference_weights(checkpoint: str | os.PathLike) -> Path:

@@ -7,7 +7,6 @@ clips (``synthstab sample``, the embedded ``assets/sample``) are never called re
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 from collections import defaultdict
@@ -15,6 +14,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 from pipeline.core import tables
+from pipeline.core.clips import read_manifest
 from pipeline.core.layout import SAMPLE_VIDEOS, SyntheticVideo
 
 #: Table labels of the Silver datasets (key prefixes of the folders under a synthetic root).
@@ -58,12 +58,8 @@ REAL_LABEL = "real clips"
 
 
 def _manifest_sources(folder: Path) -> dict[str, str]:
-    """``file -> source`` of a clip folder's ``manifest.csv`` (empty when it has none)."""
-    manifest = folder / "manifest.csv"
-    if not manifest.is_file():
-        return {}
-    with manifest.open(newline="") as fh:
-        return {row["file"]: (row.get("source") or "") for row in csv.DictReader(fh) if row.get("file")}
+    """``file -> source`` of a clip folder's manifest (empty when it has none)."""
+    return {file: (row.get("source") or "") for file, row in read_manifest(folder).items()}
 
 
 def is_sample_clip(path: str | os.PathLike) -> bool:

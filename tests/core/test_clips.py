@@ -31,3 +31,15 @@ def test_the_clip_folder_comes_from_the_configuration_only(tmp_path, monkeypatch
     monkeypatch.setenv("SYNTHSTAB_REAL_VIDEOS", str(tmp_path))
     (tmp_path / "one.mp4").write_bytes(b"")
     assert default_video_folder() == tmp_path.resolve() and [c.key for c in list_clips()] == ["one"]
+
+
+def test_the_manifest_is_read_in_one_place_with_every_column(tmp_path):
+    from pipeline.core.clips import read_manifest
+    from pipeline.core.layout import CLIP_MANIFEST, SAMPLE_VIDEOS, clip_manifest
+
+    assert read_manifest(tmp_path) == {} and clip_manifest(tmp_path) == tmp_path / CLIP_MANIFEST
+    clip_manifest(tmp_path).write_text("file,condition,source\nx.mp4,rain,some archive\n,fog,no file\n")
+    assert read_manifest(tmp_path) == {"x.mp4": {"file": "x.mp4", "condition": "rain", "source": "some archive"}}
+    sample = read_manifest(SAMPLE_VIDEOS)  # the embedded sample says what made each clip
+    assert {c.path.name for c in list_clips(SAMPLE_VIDEOS)} == set(sample)
+    assert all(row["source"].startswith("synthstab sample") for row in sample.values())
