@@ -38,14 +38,13 @@ affine_path = _defaults["affine_path"]
 synthetic_root = _defaults["synthetic_root"]
 stabilized_root = _defaults["stabilized_root"]
 real_index_path = _defaults["real_index_path"]
-output_dir = _defaults["output_dir"]
+tables_path = _defaults["tables_path"]
 synthetic_scores_path = _defaults["synthetic_scores_path"]
 crop_curve_path = _defaults["crop_curve_path"]
 models_path = _defaults["models_path"]
 
 # %%
 import sys  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 from IPython.display import HTML, Image, Markdown, display  # noqa: E402
 
@@ -55,7 +54,7 @@ from pipeline.reporting import claims, figures, paper_values, reports, score_tab
 print(f"kernel: {sys.executable}")
 tables = reports.report_tables(scores_path, affine_path, synthetic_root, real_index_path,
                                synthetic_scores_path or None, crop_curve_path or None, models_path or None)
-atomic_write_json(Path(output_dir) / reports.REPORT_TABLES, tables)  # strict JSON: NaN is null
+atomic_write_json(tables_path, tables)  # strict JSON: NaN is null
 conditions = tables["table2_conditions"]
 collection = tables["collection"]
 label = collection["label"]

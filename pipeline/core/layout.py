@@ -227,6 +227,11 @@ class Layout:
         return self.root / "reports"
 
     @property
+    def report_notebook(self) -> Path:
+        """The report notebook as executed, with its outputs (``report`` asset)."""
+        return self.reports / "report.ipynb"
+
+    @property
     def report_html(self) -> Path:
         """The report notebook, executed and exported (``report`` asset)."""
         return self.reports / "report.html"

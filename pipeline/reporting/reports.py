@@ -53,10 +53,6 @@ from pipeline.reporting.score_tables import (PAPER_CONDITIONS, SYNTHETIC_METRICS
                                              conditions_in, load_affine, load_scores, methods_in, table2,
                                              table_conditions)
 
-#: What the report notebook writes beside its HTML: every table it shows, as JSON.
-REPORT_TABLES = "report_tables.json"
-
-
 # --- rendering ----------------------------------------------------------------------------
 
 
@@ -120,7 +116,7 @@ def notebook_parameters(layout: Layout, profile: str) -> dict[str, str]:
     """The report notebook's parameters (absolute paths) for a storage layout and Silver profile."""
     return {"scores_path": str(layout.metrics("real_scores")), "affine_path": str(layout.metrics("affine_accuracy")),
             "synthetic_root": str(layout.synthetic_root(profile)), "stabilized_root": str(layout.stabilized_root),
-            "real_index_path": str(layout.real_index), "output_dir": str(layout.reports),
+            "real_index_path": str(layout.real_index), "tables_path": str(layout.report_tables),
             "synthetic_scores_path": str(layout.metrics("synthetic_scores")),
             "crop_curve_path": str(layout.metrics("crop_curve")), "models_path": str(layout.models(profile))}
 
@@ -354,25 +350,25 @@ def offline_html(body: str) -> str:
     return _REMOTE_LINK.sub("", _REMOTE_SCRIPT.sub("", body))
 
 
-def run_notebook(notebook: str | os.PathLike, out_dir: str | os.PathLike, parameters: Mapping[str, object], *,
-                 name: str | None = None, timeout_s: int = 1800) -> tuple[Path, Path]:
+def run_notebook(notebook: str | os.PathLike, parameters: Mapping[str, object], *, ipynb_path: str | os.PathLike,
+                 html_path: str | os.PathLike, timeout_s: int = 1800) -> tuple[Path, Path]:
     """Execute a jupytext ``.py`` notebook with papermill and export it to HTML.
 
     Parameters
     ----------
     notebook : a jupytext percent-format notebook with a cell tagged ``parameters``.
-    out_dir : where ``<name>.ipynb`` and ``<name>.html`` go (created).
     parameters : injected by papermill (paths only, by convention; make them absolute:
         the kernel runs in this process's working directory, which papermill's ``cwd``
         would change for the whole process).
-    name : output base name (default: the notebook's stem).
+    ipynb_path, html_path : where the executed notebook and its HTML export go (folders created);
+        the report's are ``Layout.report_notebook`` and ``Layout.report_html``.
     timeout_s : per-cell limit.
 
     Returns
     -------
     (ipynb path, html path), both written atomically. A failing cell raises
     ``papermill.PapermillExecutionError``; the executed notebook with the traceback is then
-    kept as ``<name>.failed.ipynb`` for inspection.
+    kept beside ``ipynb_path`` as ``<its stem>.failed.ipynb`` for inspection.
     """
     import jupytext
     import nbformat
@@ -381,12 +377,11 @@ def run_notebook(notebook: str | os.PathLike, out_dir: str | os.PathLike, parame
 
     from pipeline.core.atomic import atomic_write_text, temp_path
 
-    notebook, out_dir = Path(notebook), Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    name = name or notebook.stem
+    notebook, ipynb, html = Path(notebook), Path(ipynb_path), Path(html_path)
+    ipynb.parent.mkdir(parents=True, exist_ok=True)
     nb = jupytext.read(notebook)
     nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
-    partial = temp_path(out_dir / f"{name}.ipynb")
+    partial = temp_path(ipynb)
     try:
         executed = papermill.execute_notebook(
             nb, str(partial), parameters=dict(parameters), kernel_name="python3", language="python",
@@ -394,11 +389,9 @@ def run_notebook(notebook: str | os.PathLike, out_dir: str | os.PathLike, parame
             kernel_manager_class=kernel_manager_class())
     except BaseException:
         if partial.is_file():
-            os.replace(partial, out_dir / f"{name}.failed.ipynb")
+            os.replace(partial, ipynb.with_name(f"{ipynb.stem}.failed{ipynb.suffix}"))
         raise
-    ipynb = out_dir / f"{name}.ipynb"
     os.replace(partial, ipynb)
     exporter = HTMLExporter(exclude_input=True, exclude_input_prompt=True, exclude_output_prompt=True)
     body, _ = exporter.from_notebook_node(nbformat.from_dict(executed))
-    html_path = atomic_write_text(out_dir / f"{name}.html", offline_html(body))
-    return ipynb, html_path
+    return ipynb, atomic_write_text(html, offline_html(body))

@@ -50,6 +50,7 @@ def test_every_file_of_a_video_and_a_checkpoint(tmp_path):
     assert lay.checkpoint_inference("tiny", "f_fit") == tmp_path / "models" / "tiny" / "f_fit.npz"
     assert inference_weights(lay.checkpoint("tiny", "f_fit")) == lay.checkpoint_inference("tiny", "f_fit")
     assert lay.report_html.parent == lay.report_tables.parent == lay.reports
+    assert lay.report_notebook.parent == lay.reports and lay.report_notebook.suffix == ".ipynb"
 
 
 def test_no_path_outside_the_repository():

@@ -68,11 +68,12 @@ def _report_inputs(tmp_path: Path) -> dict[str, str]:
 
 
 def test_report_renders_tables_and_plots_and_fetches_nothing(tmp_path, browser_context):
-    from pipeline.core.layout import REPORT_NOTEBOOK
+    from pipeline.core.layout import REPORT_NOTEBOOK, Layout
     from pipeline.reporting import reports
 
     params = _report_inputs(tmp_path)
-    _, html = reports.run_notebook(REPORT_NOTEBOOK, params["output_dir"], params)
+    out = Layout(tmp_path / "data")
+    _, html = reports.run_notebook(REPORT_NOTEBOOK, params, ipynb_path=out.report_notebook, html_path=out.report_html)
     page = browser_context.new_page()
     requested: list[str] = []
     page.on("request", lambda request: requested.append(request.url))
@@ -98,7 +99,7 @@ def test_report_renders_tables_and_plots_and_fetches_nothing(tmp_path, browser_c
                    "No data here"):
         assert needle in text, needle
     # the strict JSON beside it parses in the browser's own JSON.parse
-    tables_json = Path(params["output_dir"]) / reports.REPORT_TABLES
+    tables_json = out.report_tables
     parsed = page.evaluate("text => Object.keys(JSON.parse(text)).length", tables_json.read_text())
     assert parsed == len(json.loads(tables_json.read_text()))
 

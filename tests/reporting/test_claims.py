@@ -5,6 +5,7 @@ import math
 
 import pytest
 
+from pipeline.core.layout import Layout
 from pipeline.evaluation import affine_benchmark
 from pipeline.reporting import claims, paper_values, reports
 
@@ -211,7 +212,7 @@ def test_report_tables_carry_the_claims_through_strict_json(tmp_path):
     assert tables["claims"]["scale"]["profile"] == "default"
     assert "synthetic/default" in tables["claims"]["scale"]["text"]
     assert "The paper's claims" in reports.preview_markdown(tables)
-    loaded = strict_dump_and_load(tables, tmp_path / reports.REPORT_TABLES)
+    loaded = strict_dump_and_load(tables, Layout(tmp_path).report_tables)
     # the claims computed again from the read-back tables (nulls for NaN) are the same
     again = claims.paper_claims(loaded, profile="default", profile_known_from=tables["claims"]["scale"]["known_from"])
     assert strict_dump_and_load(again, tmp_path / "again.json") == loaded["claims"]
@@ -222,11 +223,11 @@ def test_report_tables_carry_the_claims_through_strict_json(tmp_path):
 
 @pytest.mark.slow
 def test_report_shows_the_claims_with_and_without_inputs(tmp_path):
-    from pipeline.core.layout import REPORT_NOTEBOOK, Layout
+    from tests.reporting.test_reports import run_report
 
     layout = Layout(tmp_path / "data")
     params = {k: str(v) for k, v in reports.notebook_parameters(layout, "default").items()}
-    _, html = reports.run_notebook(REPORT_NOTEBOOK, tmp_path / "without", params)
+    _, html = run_report(params, tmp_path / "without")
     text = html.read_text()
     section = text[text.index("The paper's claims"):text.index("Table 1 — datasets")]
     assert section.count("not measured (run ") >= 5 and "make report AFFINE=1" in section
@@ -235,7 +236,7 @@ def test_report_shows_the_claims_with_and_without_inputs(tmp_path):
                                 {"synthetic": {"title": "Synthetic (1 video)", "sources": 1,
                                                **affine_benchmark.summarize({"klt": {"fog": [1.0]},
                                                                              "learned-paper": {"fog": [2.0]}})}})
-    _, html = reports.run_notebook(REPORT_NOTEBOOK, tmp_path / "with", params)
+    _, html = run_report(params, tmp_path / "with")
     text = html.read_text()
     section = text[text.index("The paper's claims"):text.index("Table 1 — datasets")]
     assert "refuted (Table 5, Synthetic (1 video))" in section and "f_tr + f_rs 2.00 px" in section

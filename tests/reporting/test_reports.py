@@ -8,6 +8,7 @@ import dagster as dg
 import numpy as np
 import pytest
 
+from pipeline.core.layout import REPORT_NOTEBOOK, Layout
 from pipeline.evaluation import affine_benchmark
 from pipeline.reporting import datasets, figures, reports, score_tables
 from pipeline.silver.recipe import sample_recipe
@@ -280,6 +281,12 @@ def test_ablation_rows_say_what_was_trained_on_what():
     assert table["vidstab"]["smoothing"] == "its own"
 
 
+def run_report(params, root):
+    """The report notebook run with ``params``, written where a storage ``root`` keeps it."""
+    out = Layout(root)
+    return reports.run_notebook(REPORT_NOTEBOOK, params, ipynb_path=out.report_notebook, html_path=out.report_html)
+
+
 def strict_dump_and_load(data, path):
     from pipeline.core.atomic import atomic_write_json
 
@@ -292,7 +299,7 @@ def test_report_tables_json_is_strict_and_reads_nulls_back(tmp_path):
     scores = tmp_path / "real_scores.json"
     strict_dump_and_load(rows, scores)  # as the assets write it: NaN and inf are null
     tables = reports.report_tables(scores, real_index=None)
-    loaded = strict_dump_and_load(tables, tmp_path / reports.REPORT_TABLES)
+    loaded = strict_dump_and_load(tables, Layout(tmp_path).report_tables)
     assert loaded["table2"]["stability"][0]["night"] is None
     # rows read back with nulls give the same tables as rows with NaN
     again = reports.report_tables(scores)
@@ -422,7 +429,7 @@ def test_report_tables_carry_the_crop_curve_beside_the_scores(tmp_path):
     tables = reports.report_tables(scores)
     assert tables["crop_curve"]["clip"] == "04.mp4" and len(tables["crop_curve"]["rows"]) == 4
     assert not any(e["table"] == "Shake-vs-crop curve" for e in tables["empty"])
-    strict_dump_and_load(tables, tmp_path / reports.REPORT_TABLES)  # NaN points are null in the report JSON
+    strict_dump_and_load(tables, Layout(tmp_path).report_tables)  # NaN points are null in the report JSON
     assert figures.crop_curve_png(tables["crop_curve"])[:8] == b"\x89PNG\r\n\x1a\n"
     html = reports.html_table(tables["crop_curve"]["rows"], reports.CROP_CURVE_COLUMNS)
     assert "auto" in html and "<td>–</td>" in html and "nan" not in html.lower()
@@ -435,23 +442,19 @@ def test_report_tables_carry_the_crop_curve_beside_the_scores(tmp_path):
 
 
 def test_notebook_parameters_name_the_crop_curve(tmp_path):
-    from pipeline.core.layout import Layout
-
     params = reports.notebook_parameters(Layout(tmp_path), "tiny")
     assert params["crop_curve_path"] == str(tmp_path / "metrics" / "crop_curve.json")
 
 
 @pytest.mark.slow
 def test_report_plots_the_crop_curve_when_there_and_names_its_command_when_not(tmp_path):
-    from pipeline.core.layout import REPORT_NOTEBOOK, Layout
-
     layout = Layout(tmp_path / "data")
     params = {k: str(v) for k, v in reports.notebook_parameters(layout, "tiny").items()}
-    _, html = reports.run_notebook(REPORT_NOTEBOOK, tmp_path / "without", params)
+    _, html = run_report(params, tmp_path / "without")
     text = html.read_text()
     assert "Residual shake against crop" in text and "synthstab crop-curve CLIP.mp4 --json" in text
     _write_curve(layout.metrics("crop_curve"))
-    _, html = reports.run_notebook(REPORT_NOTEBOOK, tmp_path / "with", params)
+    _, html = run_report(params, tmp_path / "with")
     text = html.read_text()
     section = text[text.index("Residual shake against crop"):text.index("Trajectories and frames")]
     assert "04.mp4" in section and "data:image/png;base64" in section and "vidstab" in section

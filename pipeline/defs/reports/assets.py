@@ -7,7 +7,7 @@ import dagster as dg
 from pipeline.core import catalogue, clips, tables
 from pipeline.core.errors import SynthstabError
 from pipeline.core.layout import REPORT_NOTEBOOK, Layout
-from pipeline.defs.common.resources import StorageRoot, ensure_folder
+from pipeline.defs.common.resources import StorageRoot
 from pipeline.defs.common.synthetic import partitions_of
 from pipeline.defs.common.weights import ModelWeights, choose_weights, weights_deps, weights_metadata
 from pipeline.estimation.factory import make_estimator
@@ -134,12 +134,12 @@ def build_report_assets(video_folder: str | Path | None = None, profile: dataset
                           "notebooks/report.py executed by papermill, exported to HTML.")
     def report(context: dg.AssetExecutionContext, storage: StorageRoot) -> dg.MaterializeResult:
         layout = Layout(storage.layout().root.resolve())  # the kernel needs absolute paths
-        out_dir = ensure_folder(layout.reports)
         params = reports.notebook_parameters(layout, profile.name)
         missing = [k for k in ("scores_path", "affine_path") if not Path(params[k]).is_file()]
         for key in missing:
             context.log.warning(f"{key}: no file at {params[key]}; that section of the report is empty")
-        ipynb, html = reports.run_notebook(REPORT_NOTEBOOK, out_dir, params)
+        ipynb, html = reports.run_notebook(REPORT_NOTEBOOK, params, ipynb_path=layout.report_notebook,
+                                           html_path=layout.report_html)
         data = reports.report_tables(params["scores_path"], params["affine_path"], params["synthetic_root"],
                                      params["real_index_path"], params["synthetic_scores_path"],
                                      params["crop_curve_path"], params["models_path"])
