@@ -17,8 +17,6 @@ import pytest
 from pipeline.core.errors import VideoError
 from pipeline.core.video_io import VideoWriter, count_frames, frame_size_even, iter_frames, probe_video, same_file
 
-REAL = Path(__file__).resolve().parents[2] / ".." / "shared" / "videos" / "real"
-
 
 def ffmpeg(*args: str) -> None:
     if shutil.which("ffmpeg") is None:
@@ -306,15 +304,16 @@ def test_truncated_mp4_without_moov_raises_video_error(tmp_path):
 
 # -- real clips ------------------------------------------------------------------------------
 
-def real_clip(name: str) -> Path:
-    path = REAL / name
-    if not path.exists():
-        pytest.skip(f"real sample videos not available ({path} is absent)")
+def real_clip(folder: Path, name: str) -> Path:
+    """A clip of the real-clip folder (the ``real_videos`` fixture); the test skips without it."""
+    path = folder / name
+    if not path.is_file():
+        pytest.skip(f"real clip {name} not in the real-clip folder {folder}")
     return path
 
 
-def test_real_avi_whose_header_overstates_its_frames():
-    path = real_clip("05_seattle_waterfront_street_sample.avi")
+def test_real_avi_whose_header_overstates_its_frames(real_videos):
+    path = real_clip(real_videos, "05_seattle_waterfront_street_sample.avi")
     info = probe_video(path)
     assert info.frame_count == 449  # what the AVI header claims
     assert (info.width, info.height) == (640, 360) and info.fps_fraction == 30
@@ -322,8 +321,8 @@ def test_real_avi_whose_header_overstates_its_frames():
     assert decoded == sum(1 for _ in iter_frames(path)) == 447
 
 
-def test_real_portrait_clip():
-    path = real_clip("13_rain_mist_mountain_road_walk_vertical.mp4")
+def test_real_portrait_clip(real_videos):
+    path = real_clip(real_videos, "13_rain_mist_mountain_road_walk_vertical.mp4")
     info = probe_video(path)
     assert (info.width, info.height) == (478, 850)
     assert info.has_audio
