@@ -1,7 +1,7 @@
 """Peak memory of ``synthstab stabilize`` against clip length (``synthstab memory-benchmark``).
 
-The stabilizer streams both passes, so its peak resident set should not depend on how
-long the video is. This generates shaky clips of each length (:mod:`pipeline.evaluation.shaky_clips`),
+The stabilizer holds only the frames of its lookahead (one pipelined pass), so its peak
+resident set should not depend on how long the video is. This generates shaky clips of each length (:mod:`pipeline.evaluation.shaky_clips`),
 stabilizes each in a fresh subprocess and reads that process's own peak RSS from
 ``wait4`` (the kernel's ``ru_maxrss``: exact, no polling, threads included;
 :func:`pipeline.evaluation.benchmark.run_process`).
