@@ -116,7 +116,7 @@ def quote(text: str) -> str:
 TITLES = {
     "core": "conventions, configuration, video I/O, method catalogue, data layout",
     "estimation": "pair motion: classical and learned estimators",
-    "stabilizer": "camera path, smoothing, warp, the two passes",
+    "stabilizer": "camera path, smoothing, warp, the one pipelined pass",
     "training": "training the motion networks",
     "silver": "synthetic city, camera, weather, ground truth",
     "evaluation": "metrics, evaluated methods, benchmarks",

@@ -184,7 +184,7 @@ def test_damaged_packets_are_skipped_consistently(clips, caplog):
     total = count_frames(clips["long.mp4"])
     n = count_frames(path)  # must not raise
     assert 0 < n <= total
-    # Every reader sees the same frames (the stabilizer's two passes rely on it).
+    # Every reader sees the same frames, whatever it converts them to (a file is read more than once: trims, scores).
     assert len(list(iter_frames(path))) == n == len(list(iter_gray_frames(path, max_side=32)))
 
 

@@ -4,7 +4,7 @@ A stabilization runs the decoder, the estimator and the encoder side by side on 
 cores. OpenBLAS starts one worker per core for every numpy matrix product and its workers
 busy-wait between products; the estimator's products are small (FlowFitNet's convolutions
 are ~0.5 ms each), so the spinning workers took the decoder's core and made the learned
-motion pass 1.6x slower on 2 cores (measured with ``synthstab benchmark``). Inside a
+motion estimation 1.6x slower on 2 cores (measured with ``synthstab benchmark``). Inside a
 streaming pass BLAS therefore gets one thread: the pipeline's parallelism comes from its
 stages, not from splitting tiny products.
 
