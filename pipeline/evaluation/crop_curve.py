@@ -4,9 +4,10 @@ with vid.stab's point (and our ``--crop auto`` choice) on the same axes.
 The motion is estimated once, with the appearance cuts (one decode of the clip); each crop
 is then planned over the whole clip (:func:`pipeline.stabilizer.plan.plan_stabilization`,
 what ``--lookahead clip`` gives), warped and encoded, and every output, vid.stab's
-included, is scored against the source in one pass of the field's metric (:func:`pipeline.evaluation.metrics.score_many`: ``residual_shake_px`` and
-``cropping``). :func:`plot_crop_curve` draws the rows on a matplotlib ``Figure`` (no pyplot:
-no global state, no display) and :func:`save_plot` writes it as a PNG.
+included, is scored against the source in one pass of the field's metric
+(:func:`pipeline.evaluation.metrics.score_many`: ``residual_shake_px`` and ``cropping``).
+:func:`plot_crop_curve` draws the rows on a matplotlib ``Figure`` (no pyplot: no global
+state, no display) and :func:`save_plot` writes it as a PNG.
 
 A clip passes the stabilization bar when some point of our curve is at least as steady as
 vid.stab at a cropping ratio no more than 0.02 below vid.stab's (:func:`passes_below`).
