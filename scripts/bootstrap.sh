@@ -40,4 +40,7 @@ if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   "$VENV/bin/python" -c "import pipeline, cv2, av, dagster, scipy" 
   touch "$stamp"
 fi
+# Byte-compile the package once: a shell with PYTHONDONTWRITEBYTECODE set (CI, some IDEs)
+# would otherwise compile every module on every run (~0.7 CPU s of each `synthstab stabilize`).
+"$VENV/bin/python" -m compileall -q pipeline >/dev/null || true
 mkdir -p "${DAGSTER_HOME:-$PWD/.dagster_home}"

@@ -11,7 +11,7 @@ searched over shifts up to :data:`MAX_SHIFT` of the frame (``cv2.matchTemplate``
 shake, gain changes (exposure, headlights) and noise barely lower it while a hard cut drops
 it to the correlation of two unrelated images.
 
-:class:`AppearanceMeter` computes it while pass 1 decodes (it wraps the frame iterator and
+:class:`AppearanceMeter` computes it as the frames are read (it wraps the frame iterator and
 keeps one thumbnail: memory is flat in the video's length, and the cost is one resize and one
 small template match per frame, ~0.1 ms); :func:`find_cuts` then marks the pairs whose
 similarity collapses, both absolutely and against the clip's own neighbourhood (a foggy or
@@ -78,7 +78,7 @@ def pair_similarity(prev: np.ndarray, curr: np.ndarray) -> float:
 
 
 class AppearanceMeter:
-    """Similarity of consecutive frames, measured on the way through pass 1.
+    """Similarity of consecutive frames, measured as the frames are read.
 
     ``frames = meter.wrap(frames)`` yields the same frames; afterwards ``meter.similarity``
     is the (N-1,) similarity of pairs (0, 1), (1, 2), ... Only the last thumbnail is kept.

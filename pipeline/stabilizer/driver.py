@@ -62,7 +62,7 @@ from pipeline.stabilizer.plan import (
     parse_crop,
     check_crop_ratio,
 )
-from pipeline.stabilizer.options import DEFAULT_LOOKAHEAD_S, LIVE_LOOKAHEAD_S
+from pipeline.stabilizer.options import BUFFER_MB, DEFAULT_LOOKAHEAD_S, LIVE_LOOKAHEAD_S
 from pipeline.stabilizer.rolling import RollingPlanner
 from pipeline.stabilizer.smoothing import SMOOTHERS
 
@@ -97,12 +97,27 @@ class StabilizationJob:
     reader: video_io.VideoReader | None = None
     output_stream: BinaryIO | None = None
     live: bool = False
+    auto_lookahead: bool = False  # "auto" on a file: the whole clip while it fits BUFFER_MB
 
     @property
     def lookahead_frames(self) -> int | None:
-        if self.lookahead_s is None:
+        if self.lookahead_s is None or self.auto_lookahead:
             return None
         return max(1, math.ceil(self.lookahead_s * self.info.fps - 1e-9))
+
+    @property
+    def buffer_cap_frames(self) -> int | None:
+        """With the automatic lookahead of a file: the frames the buffer may hold before the
+        planner starts deciding (the longest lookahead that fits :data:`BUFFER_MB`, never less
+        than :data:`DEFAULT_LOOKAHEAD_S`); None otherwise."""
+        if not self.auto_lookahead:
+            return None
+        layout = self.reader.layout if self.reader is not None else None
+        if layout is None:
+            return None
+        frame_bytes = int(np.prod(layout.shape)) * np.dtype(layout.dtype).itemsize
+        fits = int(BUFFER_MB * 2 ** 20 // max(frame_bytes, 1))
+        return max(fits, math.ceil(DEFAULT_LOOKAHEAD_S * self.info.fps - 1e-9), 2)
 
 
     def close(self) -> None:
@@ -203,9 +218,12 @@ def prepare_stabilization(input_path: str | os.PathLike | BinaryIO, output_path:
     smoothing : a smoother of :data:`pipeline.stabilizer.smoothing.SMOOTHERS`.
     crop : ``"auto"`` or a ratio in [0.1, 1] (:data:`pipeline.stabilizer.plan.MIN_CROP_RATIO`); ``min_crop`` likewise.
     stabilize_zoom : smooth the zoom too: ``"auto"``, True or False.
-    lookahead : seconds of video known after a frame before it is decided: ``"auto"``
-        (:data:`DEFAULT_LOOKAHEAD_S` for a file, :data:`LIVE_LOOKAHEAD_S` for a stream),
-        a number, or ``"clip"`` / None for the whole clip (every frame held in memory).
+    lookahead : seconds of video known after a frame before it is decided: ``"auto"`` (a
+        file: the whole clip, exactly the whole-clip plan, as long as its frames fit
+        :data:`~pipeline.stabilizer.options.BUFFER_MB`, beyond that the longest lookahead
+        that fits, never less than :data:`DEFAULT_LOOKAHEAD_S`; a stream:
+        :data:`LIVE_LOOKAHEAD_S`), a number, or ``"clip"`` / None for the whole clip
+        whatever its length (every frame held in memory).
 
     Raises
     ------
@@ -231,7 +249,7 @@ def prepare_stabilization(input_path: str | os.PathLike | BinaryIO, output_path:
     reader = video_io.VideoReader(input_path, side_streams=True)
     return StabilizationJob("-" if live else Path(input_path), "-" if out_stream else Path(output_path),
                             reader.info, estimator, smoothing, dict(smoothing_options or {}), crop, min_crop, crf, zoom,
-                            seconds, reader, output_path if out_stream else None, live)
+                            seconds, reader, output_path if out_stream else None, live, auto_lookahead=auto and not live)
 
 
 def run_stabilization(job: StabilizationJob, *, progress: Progress | None = None) -> StabilizationResult:
@@ -329,7 +347,7 @@ def _run(job: StabilizationJob, progress: Progress | None) -> StabilizationResul
     t0 = time.perf_counter()
     planner = RollingPlanner(info.width, info.height, lookahead=job.lookahead_frames, smoothing=job.smoothing,
                              smoothing_options=job.smoothing_options, crop=job.crop, min_crop=job.min_crop,
-                             stabilize_zoom=job.stabilize_zoom, fps=info.fps)
+                             stabilize_zoom=job.stabilize_zoom, fps=info.fps, cap=job.buffer_cap_frames)
     target = job.output_stream if job.output_stream is not None else job.output_path
     writer = video_io.VideoWriter(target, fps=info.fps_fraction, width=info.width, height=info.height, crf=job.crf,
                                   layout=reader.layout, colour=reader.colour, sar=info.sar, side=reader.side,
@@ -386,7 +404,7 @@ def _run(job: StabilizationJob, progress: Progress | None) -> StabilizationResul
                                timings={"total": time.perf_counter() - t0, **cpu, "encode_cpu": encode_cpu,
                                         "process_cpu": time.process_time() - cpu_start},
                                warp_path=reader.layout.pix_fmt,
-                               lookahead=job.lookahead_frames, latency_s=np.array(latency), notes=notes,
+                               lookahead=planner.lookahead, latency_s=np.array(latency), notes=notes,
                                frames_written=writer.frames_written)
 
 

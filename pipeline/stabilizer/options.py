@@ -7,7 +7,12 @@ DEFAULT_MIN_CROP = 0.8
 #: Smallest crop ratio, fixed or ``auto``'s ``min_crop``: below it the window is under a
 #: tenth of each side (a 10x upscale of a few pixels), not a stabilized video.
 MIN_CROP_RATIO = 0.1
-#: Seconds of video a file's frame waits for before it is decided (``--lookahead auto``).
+#: ``--lookahead auto`` on a file plans the whole clip (the best plan; measured on the real
+#: clips, a 2 s lookahead leaves up to 1.6x its shake on short clips) while its frames fit
+#: this many MiB of decoded planes (a 640x360 clip up to ~50 s, 1080p up to ~5.5 s); a
+#: longer clip is planned with the longest lookahead that fits, never less than:
+BUFFER_MB = 512
+#: Seconds of video a frame waits for, at least, before it is decided on a long file.
 DEFAULT_LOOKAHEAD_S = 2.0
 #: The same for a live stream (standard input): the delay a viewer sees.
 LIVE_LOOKAHEAD_S = 1.0

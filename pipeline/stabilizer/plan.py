@@ -1,7 +1,7 @@
-"""Planning between the two passes: pair motions -> camera path -> planned path -> corrections.
+"""Planning a whole clip: pair motions -> camera path -> planned path -> corrections.
 
 :func:`plan_stabilization` turns a :class:`~pipeline.estimation.protocol.MotionTrack` (and the
-shot cuts found from appearance in pass 1, :mod:`pipeline.stabilizer.cuts`) into a
+shot cuts found from appearance as the frames are read, :mod:`pipeline.stabilizer.cuts`) into a
 :class:`StabilizationPlan`: the raw camera path, the smoother's target path and the path
 planned inside the crop window (:mod:`pipeline.stabilizer.planner`; each shot alone), the
 crop ratio (``auto``: the knee of the shake-vs-crop curve) and the per-frame input -> output
@@ -77,7 +77,7 @@ def smooth_segments_details(path: np.ndarray, cuts: np.ndarray, *, method: str, 
 
 @dataclass
 class StabilizationPlan:
-    """Everything decided between the two passes.
+    """Everything decided for the whole clip.
 
     Attributes
     ----------

@@ -93,12 +93,16 @@ class RollingPlanner:
     warmup : frames known before the first decision (at least ``lookahead``): the crop and
         the zoom choice are made on them, so a longer warm-up sees more of the clip's shake.
     fps : frames per second (the pace of an adapting crop's zoom-in, and of its checks).
+    cap : with ``lookahead=None``, the most frames to wait for: a clip longer than that is
+        planned from then on with ``lookahead=cap`` (the caller's buffer stays bounded when
+        a header under-counts the frames).
     """
 
     def __init__(self, width: int, height: int, *, lookahead: int | None, smoothing: str = DEFAULT_SMOOTHING,
                  smoothing_options: dict | None = None, crop: str | float = "auto",
                  min_crop: float = DEFAULT_MIN_CROP, stabilize_zoom: bool | str = STABILIZE_ZOOM,
-                 history: int = DEFAULT_HISTORY, step: int | None = None, warmup: int = 0, fps: float = 30.0):
+                 history: int = DEFAULT_HISTORY, step: int | None = None, warmup: int = 0, fps: float = 30.0,
+                 cap: int | None = None):
         if smoothing not in SMOOTHERS:
             raise ValueError(f"unknown smoothing {smoothing!r}")
         if lookahead is not None and int(lookahead) < 1:
@@ -111,6 +115,7 @@ class RollingPlanner:
         self.history = int(history)
         self.step = default_step(self.lookahead) if step is None and self.lookahead else int(step or 1)
         self.warmup = max(int(warmup), self.lookahead or 0)
+        self.cap = None if cap is None else max(2, int(cap))
         self.fps = float(fps) if fps and fps > 0 else 30.0
         self._crops = np.zeros(0)      # decided crop ratio of frames [0, decided)
         self._last_check = 0
@@ -150,7 +155,10 @@ class RollingPlanner:
         self._inliers.append(int(pair.n_inliers))
         self._similarity.append(float(similarity))
         if self.lookahead is None:
-            return range(0)
+            if self.cap is None or self.n_frames <= self.cap:
+                return range(0)
+            # longer than the buffer may hold: from here on a rolling plan with that lookahead
+            self.lookahead, self.step = self.cap, default_step(self.cap)
         last = self.n_frames - 1
         if last - self.decided < self.lookahead or (self.decided == 0 and last < self.warmup):
             return range(0)

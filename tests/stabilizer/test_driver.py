@@ -98,7 +98,7 @@ def test_stabilize_video_end_to_end(shaky_video, tmp_path):
 
 
 def test_a_shot_cut_is_detected_and_each_shot_is_smoothed_alone(shaky_clip):
-    # Cuts come from appearance (pass 1 measures it), not from the size of the motion.
+    # Cuts come from appearance (measured as the frames are read), not from the size of the motion.
     from pipeline.evaluation.sample import make_shaky_frames
     from pipeline.stabilizer.cuts import appearance_similarity, find_cuts
 

@@ -92,3 +92,14 @@ def test_a_varying_crop_keeps_each_frame_inside_its_own_window():
     assert np.all(ratio >= crops - 1e-6)
     same = planner.plan_path(raw, target, np.full(len(raw), 0.9), W, H)
     np.testing.assert_array_equal(same.path, planner.plan_path(raw, target, 0.9, W, H).path)
+
+
+def test_a_clip_longer_than_the_buffer_is_planned_with_the_buffer_as_lookahead():
+    # --lookahead auto on a file: the whole clip while it fits, then a rolling plan (a header
+    # that under-counts the frames cannot grow the buffer without bound)
+    track = shaky_track(150, seed=4)
+    short, _ = feed(shaky_track(40, seed=4), lookahead=None, cap=60)
+    assert short.lookahead is None  # 40 frames fit: the whole-clip plan
+    rp, decided = feed(track, lookahead=None, cap=60)
+    assert rp.lookahead == 60 and [f for f, _ in decided] == list(range(150))
+    assert max(known - frame - 1 for frame, known in decided[:-60]) <= 60
