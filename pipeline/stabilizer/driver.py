@@ -353,21 +353,21 @@ def _run(job: StabilizationJob, progress: Progress | None) -> StabilizationResul
                                   layout=reader.layout, colour=reader.colour, sar=info.sar, side=reader.side,
                                   metadata=reader.container_metadata, chapters=reader.chapters,
                                   tune="zerolatency" if job.live or job.output_stream is not None else None)
-    on_frame = progress("stabilize", total) if progress else None
-    held: dict[int, _Decoded] = {}
-    latency: list[float] = []
-    closed_early = False
-    # The planner's first window needs scipy.linalg (banded Cholesky): import it now, beside
-    # the first frames' decoding, not on the planning thread when that window comes (~0.25 s).
-    threading.Thread(target=_import_linalg, daemon=True, name="synthstab-import").start()
-    halt = threading.Event()  # stops every stage at once (an error, a signal, a closed pipe)
-    cpu: dict[str, float] = {}  # CPU seconds of each stage's own thread (not the codecs' threads)
-    decoded = prefetch(_timed(_read_stage(reader, estimator), "read_cpu", cpu), depth=QUEUE_DEPTH, halt=halt)
-    decided = prefetch(_timed(_plan_stage(decoded, estimator, planner, held), "plan_cpu", cpu), depth=QUEUE_DEPTH,
-                       halt=halt)
-    warped = prefetch(_timed(_warp_stage(decided), "warp_cpu", cpu), depth=QUEUE_DEPTH, halt=halt)
-    cpu_start, encode_cpu = time.process_time(), 0.0
-    try:
+    try:  # from here on, any exit (a signal included) removes the partial output
+        on_frame = progress("stabilize", total) if progress else None
+        held: dict[int, _Decoded] = {}
+        latency: list[float] = []
+        closed_early = False
+        # The planner's first window needs scipy.linalg (banded Cholesky): import it now, beside
+        # the first frames' decoding, not on the planning thread when that window comes (~0.25 s).
+        threading.Thread(target=_import_linalg, daemon=True, name="synthstab-import").start()
+        halt = threading.Event()  # stops every stage at once (an error, a signal, a closed pipe)
+        cpu: dict[str, float] = {}  # CPU seconds of each stage's own thread (not the codecs' threads)
+        decoded = prefetch(_timed(_read_stage(reader, estimator), "read_cpu", cpu), depth=QUEUE_DEPTH, halt=halt)
+        decided = prefetch(_timed(_plan_stage(decoded, estimator, planner, held), "plan_cpu", cpu), depth=QUEUE_DEPTH,
+                           halt=halt)
+        warped = prefetch(_timed(_warp_stage(decided), "warp_cpu", cpu), depth=QUEUE_DEPTH, halt=halt)
+        cpu_start, encode_cpu = time.process_time(), 0.0
         try:
             for i, (item, frame) in enumerate(warped):
                 try:

@@ -186,12 +186,13 @@ class VideoWriter:
         self._last_pts = -1
         self._end_s = 0.0
         self._tmp = None
-        if self.stream_output:
-            self._format = container_format if container_format in STREAM_FORMATS else "matroska"
-        else:
-            self._tmp = self._temp_target()
-            self._format = container_format or CONTAINER_FORMATS.get(os.path.splitext(self.path)[1].lower(), "mp4")
-        try:
+        try:  # a signal from the temp file's creation on still removes it
+            if self.stream_output:
+                self._format = container_format if container_format in STREAM_FORMATS else "matroska"
+            else:
+                self._format = container_format or CONTAINER_FORMATS.get(os.path.splitext(self.path)[1].lower(),
+                                                                         "mp4")
+                self._tmp = self._temp_target()
             self._open(path, crf, preset, tune, sar, x264_params)
             if audio_from is not None:
                 self._owned_side = _FileSide(audio_from)
@@ -496,17 +497,19 @@ class VideoWriter:
             return
         self._closed = True
         try:
-            if self._out is not None:
-                self._out.close()
-        except Exception:  # already broken; the file is deleted anyway
-            pass
-        self._close_side()
-        if self._tmp is not None:
             try:
-                os.unlink(self._tmp)
-            except FileNotFoundError:
+                if self._out is not None:
+                    self._out.close()
+            except Exception:  # already broken; the file is deleted anyway
                 pass
-            release_temp(self._tmp)
+            self._close_side()
+        finally:  # even if a second signal lands in the close above
+            if self._tmp is not None:
+                try:
+                    os.unlink(self._tmp)
+                except FileNotFoundError:
+                    pass
+                release_temp(self._tmp)
 
     def __enter__(self) -> "VideoWriter":
         return self
