@@ -62,7 +62,7 @@ from pipeline.stabilizer.plan import (
     parse_crop,
     check_crop_ratio,
 )
-from pipeline.stabilizer.options import BUFFER_MB, DEFAULT_LOOKAHEAD_S, LIVE_LOOKAHEAD_S
+from pipeline.stabilizer.options import BUFFER_MB, DEFAULT_LOOKAHEAD_S, LIVE_LOOKAHEAD_S, LIVE_TRIP_S
 from pipeline.stabilizer.rolling import RollingPlanner
 from pipeline.stabilizer.smoothing import SMOOTHERS
 
@@ -103,7 +103,9 @@ class StabilizationJob:
     def lookahead_frames(self) -> int | None:
         if self.lookahead_s is None or self.auto_lookahead:
             return None
-        return max(1, math.ceil(self.lookahead_s * self.info.fps - 1e-9))
+        # live: the delay a viewer sees is the lookahead, so the frame's own trip comes out of it
+        seconds = max(self.lookahead_s - LIVE_TRIP_S, 0.0) if self.live else self.lookahead_s
+        return max(1, math.ceil(seconds * self.info.fps - 1e-9))
 
     @property
     def buffer_cap_frames(self) -> int | None:

@@ -16,3 +16,7 @@ BUFFER_MB = 512
 DEFAULT_LOOKAHEAD_S = 2.0
 #: The same for a live stream (standard input): the delay a viewer sees.
 LIVE_LOOKAHEAD_S = 1.0
+#: Seconds of a live lookahead kept for the frame's own trip (demux, motion, warp, encode,
+#: mux): the planner waits for the rest, so a frame leaves within its lookahead plus one
+#: frame of arriving (that trip measured 0.07-0.14 s at 640x360 on 2 cores).
+LIVE_TRIP_S = 0.15
