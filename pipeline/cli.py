@@ -130,7 +130,7 @@ def cmd_stabilize(args: argparse.Namespace) -> int:
                                            motion_method=args.motion, weights=args.weights,
                                            smoothing=args.smoothing, crop=args.crop, min_crop=args.min_crop,
                                            crf=args.crf, stabilize_zoom=args.stabilize_zoom,
-                                           lookahead=args.lookahead)
+                                           lookahead=args.lookahead, fill_mode=args.fill)
     result = stabilizer.run_stabilization(job, progress=_progress_factory(not args.quiet))
     for option, path in (("--transforms", args.transforms), ("--rrd", args.rrd)):
         if not path:
@@ -149,7 +149,9 @@ def cmd_stabilize(args: argparse.Namespace) -> int:
     if not args.quiet:
         where = "standard output" if dst_stream else str(dst)
         frames = result.frames_written if result.frames_written is not None else summary["frames"]
-        print(f"wrote {where}: {frames} frames, crop {summary['crop']:.3f}, "
+        framing = (f"full frame ({100 * summary['filled_fraction']:.1f}% filled from neighbours)"
+                   if args.fill != "none" else f"crop {summary['crop']:.3f}")
+        print(f"wrote {where}: {frames} frames, {framing}, "
               f"{summary['failed_pairs']} failed pair(s) bridged", file=sys.stderr)
     return 0
 
@@ -452,6 +454,9 @@ def _args_stabilize(p: argparse.ArgumentParser) -> None:
     p.add_argument("--crop", default="auto",
                    help=f"'auto' (the knee of the clip's shake-vs-crop curve) or a ratio in [{MIN_CROP_RATIO}, 1]")
     p.add_argument("--min-crop", type=float, default=DEFAULT_MIN_CROP, help="smallest ratio 'auto' may pick")
+    p.add_argument("--fill", choices=("none", "neighbours"), default="none",
+                   help="'neighbours': keep the full frame, filling the border a correction uncovers from "
+                        "motion-compensated neighbouring frames (--crop is then the fillable margin)")
     p.add_argument("--stabilize-zoom", default="auto", choices=("auto", "on", "off"),
                    help="smooth the zoom too: 'auto' (default) unless its jitter looks like parallax "
                    "rather than hand shake")

@@ -51,7 +51,7 @@ from pipeline.core.prefetch import prefetch
 from pipeline.core.threads import single_threaded_blas
 from pipeline.estimation.factory import DEFAULT_METHOD, make_estimator
 from pipeline.estimation.protocol import MotionTrack
-from pipeline.stabilizer import warp
+from pipeline.stabilizer import fill, warp
 from pipeline.stabilizer.cuts import pair_similarity, thumbnail
 from pipeline.stabilizer.plan import (
     DEFAULT_MIN_CROP,
@@ -98,6 +98,7 @@ class StabilizationJob:
     output_stream: BinaryIO | None = None
     live: bool = False
     auto_lookahead: bool = False  # "auto" on a file: the whole clip while it fits BUFFER_MB
+    fill: str = "none"  # "neighbours": full-frame output, the crop ratio is the fillable margin
 
     @property
     def lookahead_frames(self) -> int | None:
@@ -145,15 +146,29 @@ class StabilizationResult:
     latency_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     notes: list[str] = field(default_factory=list)
     frames_written: int | None = None
+    fill: str = "none"
+    fill_stats: list = field(default_factory=list)  # one fill.FillStats per frame, full-frame mode
 
     @property
     def n_frames(self) -> int:
         return self.track.n_frames
 
+    @property
+    def output_crop(self) -> float:
+        """The crop ratio the output shows: 1 in full-frame mode, else the plan's."""
+        return 1.0 if self.fill != "none" else float(self.plan.crop)
+
     def summary(self) -> dict:
+        fill_summary = {}
+        if self.fill != "none":
+            stats = self.fill_stats
+            fill_summary = {"fill": self.fill, "fill_margin": round(self.plan.crop, 4),
+                            "filled_fraction": round(float(np.mean([f.filled for f in stats])), 5) if stats else 0.0,
+                            "interpolated_fraction": round(float(np.mean([f.interpolated for f in stats])), 6)
+                            if stats else 0.0}
         return {"estimator": self.estimator, "smoothing": self.plan.smoothing, "frames": self.n_frames,
                 "failed_pairs": self.track.n_failed, "cuts": int(self.plan.cuts.sum()),
-                "crop": round(self.plan.crop, 4), "zoom_stabilized": self.plan.zoom_stabilized,
+                "crop": round(self.output_crop, 4), **fill_summary, "zoom_stabilized": self.plan.zoom_stabilized,
                 "limited_frames": int((self.plan.alpha < 0.999).sum()),
                 "repaired_frames": int(self.plan.repaired_frames), "lookahead_frames": self.lookahead,
                 **{f"{k}_s": round(v, 3) for k, v in self.timings.items()}}
@@ -207,7 +222,7 @@ def prepare_stabilization(input_path: str | os.PathLike | BinaryIO, output_path:
                           smoothing: str = DEFAULT_SMOOTHING, crop: str | float = "auto",
                           min_crop: float = DEFAULT_MIN_CROP, smoothing_options: dict | None = None,
                           estimator=None, crf: int = 18, stabilize_zoom: bool | str = STABILIZE_ZOOM,
-                          lookahead: float | str | None = "auto") -> StabilizationJob:
+                          lookahead: float | str | None = "auto", fill_mode: str = "none") -> StabilizationJob:
     """Check a request before any work, open the input and build the estimator.
 
     Parameters
@@ -226,6 +241,9 @@ def prepare_stabilization(input_path: str | os.PathLike | BinaryIO, output_path:
         that fits, never less than :data:`DEFAULT_LOOKAHEAD_S`; a stream:
         :data:`LIVE_LOOKAHEAD_S`), a number, or ``"clip"`` / None for the whole clip
         whatever its length (every frame held in memory).
+    fill_mode : ``"none"`` (crop to what every frame covers) or ``"neighbours"`` (the full
+        frame, its uncovered border filled from neighbouring frames, :mod:`fill`; ``crop``
+        is then the planner's margin: at most ``(1 - crop) / 2`` of each side is filled).
 
     Raises
     ------
@@ -234,6 +252,8 @@ def prepare_stabilization(input_path: str | os.PathLike | BinaryIO, output_path:
     """
     live = video_io.is_stream(input_path)
     out_stream = video_io.is_stream(output_path)
+    if fill_mode not in fill.FILL_MODES:
+        raise SynthstabError(f"unknown fill {fill_mode!r}; choose one of {', '.join(fill.FILL_MODES)}")
     crop = parse_crop(crop)
     min_crop = check_crop_ratio(min_crop, "min_crop")
     zoom = check_zoom_option(stabilize_zoom)
@@ -251,7 +271,8 @@ def prepare_stabilization(input_path: str | os.PathLike | BinaryIO, output_path:
     reader = video_io.VideoReader(input_path, side_streams=True)
     return StabilizationJob("-" if live else Path(input_path), "-" if out_stream else Path(output_path),
                             reader.info, estimator, smoothing, dict(smoothing_options or {}), crop, min_crop, crf, zoom,
-                            seconds, reader, output_path if out_stream else None, live, auto_lookahead=auto and not live)
+                            seconds, reader, output_path if out_stream else None, live, auto_lookahead=auto and not live,
+                            fill=fill_mode)
 
 
 def run_stabilization(job: StabilizationJob, *, progress: Progress | None = None) -> StabilizationResult:
@@ -315,31 +336,48 @@ def _read_stage(reader: video_io.VideoReader, estimator):
         yield _Decoded(frame.index, frame.time_s, planes, state, sim, arrived)
 
 
-def _plan_stage(decoded, estimator, planner: RollingPlanner, held: dict):
+def _plan_stage(decoded, estimator, planner: RollingPlanner, held: dict, fill_mode: str = "none"):
     """Pair motions into the rolling planner; frames wait in ``held`` until decided."""
     prev = None
+    past: dict[int, np.ndarray] = {}  # full-frame fill: planes of the frames already handed over
     for item in decoded:
         held[item.index] = item
         if prev is not None:
             pair = estimator.estimate(prev.state, item.state)
             prev.state = None  # each state serves the pair before and the pair after it
             for i in planner.add(pair, item.similarity):
-                yield _handover(held, i, planner)
+                yield _handover(held, i, planner, fill_mode, past)
         prev = item
     if planner.n_frames < 2:
         return  # nothing to stabilize: the caller says so
     for i in planner.finish():
-        yield _handover(held, i, planner)
+        yield _handover(held, i, planner, fill_mode, past)
 
 
-def _handover(held: dict, i: int, planner: RollingPlanner):
+def _handover(held: dict, i: int, planner: RollingPlanner, fill_mode: str = "none", past: dict | None = None):
     item = held.pop(i)
-    return item, planner.matrix(i)
+    if fill_mode == "none":
+        return item, planner.matrix(i), None
+    correction = planner.correction(i)
+    full = np.vstack([correction, [0.0, 0.0, 1.0]])
+    sources = []
+    for j, to_i in planner.neighbour_maps(i, fill.neighbour_order()):
+        planes = past.get(j) if j < i else getattr(held.get(j), "planes", None)
+        if planes is not None:
+            sources.append(fill.Source(planes, (full @ to_i)[:2]))
+    past[i] = item.planes
+    past.pop(i - max(fill.NEIGHBOUR_OFFSETS), None)
+    return item, correction, sources
 
 
-def _warp_stage(decided):
-    for item, matrix in decided:
-        yield item, warp.warp_planes(item.planes, matrix)
+def _warp_stage(decided, fill_stats: list | None = None):
+    for item, matrix, sources in decided:
+        if sources is None:
+            frame = warp.warp_planes(item.planes, matrix)
+        else:
+            frame, _, stats = fill.fill_frame(item.planes, matrix, sources)
+            fill_stats.append(stats)
+        yield item, frame
         item.planes = None
 
 
@@ -366,9 +404,10 @@ def _run(job: StabilizationJob, progress: Progress | None) -> StabilizationResul
         halt = threading.Event()  # stops every stage at once (an error, a signal, a closed pipe)
         cpu: dict[str, float] = {}  # CPU seconds of each stage's own thread (not the codecs' threads)
         decoded = prefetch(_timed(_read_stage(reader, estimator), "read_cpu", cpu), depth=QUEUE_DEPTH, halt=halt)
-        decided = prefetch(_timed(_plan_stage(decoded, estimator, planner, held), "plan_cpu", cpu), depth=QUEUE_DEPTH,
-                           halt=halt)
-        warped = prefetch(_timed(_warp_stage(decided), "warp_cpu", cpu), depth=QUEUE_DEPTH, halt=halt)
+        decided = prefetch(_timed(_plan_stage(decoded, estimator, planner, held, job.fill), "plan_cpu", cpu),
+                           depth=QUEUE_DEPTH, halt=halt)
+        fill_stats: list = []
+        warped = prefetch(_timed(_warp_stage(decided, fill_stats), "warp_cpu", cpu), depth=QUEUE_DEPTH, halt=halt)
         cpu_start, encode_cpu = time.process_time(), 0.0
         try:
             for i, (item, frame) in enumerate(warped):
@@ -407,7 +446,7 @@ def _run(job: StabilizationJob, progress: Progress | None) -> StabilizationResul
                                         "process_cpu": time.process_time() - cpu_start},
                                warp_path=reader.layout.pix_fmt,
                                lookahead=planner.lookahead, latency_s=np.array(latency), notes=notes,
-                               frames_written=writer.frames_written)
+                               frames_written=writer.frames_written, fill=job.fill, fill_stats=fill_stats)
 
 
 def _import_linalg() -> None:
@@ -424,7 +463,7 @@ def stabilize_video(input_path: str | os.PathLike, output_path: str | os.PathLik
                     smoothing: str = DEFAULT_SMOOTHING, crop: str | float = "auto", min_crop: float = DEFAULT_MIN_CROP,
                     smoothing_options: dict | None = None, estimator=None, crf: int = 18,
                     stabilize_zoom: bool | str = STABILIZE_ZOOM, lookahead: float | str | None = "auto",
-                    progress: Progress | None = None) -> StabilizationResult:
+                    fill_mode: str = "none", progress: Progress | None = None) -> StabilizationResult:
     """Stabilize a video into ``output_path`` (H.264; the input's size, timing, aspect,
     audio and subtitles).
 
@@ -438,5 +477,5 @@ def stabilize_video(input_path: str | os.PathLike, output_path: str | os.PathLik
     job = prepare_stabilization(input_path, output_path, motion_method=motion_method, weights=weights,
                                 smoothing=smoothing, crop=crop, min_crop=min_crop,
                                 smoothing_options=smoothing_options, estimator=estimator, crf=crf,
-                                stabilize_zoom=stabilize_zoom, lookahead=lookahead)
+                                stabilize_zoom=stabilize_zoom, lookahead=lookahead, fill_mode=fill_mode)
     return run_stabilization(job, progress=progress)

@@ -135,6 +135,8 @@ class RollingPlanner:
         self.crop_changes: list[tuple[int, float]] = []  # (frame, new crop) when an adapting crop tightened
         self.repaired = 0
         self._plan: StabilizationPlan | None = None
+        self._pair_cache: dict[int, np.ndarray] = {}
+        self._cut_cache: tuple = (None, None)
 
     # -- input ---------------------------------------------------------------------------
     @property
@@ -178,6 +180,53 @@ class RollingPlanner:
     def matrix(self, frame: int) -> np.ndarray:
         """The (2, 3) input -> output pixel map of a decided frame."""
         return self._matrices[frame]
+
+    def correction(self, frame: int) -> np.ndarray:
+        """The (2, 3) map of a decided frame without the crop's zoom (full-frame output)."""
+        if self._plan is not None:
+            crops = self._plan.crops
+            ratio = float(crops[frame]) if crops is not None else float(self._plan.crop)
+        else:
+            ratio = float(self._crops[frame])
+        full = np.vstack([self._matrices[frame], [0.0, 0.0, 1.0]])
+        return (np.linalg.inv(warp.crop_matrix(ratio, self.width, self.height)) @ full)[:2]
+
+    def neighbour_maps(self, frame: int, offsets: list[int]) -> list[tuple[int, np.ndarray]]:
+        """``(j, 3x3 map of frame j's pixels to frame's)`` for each ``frame + offset`` known,
+        in ``offsets``' order, leaving out any reached only across a shot cut or a failed pair."""
+        n = self.n_frames
+        if self._plan is not None and self._plan.cuts is not None and len(self._plan.cuts) == n - 1:
+            cuts = np.asarray(self._plan.cuts, dtype=bool)
+        else:
+            key = (n, len(self._cuts))
+            if self._cut_cache[0] != key:
+                self._cut_cache = (key, self._window_cuts())
+            cuts = self._cut_cache[1]
+        out = []
+        for off in offsets:
+            j = frame + off
+            if not 0 <= j < n:
+                continue
+            lo, hi = min(frame, j), max(frame, j)
+            if not all(self._ok[lo:hi]) or cuts[lo:hi].any():
+                continue
+            m = np.eye(3)
+            if j < frame:
+                for k in range(j, frame):
+                    m = self._pair_matrix(k) @ m
+            else:
+                for k in range(frame, j):
+                    m = m @ np.linalg.inv(self._pair_matrix(k))
+            out.append((j, m))
+        return out
+
+    def _pair_matrix(self, k: int) -> np.ndarray:
+        cached = self._pair_cache.get(k)
+        if cached is None:
+            cached = np.vstack([motion.params_to_matrix(self._params[k], self.width, self.height), [0.0, 0.0, 1.0]])
+            self._pair_cache[k] = cached
+            self._pair_cache.pop(k - 64, None)  # neighbours reach at most a few dozen frames back
+        return cached
 
     # -- the whole clip at once ----------------------------------------------------------------
     def track(self) -> MotionTrack:
