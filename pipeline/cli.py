@@ -500,7 +500,8 @@ def _args_benchmark(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--videos", default=None, help="folder of clips (default: $SYNTHSTAB_REAL_VIDEOS, else the embedded sample)")
     p.add_argument("--methods", nargs="+", default=None, help="our motion estimators to run "
-                   f"(default: {DEFAULT_METHOD} klt)")
+                   f"(default: {DEFAULT_METHOD} klt); a name ending in '+full' runs it full-frame "
+                   f"(--fill neighbours), e.g. {DEFAULT_METHOD}+full")
     p.add_argument("--out", default=None, help="folder for inputs and outputs, kept (default: a temp folder)")
     p.add_argument("--max-frames", type=int, default=None, help="use the first N frames of each clip (N >= 3; "
                    "a re-encode at crf 12 that writes the same frames on every call)")

@@ -142,7 +142,9 @@ def _runners(source: Path, outputs: dict[str, Path], methods: Sequence[str], *, 
     env = synthstab_env()
     runners = {}
     for method in methods:
-        command = [*synthstab_command(), "stabilize", src, "-o", outputs[method].resolve(), "-q", "--motion", method]
+        motion, stabilize_options = split_method(method)
+        command = [*synthstab_command(), "stabilize", src, "-o", outputs[method].resolve(), "-q", "--motion", motion,
+                   *stabilize_options]
         runners[method] = lambda command=command: run_process(command, env=env)
     if include_vidstab:
         commands = baselines.vidstab_commands(src, outputs[VIDSTAB].resolve(),
@@ -152,6 +154,18 @@ def _runners(source: Path, outputs: dict[str, Path], methods: Sequence[str], *, 
         command = baselines.floor_command(src, outputs[FLOOR].resolve())
         runners[FLOOR] = lambda: run_process(command)
     return runners
+
+
+#: A method name ending in this runs it in full-frame mode (``stabilize --fill neighbours``).
+FULL_FRAME_SUFFIX = "+full"
+
+
+def split_method(method: str) -> tuple[str, list[str]]:
+    """A benchmark method name -> (the ``--motion`` estimator, further ``stabilize`` options):
+    ``learned+full`` is the default estimator in full-frame mode."""
+    if method.endswith(FULL_FRAME_SUFFIX):
+        return method[:-len(FULL_FRAME_SUFFIX)], ["--fill", "neighbours"]
+    return method, []
 
 
 def run_order(methods: Sequence[str], repeats: int, *, include_vidstab: bool, include_floor: bool) -> list[str]:
@@ -335,10 +349,11 @@ def check_benchmark_options(*, methods=None, max_frames=None, repeats: int = 1, 
     """Refuse, before any clip is touched, what would fail later (one line each)."""
     from pipeline.core import catalogue
 
-    unknown = [m for m in methods or () if m not in catalogue.ESTIMATORS]
+    unknown = [m for m in methods or () if split_method(m)[0] not in catalogue.ESTIMATORS]
     if unknown:
         raise SynthstabError(f"--methods: unknown estimator(s) {', '.join(unknown)} "
-                             f"(one of {', '.join(sorted(catalogue.ESTIMATORS))})")
+                             f"(one of {', '.join(sorted(catalogue.ESTIMATORS))}; add {FULL_FRAME_SUFFIX} for the "
+                             "full-frame mode)")
     if max_frames is not None and max_frames < 3:
         raise SynthstabError(f"--max-frames must be at least 3 (the scores need 3 frames), got {max_frames}")
     if repeats < 1:

@@ -63,6 +63,7 @@ def write_recording(path: str | os.PathLike, layers: Mapping[str, np.ndarray], *
                     input_frames: Iterable[np.ndarray] | None = None,
                     output_frames: Iterable[np.ndarray] | None = None, width: int = 320, jpeg_quality: int = 60,
                     frame_step: int = 1, info: Mapping[str, object] | None = None,
+                    filled_masks: Iterable[np.ndarray] | None = None,
                     application_id: str = "synthstab") -> dict[str, int]:
     """Write a recording of trajectory ``layers`` and frame streams to ``path``, atomically.
 
@@ -77,6 +78,8 @@ def write_recording(path: str | os.PathLike, layers: Mapping[str, np.ndarray], *
     jpeg_quality : 1..100.
     frame_step : log every n-th frame (>= 1), to keep long clips small.
     info : shown as a static Markdown note at ``info``.
+    filled_masks : full-frame mode: per frame, an (h, w) uint8 weight (255 = filled from
+        neighbours) at any size; drawn over the output frames as ``video/output/filled``.
 
     Returns
     -------
@@ -100,6 +103,7 @@ def write_recording(path: str | os.PathLike, layers: Mapping[str, np.ndarray], *
                 note = "\n".join(f"- **{k}**: {v}" for k, v in info.items())
                 rec.log("info", rr.TextDocument(note, media_type="text/markdown"), static=True)
             frames_index = [rr.TimeColumn(TIMELINE, sequence=np.arange(n))]
+            sizes: dict[int, tuple[int, int]] = {}  # output frame -> its logged (width, height)
             for p_i, p in enumerate(PARAMS):
                 for layer in LAYERS:
                     if layer not in series:
@@ -120,13 +124,42 @@ def write_recording(path: str | os.PathLike, layers: Mapping[str, np.ndarray], *
                     if i % frame_step:
                         continue
                     rec.set_time(TIMELINE, sequence=i)
-                    rec.log(entity, rr.EncodedImage(contents=_small_jpeg(frame, width, jpeg_quality),
-                                                    media_type="image/jpeg"))
+                    jpeg = _small_jpeg(frame, width, jpeg_quality)
+                    rec.log(entity, rr.EncodedImage(contents=jpeg, media_type="image/jpeg"))
                     counts[entity] += 1
+                    if entity == "video/output":
+                        sizes[i] = _jpeg_size(frame, width)
+            if filled_masks is not None:
+                _log_masks(rec, filled_masks, sizes, n, frame_step, counts)
             rec.flush()
         finally:
             rec.disconnect()  # closes and finalizes the file (footer) before the rename
     return counts
+
+
+def _jpeg_size(frame: np.ndarray, width: int) -> tuple[int, int]:
+    h, w = frame.shape[:2]
+    return (width, max(2, round(h * width / w))) if w > width else (w, h)
+
+
+def _log_masks(rec, masks: Iterable[np.ndarray], sizes: dict[int, tuple[int, int]], n: int, frame_step: int,
+               counts: dict[str, int]) -> None:
+    """The filled pixels as a segmentation layer over the output frames (class 1: filled)."""
+    import rerun as rr
+
+    entity = "video/output/filled"
+    rec.log(entity, rr.AnnotationContext([(1, "filled from neighbours", (255, 0, 255))]), static=True)
+    counts[entity] = 0
+    for i, mask in enumerate(masks):
+        if i >= n:
+            break
+        if i % frame_step or mask is None:
+            continue
+        size = sizes.get(i, (mask.shape[1], mask.shape[0]))
+        classes = (cv2.resize(mask, size, interpolation=cv2.INTER_LINEAR) > 127).astype(np.uint8)
+        rec.set_time(TIMELINE, sequence=i)
+        rec.log(entity, rr.SegmentationImage(classes, opacity=0.35))
+        counts[entity] += 1
 
 
 def record_stabilization(path: str | os.PathLike, result, input_video: str | os.PathLike,
@@ -158,10 +191,14 @@ def record_stabilization(path: str | os.PathLike, result, input_video: str | os.
     note = {"input": Path(input_video).name, "estimator": result.estimator, "smoothing": plan.smoothing,
             **{f"smoothing {k}": v for k, v in plan.smoothing_options.items()},
             "crop": round(float(plan.crop), 4), "frames": n, "shot cuts": int(np.sum(plan.cuts)), **(info or {})}
+    masks = None
+    if getattr(result, "fill", "none") != "none":
+        note["fill"] = f"{result.fill} ({100 * np.mean([f.filled for f in result.fill_stats]):.1f} % filled)"
+        masks = [f.mask for f in result.fill_stats]
     return write_recording(
         path, layers, input_frames=video_io.iter_frames(input_video, max_frames=n),
         output_frames=video_io.iter_frames(output_video, max_frames=n) if output_video else None,
-        width=width, jpeg_quality=jpeg_quality, frame_step=frame_step, info=note)
+        width=width, jpeg_quality=jpeg_quality, frame_step=frame_step, info=note, filled_masks=masks)
 
 
 def read_recording(path: str | os.PathLike) -> dict[str, int]:

@@ -60,6 +60,19 @@ class FillStats:
     filled: float       # not from the current frame (neighbours + interpolated)
     interpolated: float  # from no frame at all (push-pull)
     sources: int         # frames that contributed (the current one included)
+    mask: np.ndarray | None = None  # a small uint8 picture of the filled weight (255: filled)
+
+
+#: Width of :attr:`FillStats.mask` (for recordings and previews).
+MASK_WIDTH = 160
+
+
+def small_mask(filled: np.ndarray, width: int = MASK_WIDTH) -> np.ndarray:
+    """The (H, W) filled weight as a uint8 picture at most ``width`` wide."""
+    h, w = filled.shape
+    if w > width:
+        filled = cv2.resize(filled, (width, max(1, round(h * width / w))), interpolation=cv2.INTER_AREA)
+    return np.clip(np.rint(filled * 255), 0, 255).astype(np.uint8)
 
 
 def default_feather(width: int, height: int) -> float:

@@ -113,6 +113,13 @@ def test_stabilize_full_frame_end_to_end(shaky_video, tmp_path):
     assert len(frames) == result.n_frames
     edges = np.concatenate([f[:, :3].reshape(-1, 3) for f in frames] + [f[:3].reshape(-1, 3) for f in frames])
     assert np.percentile(edges.max(axis=1), 1) > 8  # no black border
+    # the recording draws the filled pixels over the output frames
+    from pipeline.reporting.recording import read_recording, record_stabilization
+
+    rrd = tmp_path / "full.rrd"
+    record_stabilization(rrd, result, path, out)
+    counts = read_recording(rrd)
+    assert counts["video/output/filled"] == counts["video/output"] == result.n_frames
 
 
 def test_an_unknown_fill_is_one_clear_error(shaky_video, tmp_path):
