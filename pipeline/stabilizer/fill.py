@@ -22,6 +22,7 @@ Planes are the video I/O's (:class:`pipeline.core.video_io.PlaneLayout`): I420
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Iterator
 
 import cv2
 import numpy as np
@@ -108,16 +109,7 @@ def edge_weight(matrix: np.ndarray, width: int, height: int, box: tuple[int, int
     distance inside the source's pixel rectangle, over ``feather``, clipped. Exact for an
     affine map (the distance to each edge is affine in the output coordinates).
     """
-    m = np.vstack([np.asarray(matrix, dtype=np.float64).reshape(2, 3), [0.0, 0.0, 1.0]])
-    inv = np.linalg.inv(m)[:2]
-    x0, y0, x1, y1 = box
-    xs = np.arange(x0, x1, dtype=np.float32)
-    ys = np.arange(y0, y1, dtype=np.float32)[:, None]
-    qx = inv[0, 0] * xs + inv[0, 1] * ys + inv[0, 2]
-    qy = inv[1, 0] * xs + inv[1, 1] * ys + inv[1, 2]
-    # +0.5: a pixel centre on the edge pixel still has half a pixel of content
-    d = np.minimum(np.minimum(qx, (width - 1) - qx), np.minimum(qy, (height - 1) - qy)) + 0.5
-    return np.clip(d / np.float32(feather), 0.0, 1.0).astype(np.float32)
+    return _weight_map(_inverse(matrix), box, width, height, feather, step=1)
 
 
 def border_strips(matrix: np.ndarray, width: int, height: int, feather: float) -> list[tuple[int, int, int, int]]:
@@ -179,7 +171,7 @@ def fill_frame(planes: np.ndarray, matrix: np.ndarray, sources: list[Source] = (
     ----------
     planes : the current frame, I420 (H * 3/2, W) or 4:4:4 (3, H, W), uint8 or uint16.
     matrix : (2, 3) luma map of the current frame into the output (its correction, no crop).
-    sources : neighbours in the order they are tried, each with its map into this output.
+    sources : neighbours in the order they are preferred, each with its map into this output.
     feather : seam width in pixels (default :func:`default_feather`).
 
     Returns
@@ -194,81 +186,159 @@ def fill_frame(planes: np.ndarray, matrix: np.ndarray, sources: list[Source] = (
     feather = default_feather(width, height) if feather is None else float(feather)
     out = warp.warp_planes(arr, matrix)
     filled = np.zeros((height, width), dtype=np.float32)
-    # the ring: pixels where the current frame's weight is below 1, as coordinates per plane
-    rings: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {1: [], 2: []}
-    for x0, y0, x1, y1 in border_strips(matrix, width, height, feather):
-        w = edge_weight(matrix, width, height, (x0, y0, x1, y1), feather)
-        filled[y0:y1, x0:x1] = 1 - w
-        low = w < 1
-        ys, xs = np.nonzero(low)
-        rings[1].append((ys + y0, xs + x0))
-        if arr.ndim == 2:  # I420: the chroma ring (boxes are even-aligned, I420 sizes even)
-            low2 = low[0::2, 0::2] | low[1::2, 0::2] | low[0::2, 1::2] | low[1::2, 1::2]
-            ys, xs = np.nonzero(low2)
-            rings[2].append((ys + y0 // 2, xs + x0 // 2))
-    ring_of = {sub: (np.concatenate([r[0] for r in parts]), np.concatenate([r[1] for r in parts]))
-               for sub, parts in rings.items() if parts}
-    if not ring_of or not len(ring_of[1][0]):
-        return out, filled, FillStats(filled=0.0, interpolated=0.0, sources=1)
     chain = [Source(arr, matrix), *sources[:MAX_SOURCES]]
-    inverses = [_inverse(src.matrix) for src in chain]
+    step = _weight_step(feather)
     used: set[int] = set()
     interpolated = 0.0
-    limit = np.iinfo(arr.dtype).max if np.issubdtype(arr.dtype, np.integer) else None
-    views = _plane_views(out)
-    for p, (view, sub) in enumerate(views):
-        ys, xs = ring_of[sub]
-        # the pixels' positions in luma units (4:2:0 chroma sample c sits at 2 c + 0.5)
-        lx = xs.astype(np.float32) * sub + (0.5 if sub == 2 else 0.0)
-        ly = ys.astype(np.float32) * sub + (0.5 if sub == 2 else 0.0)
-        remaining = np.ones(len(xs), dtype=np.float32)
-        acc = np.zeros(len(xs), dtype=np.float32)
-        open_ = np.arange(len(xs))
-        for k, (src, inv) in enumerate(zip(chain, inverses)):
-            if p and k not in used:
-                continue  # the chroma planes take what the luma plane found
-            if p == 0 and k and len(open_) > 64 and not _worth_it(inv, lx, ly, open_, width, height, feather):
-                continue
-            qx = inv[0, 0] * lx[open_] + inv[0, 1] * ly[open_] + inv[0, 2]
-            qy = inv[1, 0] * lx[open_] + inv[1, 1] * ly[open_] + inv[1, 2]
-            w = _inside(qx, qy, width, height, feather) * remaining[open_]
-            hit = w > 0
-            if not hit.any():
-                continue
-            used.add(k)
-            idx = open_[hit]
-            src_plane = _plane_views(np.asarray(src.planes))[p][0]
-            if sub == 2:  # back to the chroma plane's own sample positions
-                sx, sy = (qx[hit] - 0.5) / 2, (qy[hit] - 0.5) / 2
-            else:
-                sx, sy = qx[hit], qy[hit]
-            acc[idx] += w[hit] * _sample(src_plane, sx, sy)
-            remaining[idx] -= w[hit]
-            open_ = open_[remaining[open_] > _COVERED]
-            if not len(open_):
-                break
-        cover = 1.0 - remaining
-        values = np.where(cover > 0, acc / np.maximum(cover, 1e-12), 0).astype(np.float32)
-        trust = np.clip(cover / _TRUSTED, 0.0, 1.0)
-        if p == 0:
-            interpolated = float((1.0 - trust).sum()) / (width * height)
-        if (trust < 1).any():
-            values = _interpolate_holes(view, ys, xs, values, trust)
-        if limit is not None:
-            values = np.clip(np.rint(values), 0, limit)
-        view[ys, xs] = values.astype(view.dtype)
-    stats = FillStats(filled=float(filled.mean()), interpolated=interpolated, sources=max(len(used), 1))
+    for box in border_strips(matrix, width, height, feather):
+        box_used, box_interpolated = _fill_box(out, chain, box, width, height, feather, step, filled)
+        used |= box_used
+        interpolated += box_interpolated
+    stats = FillStats(filled=float(filled.mean()), interpolated=interpolated / (width * height),
+                      sources=max(len(used), 1))
     return out, filled, stats
 
 
-def _worth_it(inv: np.ndarray, lx: np.ndarray, ly: np.ndarray, open_: np.ndarray, width: int, height: int,
-              feather: float) -> bool:
-    """Whether a source covers at least :data:`_MIN_GAIN` of the open pixels, judged on a
-    sample of them (a neighbour that barely moved against this frame covers nothing new)."""
-    sample = open_[::max(len(open_) // 256, 1)]
-    qx = inv[0, 0] * lx[sample] + inv[0, 1] * ly[sample] + inv[0, 2]
-    qy = inv[1, 0] * lx[sample] + inv[1, 1] * ly[sample] + inv[1, 2]
-    return float(_inside(qx, qy, width, height, feather).mean()) >= _MIN_GAIN
+def _weight_step(feather: float) -> int:
+    """Grid step (px) of the weight maps: they are piecewise linear over ``feather`` px, so a
+    grid of a quarter of it, upsampled bilinearly, is exact but at the two kinks."""
+    return int(np.clip(feather // 4, 1, 8))
+
+
+def _fill_box(out: np.ndarray, chain: list[Source], box: tuple[int, int, int, int], width: int, height: int,
+              feather: float, step: int, filled: np.ndarray) -> tuple[set[int], float]:
+    """Composite one border box of ``out`` in place from ``chain`` (the current frame first)."""
+    x0, y0, x1, y1 = box
+    bw, bh = x1 - x0, y1 - y0
+    views = _plane_views(out)
+    remaining = np.ones((bh, bw), dtype=np.float32)
+    acc = [np.zeros((bh // sub, bw // sub), dtype=np.float32) for _, sub in views]
+    inverses = [_inverse(src.matrix) for src in chain]
+    used: set[int] = set()
+    for k in _picks(inverses, remaining, box, width, height, feather, step):
+        open_box = _open_box(remaining)
+        if open_box is None:
+            break
+        ox0, oy0, ox1, oy1 = open_box
+        part = (x0 + ox0, y0 + oy0, x0 + ox1, y0 + oy1)
+        left = remaining[oy0:oy1, ox0:ox1]
+        w = _weight_map(inverses[k], part, width, height, feather, step) * left
+        if k == 0:
+            filled[y0:y1, x0:x1] = 1.0
+            filled[part[1]:part[3], part[0]:part[2]] = 1.0 - w
+        if not w.any():
+            continue
+        used.add(k)
+        w_chroma = None
+        for a, (view, sub), src_view in zip(acc, views, _plane_views(np.asarray(chain[k].planes))):
+            ph, pw = (oy1 - oy0) // sub, (ox1 - ox0) // sub
+            m = _plane_matrix(chain[k].matrix, part[0], part[1], sub)
+            warped = cv2.warpAffine(np.ascontiguousarray(src_view[0]), m, (pw, ph), flags=cv2.INTER_LINEAR,
+                                    borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
+            if sub == 1:
+                weight = w
+            else:
+                if w_chroma is None:
+                    w_chroma = cv2.resize(w, (pw, ph), interpolation=cv2.INTER_AREA)
+                weight = w_chroma
+            a_part = a[oy0 // sub:oy0 // sub + ph, ox0 // sub:ox0 // sub + pw]
+            cv2.accumulateProduct(warped, weight, a_part)
+        left -= w
+    cover = 1.0 - remaining
+    holes = _open_box(_TRUSTED - cover + _COVERED)  # where cover < _TRUSTED: interpolated
+    interpolated = 0.0
+    if holes is not None:
+        interpolated = float(np.clip(1.0 - cover / _TRUSTED, 0.0, 1.0).sum())
+    depth = {np.dtype(np.uint8): cv2.CV_8U, np.dtype(np.uint16): cv2.CV_16U}.get(out.dtype, cv2.CV_32F)
+    for a, (view, sub) in zip(acc, views):
+        c = cover if sub == 1 else cv2.resize(cover, (a.shape[1], a.shape[0]), interpolation=cv2.INTER_AREA)
+        c = np.maximum(c, 1e-6)
+        target = view[y0 // sub:y1 // sub, x0 // sub:x1 // sub]
+        if holes is None:  # rounded and saturated to the plane's type in one step
+            target[...] = cv2.divide(a, c, dtype=depth)
+            continue
+        values = a / c
+        hx0, hy0, hx1, hy1 = (v // sub for v in holes)
+        pad = 16 // sub  # push-pull over the holes and a margin of known pixels around them
+        ry0, ry1 = max(hy0 - pad, 0), min(hy1 + pad, values.shape[0])
+        rx0, rx1 = max(hx0 - pad, 0), min(hx1 + pad, values.shape[1])
+        trust = np.clip(c[ry0:ry1, rx0:rx1] / _TRUSTED, 0.0, 1.0).astype(np.float32)
+        values[ry0:ry1, rx0:rx1] = push_pull(values[ry0:ry1, rx0:rx1], trust)
+        target[...] = cv2.convertScaleAbs(values) if depth == cv2.CV_8U else \
+            np.clip(np.rint(values), 0, np.iinfo(view.dtype).max if depth == cv2.CV_16U else np.inf).astype(view.dtype)
+    return used, interpolated
+
+
+def _picks(inverses: list[np.ndarray], remaining: np.ndarray, box: tuple[int, int, int, int], width: int,
+           height: int, feather: float, step: int) -> Iterator[int]:
+    """The sources to use, one at a time: the current frame, then, among the neighbours left,
+    the nearest in time whose cover of the still open pixels (judged on a coarse grid) is at
+    least half the best one's. A neighbour that barely moved against this frame covers
+    nothing new and is never warped; fewer sources mean fewer seams."""
+    yield 0
+    x0, y0, x1, y1 = box
+    grid = max(step, 4)
+    gy, gx = np.mgrid[0:y1 - y0:grid, 0:x1 - x0:grid]
+    px, py = (gx + x0).astype(np.float32), (gy + y0).astype(np.float32)
+    left = list(range(1, len(inverses)))
+    while left:
+        rem = remaining[gy, gx]
+        open_ = rem > _COVERED
+        if not open_.any():
+            return
+        sx, sy, sr = px[open_], py[open_], rem[open_]
+        gains = []
+        for k in left:
+            inv = inverses[k]
+            qx = inv[0, 0] * sx + inv[0, 1] * sy + inv[0, 2]
+            qy = inv[1, 0] * sx + inv[1, 1] * sy + inv[1, 2]
+            gains.append(float((_inside(qx, qy, width, height, feather) * sr).mean()))
+        best = max(gains)
+        if best < _MIN_GAIN:
+            return
+        pick = next(k for k, g in zip(left, gains) if g >= 0.5 * best)
+        left.remove(pick)
+        yield pick
+
+
+def _open_box(remaining: np.ndarray) -> tuple[int, int, int, int] | None:
+    """Even-aligned bounding box (x0, y0, x1, y1) of the pixels still open, or None."""
+    open_ = remaining > _COVERED
+    rows, cols = np.flatnonzero(open_.any(axis=1)), np.flatnonzero(open_.any(axis=0))
+    if not len(rows):
+        return None
+    h, w = remaining.shape
+    return (cols[0] // 2 * 2, rows[0] // 2 * 2, min(w, (cols[-1] + 2) // 2 * 2), min(h, (rows[-1] + 2) // 2 * 2))
+
+
+def _weight_map(inv: np.ndarray, box: tuple[int, int, int, int], width: int, height: int, feather: float,
+                step: int) -> np.ndarray:
+    """A source's :func:`edge_weight` over ``box``, computed on a grid of ``step`` px and
+    upsampled bilinearly (exactly aligned: grid node j sits on pixel j * step)."""
+    x0, y0, x1, y1 = box
+    bw, bh = x1 - x0, y1 - y0
+    if step == 1:
+        xs = np.arange(x0, x1, dtype=np.float32)
+        ys = np.arange(y0, y1, dtype=np.float32)[:, None]
+    else:
+        xs = (x0 + step * np.arange(-(-bw // step) + 1)).astype(np.float32)
+        ys = (y0 + step * np.arange(-(-bh // step) + 1)).astype(np.float32)[:, None]
+    qx = inv[0, 0] * xs + inv[0, 1] * ys + inv[0, 2]
+    qy = inv[1, 0] * xs + inv[1, 1] * ys + inv[1, 2]
+    w = _inside(qx, qy, width, height, feather).astype(np.float32)
+    if step == 1:
+        return w
+    up = np.array([[step, 0.0, 0.0], [0.0, step, 0.0]])
+    return cv2.warpAffine(w, up, (bw, bh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
+def _plane_matrix(matrix: np.ndarray, dx: float, dy: float, sub: int) -> np.ndarray:
+    """A luma map on one plane (4:2:0 chroma: :func:`warp.chroma_matrix`), into a box whose
+    top-left is (dx, dy) in luma pixels."""
+    m = warp.chroma_matrix(matrix) if sub == 2 else np.asarray(matrix, dtype=np.float64).reshape(2, 3).copy()
+    m[0, 2] -= dx / sub
+    m[1, 2] -= dy / sub
+    return m
 
 
 def _inverse(matrix: np.ndarray) -> np.ndarray:
@@ -280,42 +350,6 @@ def _inside(qx: np.ndarray, qy: np.ndarray, width: int, height: int, feather: fl
     """A source's weight at source positions (qx, qy): its distance inside, over ``feather``."""
     d = np.minimum(np.minimum(qx, (width - 1) - qx), np.minimum(qy, (height - 1) - qy)) + 0.5
     return np.clip(d / np.float32(feather), 0.0, 1.0)
-
-
-#: Pixels per row of the remap grids (cv2.remap takes maps under 32767 wide).
-_ROW = 1024
-
-
-def _sample(plane: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Bilinear samples of a 2-D plane at float positions, as float32 (edges replicated)."""
-    n = len(x)
-    rows = -(-n // _ROW)
-    mx = np.zeros(rows * _ROW, dtype=np.float32)
-    my = np.zeros(rows * _ROW, dtype=np.float32)
-    mx[:n], my[:n] = x, y
-    got = cv2.remap(np.ascontiguousarray(plane), mx.reshape(rows, _ROW), my.reshape(rows, _ROW), cv2.INTER_LINEAR,
-                    borderMode=cv2.BORDER_REPLICATE)
-    return got.reshape(-1)[:n].astype(np.float32)
-
-
-def _interpolate_holes(view: np.ndarray, ys: np.ndarray, xs: np.ndarray, values: np.ndarray,
-                       trust: np.ndarray) -> np.ndarray:
-    """``values`` of the ring pixels (ys, xs), their holes (trust < 1) filled by push-pull
-    over the holes' bounding box, with a margin of known pixels around it."""
-    holes = trust < 1
-    h, w = view.shape
-    pad = 16
-    y0, y1 = max(int(ys[holes].min()) - pad, 0), min(int(ys[holes].max()) + pad + 1, h)
-    x0, x1 = max(int(xs[holes].min()) - pad, 0), min(int(xs[holes].max()) + pad + 1, w)
-    region = view[y0:y1, x0:x1].astype(np.float32)
-    weight = np.ones(region.shape, dtype=np.float32)
-    inside = (ys >= y0) & (ys < y1) & (xs >= x0) & (xs < x1)
-    ry, rx = ys[inside] - y0, xs[inside] - x0
-    region[ry, rx], weight[ry, rx] = values[inside], trust[inside]
-    region = push_pull(region, weight)
-    values = values.copy()
-    values[inside] = region[ry, rx]
-    return values
 
 
 def neighbour_order(offsets: tuple[int, ...] = NEIGHBOUR_OFFSETS) -> list[int]:
