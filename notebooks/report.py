@@ -247,8 +247,8 @@ else:
 #
 # For a few clips (one per condition first): the raw camera path per parameter, its upper
 # and lower envelopes, their average and the smoothed path that was followed (envelopes
-# are the smoother's own, so only the paper's smoothing has them); then input (top)
-# and output (bottom) frames at evenly spaced times.
+# are the smoother's own, so only the paper's smoothing has them); then frames at evenly
+# spaced times: the input, our cropped output, our full-frame output and vid.stab's.
 
 # %%
 views = figures.clip_views(score_tables.load_scores(scores_path), stabilized_root, real_index_path) \
@@ -261,4 +261,5 @@ for view in views:
     layers = figures.transforms_layers(path)
     display(Image(data=figures.figure_png(figures.trajectory_figure(layers, f"{view['clip']} — {view['method']}"))))
     if view["input"] and view["output"]:
-        display(Image(data=figures.image_png(figures.frame_strip(view["input"], view["output"]))))
+        display(Image(data=figures.image_png(figures.frame_strip(view["input"], view["output"], more=view["others"],
+                                                                 output_label=view["method"]))))

@@ -107,6 +107,7 @@ class Method:
     description: str = ""
     label: str = ""
     ablation: bool = False
+    fill: str = "none"  # "neighbours": our stabilizer full-frame (the border filled, no crop)
 
     @property
     def external(self) -> bool:
@@ -170,6 +171,9 @@ DEFAULT_ESTIMATOR = "learned"
 METHODS: dict[str, Method] = _index([
     Method("ours", "learned", DEFAULT_SMOOTHER, description="FlowFitNet motion + the paper's envelope/SG smoothing",
            label="ours (FlowFitNet + envelope smoothing)", ablation=True),
+    Method("ours-full", "learned", DEFAULT_SMOOTHER, fill="neighbours",
+           description="ours, full frame: no crop, the border each correction uncovers filled from "
+                       "motion-compensated neighbouring frames", label="ours, full frame (no crop)"),
     Method("paper", "learned-paper", DEFAULT_SMOOTHER, description="the paper's complete model (f_tr + f_rs)",
            label="complete model (f_tr + f_rs)", ablation=True),
     Method("single-network", "learned-single", DEFAULT_SMOOTHER,

@@ -181,9 +181,9 @@ def run_python_vidstab(source: str | os.PathLike, output: str | os.PathLike, *, 
 
 
 def run_method(name: str, spec: MethodSpec, source: str | os.PathLike, out_dir: str | os.PathLike, *,
-               weights: str | os.PathLike | None = None, fill_mode: str = "none") -> MethodRun:
-    """Stabilize ``source`` with one method into ``out_dir/<name>.mp4`` (our stabilizer's
-    methods in full-frame mode with ``fill_mode="neighbours"``; the external ones as they are).
+               weights: str | os.PathLike | None = None) -> MethodRun:
+    """Stabilize ``source`` with one method into ``out_dir/<name>.mp4`` (full-frame when the
+    method's ``fill`` says so).
 
     Our stabilizer also writes ``<name>.transforms.csv`` (pair motion, paths, corrections).
     A :class:`~pipeline.core.errors.SynthstabError` of the method (e.g. a checkpoint that does
@@ -201,7 +201,7 @@ def run_method(name: str, spec: MethodSpec, source: str | os.PathLike, out_dir: 
             result = None
         else:
             result = stabilize_video(source, out, motion_method=spec.motion, smoothing=spec.smoothing,
-                                     estimator=make_estimator(spec.motion, weights=weights), fill_mode=fill_mode)
+                                     estimator=make_estimator(spec.motion, weights=weights), fill_mode=spec.fill)
             write_transforms_csv(files.transforms(name), result)
     except SynthstabError as err:
         return MethodRun(name, spec, out, time.perf_counter() - t0, error=str(err))

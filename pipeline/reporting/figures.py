@@ -82,10 +82,12 @@ def figure_png(fig, *, dpi: int = 90) -> bytes:
 
 
 def frame_strip(input_video: str | os.PathLike, output_video: str | os.PathLike, *, n: int = 4,
-                width: int = 200) -> np.ndarray:
-    """Before (top row) / after (bottom row) frames at ``n`` evenly spaced times, BGR uint8.
+                width: int = 200, more: Mapping[str, str | os.PathLike] | None = None,
+                output_label: str = "output") -> np.ndarray:
+    """Before (top row) / after (next row) frames at ``n`` evenly spaced times, BGR uint8;
+    ``more`` adds a row per labelled video (e.g. the full-frame output, vid.stab's).
 
-    Frames are scaled to ``width`` pixels wide; both videos are decoded once, streaming.
+    Frames are scaled to ``width`` pixels wide; each video is decoded once, streaming.
     """
     import cv2
 
@@ -104,13 +106,14 @@ def frame_strip(input_video: str | os.PathLike, output_video: str | os.PathLike,
                 out.append(cv2.resize(frame, (width, max(2, round(h * width / w))), interpolation=cv2.INTER_AREA))
         return out
 
-    rows = [grab(input_video), grab(output_video)]
-    k = min(len(rows[0]), len(rows[1]))
+    labels = ["input", output_label, *(more or {})]
+    rows = [grab(input_video), grab(output_video), *(grab(p) for p in (more or {}).values())]
+    k = min(len(r) for r in rows)
     if k == 0:
         raise ValueError(f"no frames decoded from '{input_video}' or '{output_video}'")
     gap = 4
     lines = []
-    for label, frames in zip(("input", "output"), rows):
+    for label, frames in zip(labels, rows):
         h = max(f.shape[0] for f in frames[:k])
         tiles = [cv2.copyMakeBorder(f, 0, h - f.shape[0], 0, gap, cv2.BORDER_CONSTANT, value=(255, 255, 255))
                  for f in frames[:k]]
@@ -122,7 +125,7 @@ def frame_strip(input_video: str | os.PathLike, output_video: str | os.PathLike,
     lines = [cv2.copyMakeBorder(line, 0, 0, 0, width_px - line.shape[1], cv2.BORDER_CONSTANT, value=(255, 255, 255))
              for line in lines]
     spacer = np.full((gap, width_px, 3), 255, np.uint8)
-    return np.vstack([lines[0], spacer, lines[1]])
+    return np.vstack([part for line in lines for part in (line, spacer)][:-1])
 
 
 def image_png(image_bgr: np.ndarray) -> bytes:
@@ -151,17 +154,22 @@ def pick_clips(rows: Sequence[Mapping], n: int = 3) -> list[str]:
 
 
 def pick_method(methods: Sequence[str]) -> str | None:
-    """The method to plot: a learned one (``learned``, ``learned-paper``), else the default
-    ``klt``, else the first one smoothed with the paper's envelopes."""
-    for preferred in ("learned", "learned-paper", "klt"):
+    """The method to plot: ours or another learned one (``learned``, ``learned-paper``), else
+    ``klt``, else the first cropped one smoothed with the paper's envelopes (a full-frame
+    output is shown beside it, :func:`clip_views`)."""
+    from pipeline.core import catalogue
+
+    for preferred in ("ours", "learned", "learned-paper", "paper", "klt"):
         if preferred in methods:
             return preferred
-    return next((m for m in methods if m not in NOT_ENVELOPE), None)
+    full = {name for name, m in catalogue.METHODS.items() if m.fill != "none"}
+    return next((m for m in methods if m not in NOT_ENVELOPE and m not in full), None)
 
 
 def clip_views(rows: Sequence[Mapping], stabilized_root: str | os.PathLike,
                real_index: str | os.PathLike | None = None, *, n_clips: int = 3) -> list[dict]:
-    """What to plot per picked clip: ``clip, condition, method, transforms, input, output``.
+    """What to plot per picked clip: ``clip, condition, method, transforms, input, output``
+    and ``others`` (label -> video: the full-frame output and vid.stab's, where present).
 
     ``input`` is the trimmed ``input.mp4`` the asset stabilized when present, else the clip
     from the real index; paths that do not exist are ``None``. Clips without a
@@ -183,10 +191,13 @@ def clip_views(rows: Sequence[Mapping], stabilized_root: str | os.PathLike,
         trimmed = files.trimmed_input
         source = trimmed if trimmed.is_file() else (Path(sources[clip]) if sources.get(clip) else None)
         output = files.video(method)
+        # beside it, where they were run: our full-frame output and vid.stab's
+        others = {label: files.video(name) for label, name in (("full frame", "ours-full"), ("vid.stab", "vidstab"))
+                  if name in methods and name != method and files.video(name).is_file()}
         out.append({"clip": clip, "condition": conditions[clip], "method": method,
                     "transforms": files.transforms(method),
                     "input": source if source is not None and source.is_file() else None,
-                    "output": output if output.is_file() else None})
+                    "output": output if output.is_file() else None, "others": others})
     return out
 
 

@@ -129,3 +129,11 @@ def test_an_unknown_fill_is_one_clear_error(shaky_video, tmp_path):
     with pytest.raises(SynthstabError, match="unknown fill 'mirror'"):
         stabilize_video(shaky_video[0], tmp_path / "o.mp4", fill_mode="mirror")
     assert not (tmp_path / "o.mp4").exists()
+
+
+def test_the_catalogue_method_ours_full_runs_full_frame(shaky_video, tmp_path):
+    from pipeline.core import catalogue
+    from pipeline.evaluation import runner
+
+    run = runner.run_method("ours-full", catalogue.METHODS["ours-full"], shaky_video[0], tmp_path)
+    assert run.error is None and run.result.fill == "neighbours" and run.result.summary()["crop"] == 1.0

@@ -55,14 +55,13 @@ def runnable_methods(context, methods, *, smoothing: str, weights: Mapping[str, 
 
 
 def run_and_score(context, key: str, condition: str, specs: dict, source, out_dir, *,
-                  weights: Mapping[str, WeightsChoice], true_params=None, on_run=None,
-                  fill_mode: str = "none") -> tuple[list[dict], dict]:
+                  weights: Mapping[str, WeightsChoice], true_params=None, on_run=None) -> tuple[list[dict], dict]:
     """Every method of ``specs`` on ``source`` into ``out_dir``, then one scoring pass.
 
     Failures are logged and become invalid rows (they lower the success rate); ``on_run``
     is called with each successful :class:`~pipeline.evaluation.runner.MethodRun` (e.g. to
     write its recording). Each learned method loads the weights ``weights`` chose for its
-    estimator. ``fill_mode="neighbours"`` runs our stabilizer's methods full-frame.
+    estimator.
 
     Returns
     -------
@@ -72,8 +71,7 @@ def run_and_score(context, key: str, condition: str, specs: dict, source, out_di
     runs, outputs = [], {}
     for name, spec in specs.items():
         choice = weights.get(spec.motion)
-        run = runner.run_method(name, spec, source, out_dir, weights=choice.folder if choice is not None else None,
-                                fill_mode=fill_mode)
+        run = runner.run_method(name, spec, source, out_dir, weights=choice.folder if choice is not None else None)
         runs.append(run)
         if run.error:
             context.log.warning(f"{key} {name} failed: {run.error}")
@@ -84,6 +82,7 @@ def run_and_score(context, key: str, condition: str, specs: dict, source, out_di
             on_run(run)
     # one scoring pass: the source's features are extracted once for every method
     rows = [{"clip": key, "condition": condition, **row,
-             "motion": specs[row["method"]].motion, "smoothing": specs[row["method"]].smoothing}
+             "motion": specs[row["method"]].motion, "smoothing": specs[row["method"]].smoothing,
+             "fill": specs[row["method"]].fill}
             for row in runner.score_runs(source, runs, true_params=true_params)]
     return rows, outputs

@@ -32,7 +32,6 @@ class StabilizedVideosConfig(dg.Config):
     max_frames: int = 0           # 0 = whole clip
     recordings: bool = True       # a Rerun .rrd per stabilized video (trajectories + frames), next to it
     recording_width: int = 320    # frames in the recordings are downscaled to this width
-    fill: str = "none"            # "neighbours": our methods full-frame (borders filled from neighbouring frames)
 
 
 def requested_methods(config: StabilizedVideosConfig) -> list[str]:
@@ -119,20 +118,19 @@ def build_real_assets(video_folder: str | Path | None = None, profile: datasets.
                 recording.record_stabilization(rrds[run.name], run.result, source, run.video,
                                                width=config.recording_width, info={"clip": key, "method": run.name})
 
-        if config.fill not in ("none", "neighbours"):
-            raise dg.Failure(f"fill must be 'none' or 'neighbours', got {config.fill!r}")
         rows, outputs = run_and_score(context, key, clip.condition, specs, source, out_dir, weights=weights,
-                                      on_run=record, fill_mode=config.fill)
+                                      on_run=record)
         if rows and all(r.get("error") for r in rows):  # nothing was stabilized: no scores to keep
             raise dg.Failure(f"every method failed on clip {key!r}; the first: {rows[0]['error']}")
         atomic_write_json(out.scores, rows)
         return dg.MaterializeResult(check_results=output_check_results(source, outputs, specs), metadata={
-            "clip": key, "condition": clip.condition, "methods": len(rows), "fill": config.fill,
+            "clip": key, "condition": clip.condition, "methods": len(rows),
             "skipped": dg.MetadataValue.json(skipped), **weights_metadata(used_weights(specs, weights)),
             "recordings": dg.MetadataValue.json({n: str(p) for n, p in rrds.items()}),
             **({"recording": dg.MetadataValue.path(str(next(iter(rrds.values()))))} if rrds else {}),
             "scores": dg.MetadataValue.md(tables.markdown_table(
-                rows, ["method", "stability", "residual_shake_px", "distortion", "cropping", "valid", "seconds"])),
+                rows, ["method", "fill", "stability", "residual_shake_px", "distortion", "cropping", "valid",
+                       "seconds"])),
         })
 
     @dg.asset(group_name="real", deps=[stabilized_videos],
