@@ -136,4 +136,4 @@ def test_the_catalogue_method_ours_full_runs_full_frame(shaky_video, tmp_path):
     from pipeline.evaluation import runner
 
     run = runner.run_method("ours-full", catalogue.METHODS["ours-full"], shaky_video[0], tmp_path)
-    assert run.error is None and run.result.fill == "neighbours" and run.result.summary()["crop"] == 1.0
+    assert not run.error and run.result.fill == "neighbours" and run.result.summary()["crop"] == 1.0
