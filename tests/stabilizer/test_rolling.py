@@ -103,3 +103,20 @@ def test_a_clip_longer_than_the_buffer_is_planned_with_the_buffer_as_lookahead()
     rp, decided = feed(track, lookahead=None, cap=60)
     assert rp.lookahead == 60 and [f for f, _ in decided] == list(range(150))
     assert max(known - frame - 1 for frame, known in decided[:-60]) <= 60
+
+
+@pytest.mark.parametrize("lookahead", [None, 20])
+def test_fill_neighbours_never_cross_a_cut_or_a_failed_pair(lookahead):
+    n = 60
+    params = np.tile([0.01, 0.0, 0.0, 1.0], (n - 1, 1))  # +1.8 px per frame in x
+    rp = RollingPlanner(W, H, lookahead=lookahead, crop=0.9)
+    for k, p in enumerate(params):
+        ok = k != 44                        # pair 44 -> 45 failed
+        similarity = 0.05 if k == 29 else 0.95  # a shot cut between frames 29 and 30
+        rp.add(PairMotion(p, ok), similarity)
+    rp.finish()
+    reach = dict(rp.neighbour_maps(32, [-1, 1, -2, 2, -3, 3, -4, 4]))
+    assert set(reach) == {31, 33, 30, 34, 35, 36}  # 29 and 28 are the other shot
+    assert reach[34][0, 2] == pytest.approx(-2 * 0.01 * min(W, H))  # frame 34 -> 32: two steps back
+    assert reach[31][0, 2] == pytest.approx(0.01 * min(W, H))
+    assert set(dict(rp.neighbour_maps(43, [1, 2, 3]))) == {44}  # not across the failed pair
