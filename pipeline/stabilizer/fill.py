@@ -232,9 +232,13 @@ def _fill_box(out: np.ndarray, chain: list[Source], box: tuple[int, int, int, in
         w_chroma = None
         for a, (view, sub), src_view in zip(acc, views, _plane_views(np.asarray(chain[k].planes))):
             ph, pw = (oy1 - oy0) // sub, (ox1 - ox0) // sub
-            m = _plane_matrix(chain[k].matrix, part[0], part[1], sub)
-            warped = cv2.warpAffine(np.ascontiguousarray(src_view[0]), m, (pw, ph), flags=cv2.INTER_LINEAR,
-                                    borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
+            if k == 0:  # the current frame is warped already: the output holds it
+                warped = view[part[1] // sub:part[1] // sub + ph, part[0] // sub:part[0] // sub + pw]
+            else:
+                m = _plane_matrix(chain[k].matrix, part[0], part[1], sub)
+                warped = cv2.warpAffine(np.ascontiguousarray(src_view[0]), m, (pw, ph), flags=cv2.INTER_LINEAR,
+                                        borderMode=cv2.BORDER_REPLICATE)
+            warped = warped.astype(np.float32)
             if sub == 1:
                 weight = w
             else:
