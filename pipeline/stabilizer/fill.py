@@ -42,9 +42,9 @@ _COVERED = 1e-3
 #: 0.5 / feather); below it push-pull interpolation takes over, smoothly.
 _TRUSTED = 0.05
 #: A neighbour is used when it covers at least this fraction of the still open pixels of
-#: a box and this many pixels (each costs a warp of the box).
+#: a box, and this fraction of the frame (each costs a warp of the box; 230 px at 640x360).
 _MIN_GAIN = 0.01
-_MIN_GAIN_PX = 200
+_MIN_GAIN_AREA = 0.001
 FILL_MODES = ("none", "neighbours")
 
 
@@ -300,7 +300,7 @@ def _picks(inverses: list[np.ndarray], remaining: np.ndarray, box: tuple[int, in
             qy = inv[1, 0] * sx + inv[1, 1] * sy + inv[1, 2]
             gains.append(float((_inside(qx, qy, width, height, feather) * sr).mean()))
         best = max(gains)
-        if best < _MIN_GAIN or best * open_.sum() * grid * grid < _MIN_GAIN_PX:
+        if best < _MIN_GAIN or best * open_.sum() * grid * grid < _MIN_GAIN_AREA * width * height:
             return  # what is left is a few pixels: push-pull does them
         pick = next(k for k, g in zip(left, gains) if g >= 0.5 * best)
         left.remove(pick)
