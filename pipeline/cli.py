@@ -395,6 +395,31 @@ def cmd_live_benchmark(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_fill_benchmark(args: argparse.Namespace) -> int:
+    from pipeline.evaluation import fill_quality
+    from pipeline.evaluation.shaky_clips import parse_size
+
+    try:
+        width, height = parse_size(args.size)
+    except ValueError as err:
+        raise SynthstabError(f"--size: {err}") from None
+    fill_quality.check_options(conditions=args.conditions, n_scenes=args.scenes, width=width, height=height,
+                               n_frames=args.frames, motion_method=args.motion)
+    _check_options(args)  # --lookahead, before minutes of rendering
+    if args.json:
+        _check_writable_file(Path(args.json), "--json")
+    results = fill_quality.run_fill_benchmark(conditions=args.conditions, n_scenes=args.scenes,
+                                              scenes=args.scene or None, videos=args.videos, seed=args.seed,
+                                              width=width, height=height, n_frames=args.frames,
+                                              motion_method=args.motion, weights=args.weights,
+                                              oracle=not args.no_oracle, lookahead=args.lookahead,
+                                              json_path=args.json, quiet=args.quiet)
+    print(fill_quality.format_tables(results, markdown=args.markdown))
+    if args.json:
+        print(f"json: {args.json}", file=sys.stderr)
+    return 0
+
+
 def cmd_fuzz(args: argparse.Namespace) -> int:
     from pipeline.core.console import check_stdout, print_result
     from pipeline.evaluation import fuzz
@@ -602,6 +627,34 @@ def _args_live_benchmark(p: argparse.ArgumentParser) -> None:
     p.set_defaults(func=cmd_live_benchmark)
 
 
+def _args_fill_benchmark(p: argparse.ArgumentParser) -> None:
+    from pipeline.core.catalogue import DEFAULT_ESTIMATOR, ESTIMATORS
+    from pipeline.core.conditions import CONDITIONS
+    from pipeline.evaluation.fill_quality import DEFAULT_FRAMES, DEFAULT_SCENES, DEFAULT_SIZE
+
+    p.add_argument("--conditions", nargs="+", default=list(CONDITIONS), metavar="CONDITION",
+                   help=f"conditions to render: {', '.join(CONDITIONS)} (default: all)")
+    p.add_argument("--scenes", type=int, default=DEFAULT_SCENES,
+                   help=f"stills drawn from the clip folder, as the yardstick draws them (default: {DEFAULT_SCENES})")
+    p.add_argument("--scene", action="append", default=None, metavar="KEY", help="take this clip's still (repeatable)")
+    p.add_argument("--videos", default=None, help="folder of clips for the stills (default: the real clip folder)")
+    p.add_argument("--seed", type=int, default=0, help="seeds the scenes, the shake and the weather")
+    p.add_argument("--size", default=f"{DEFAULT_SIZE[0]}x{DEFAULT_SIZE[1]}", metavar="WxH",
+                   help="rendered clip size, even (default: %(default)s)")
+    p.add_argument("--frames", type=int, default=DEFAULT_FRAMES, help="frames per clip (default: %(default)s)")
+    p.add_argument("--motion", default=DEFAULT_ESTIMATOR, metavar="METHOD",
+                   help=f"our stabilizer's motion estimator: {', '.join(sorted(ESTIMATORS))} (default: %(default)s)")
+    p.add_argument("--weights", default=None, help="checkpoint folder of the learned estimators")
+    p.add_argument("--lookahead", default="auto", metavar="SECONDS",
+                   help="our stabilizer's --lookahead (default: auto, as 'synthstab stabilize')")
+    p.add_argument("--no-oracle", action="store_true",
+                   help="skip the fill with exact pair motions (which separates the fill from motion error)")
+    p.add_argument("--json", metavar="FILE", default=None, help="also write every row and the summary as strict JSON")
+    p.add_argument("--markdown", action="store_true", help="print Markdown tables")
+    p.add_argument("-q", "--quiet", action="store_true", help="no per-clip progress lines on stderr")
+    p.set_defaults(func=cmd_fill_benchmark)
+
+
 def _args_fuzz(p: argparse.ArgumentParser) -> None:
     from pipeline.evaluation.fuzz import FAMILIES
 
@@ -638,6 +691,15 @@ COMMANDS = {
     "crop-curve": (dict(help="residual shake against cropping ratio for one clip, with vid.stab's point"), _args_crop_curve),
     "live-benchmark": (dict(help="latency of live stabilization: clips sent through a pipe at their "
                                               "frame rate to 'stabilize - -o -', each frame timed"), _args_live_benchmark),
+    "fill-benchmark": (dict(help="quality of the full-frame fill (--fill neighbours) against the exact truth, "
+                                 "beside naive fills, in normal weather and under fog, rain, snow and night",
+        description="Films the yardstick's real stills along a known camera path (plus hand shake, on a "
+                    "larger sensor so the truth beyond every frame edge is known, weather included), stabilizes "
+                    "each degraded clip with 'stabilize --fill neighbours' and scores the pixels the fill makes "
+                    "(luma PSNR, SSIM, motion-compensated flicker) beside black, vid.stab's keep, OpenCV's "
+                    "Telea inpainting and a replicated border on exactly the same pixels, and our fill with "
+                    "exact motions. One row per condition: mean over scenes, worst in brackets."),
+                       _args_fill_benchmark),
     "fuzz": (dict(help="seeded fuzzing of 'stabilize' and 'score': damaged bytes, timestamps, "
                                     "aspect, stream layouts and file names"), _args_fuzz),
 }
