@@ -423,9 +423,12 @@ def score_clip(truth: np.ndarray, valid: np.ndarray, filled: np.ndarray, outputs
     Returns
     -------
     ``{"filled_fraction", "beyond_fraction", "unscored_fraction", "fills": {name: {psnr,
-    psnr_beyond, ssim, flicker}}, "own": {psnr, flicker}, "truth_flicker"}``; ``psnr_beyond``
+    psnr_beyond, ssim, flicker}}, "own": {psnr, flicker}, "truth_flicker", "previous_truth_psnr"}``; ``psnr_beyond``
     is on the measured pixels wholly filled (``filled == 1``: beyond the current frame's
-    edge, where no fill can show the frame's own content).
+    edge, where no fill can show the frame's own content); ``previous_truth_psnr`` is the
+    previous frame's truth, motion-compensated exactly, as a prediction of this one's at the
+    measured pixels: what a perfect copy from the nearest neighbour would score (the world's
+    own change, e.g. the weather, is all it misses).
     """
     n, h, w = truth.shape
     measured = (filled > FILLED) & valid
@@ -435,6 +438,7 @@ def score_clip(truth: np.ndarray, valid: np.ndarray, filled: np.ndarray, outputs
     sums = {name: {"sq": 0.0, "sq_beyond": 0.0, "ssim": 0.0, "flick": 0.0} for name in outputs}
     own_sq, own_count = 0.0, 0
     counts, beyond_count, flick_count, own_flick, own_flick_count, truth_flick = 0, 0, 0, 0.0, 0, 0.0
+    truth_prev_sq = 0.0
     truth_f = truth.astype(np.float32)
     for i in range(n):
         m, b = measured[i], beyond[i]
@@ -458,7 +462,9 @@ def score_clip(truth: np.ndarray, valid: np.ndarray, filled: np.ndarray, outputs
         before = _warp_into(valid[i - 1].astype(np.uint8), d, nearest=True) > 0
         mf = m & reach & before
         flick_count += int(mf.sum())
-        truth_flick += float(np.abs(truth_f[i] - _warp_into(truth_f[i - 1], d))[mf].sum())
+        change = (truth_f[i] - _warp_into(truth_f[i - 1], d))[mf]
+        truth_flick += float(np.abs(change).sum())
+        truth_prev_sq += float(np.sum(change ** 2))
         for name, y in outputs.items():
             diff = np.abs(y[i].astype(np.float32) - _warp_into(y[i - 1].astype(np.float32), d))
             sums[name]["flick"] += float(diff[mf].sum())
@@ -476,7 +482,8 @@ def score_clip(truth: np.ndarray, valid: np.ndarray, filled: np.ndarray, outputs
             "fills": fills,
             "own": {"psnr": psnr_of(own_sq, own_count),
                     "flicker": own_flick / own_flick_count if own_flick_count else None},
-            "truth_flicker": truth_flick / flick_count if flick_count else None}
+            "truth_flicker": truth_flick / flick_count if flick_count else None,
+            "previous_truth_psnr": psnr_of(truth_prev_sq, flick_count)}
 
 
 # -- the stabilizer end to end ------------------------------------------------------------------------
@@ -666,6 +673,8 @@ def summarise(rows: list[dict]) -> dict:
             own[metric], own[f"{metric}_worst"] = agg([r["own"][metric] for r in rs], metric == "flicker")
         cell["own"] = own
         cell["truth_flicker"], cell["truth_flicker_worst"] = agg([r["truth_flicker"] for r in rs], True)
+        cell["previous_truth_psnr"], cell["previous_truth_psnr_worst"] = agg(
+            [r.get("previous_truth_psnr") for r in rs], False)
         cell["unscored_fraction"] = float(max(r["unscored_fraction"] for r in rs))
         diffs = _finite(r["driver"]["max_diff"] for r in rs)
         cell["driver_max_diff"] = max(diffs) if diffs else None
@@ -716,6 +725,8 @@ def verdicts(summary: dict) -> list[str]:
                 f"{'at least' if margin >= MARGIN_DB else 'NOT'} {MARGIN_DB:g} dB better than every naive fill")
         if cond == "normal":
             text += f"; {'at least' if ours >= CLEAN_FLOOR_DB else 'BELOW'} {CLEAN_FLOOR_DB:g} dB on clean frames"
+        if cell.get("previous_truth_psnr") is not None:
+            text += f"; a perfect copy of the previous frame would score {cell['previous_truth_psnr']:.2f} dB"
         flick, own = cell["fills"][OURS]["flicker"], cell["own"]["flicker"]
         if flick is not None and own is not None:
             text += (f"; flicker {flick:.2f} vs {own:.2f} on the frame's own pixels "
@@ -734,11 +745,15 @@ def format_tables(results: dict, *, markdown: bool = False) -> str:
     where = (f"{scenes} scene(s), {cfg.get('frames', '?')} frames at {cfg.get('width', '?')}x{cfg.get('height', '?')}, "
              f"motion {cfg.get('motion', '?')}")
     parts = []
-    header = ["condition", "filled", *[LABELS[f] for f in fills], "own pixels"]
+    header = ["condition", "filled", *[LABELS[f] for f in fills], "own pixels", "previous truth"]
     rows = [[cond, _num(c["filled_fraction"], 3),
              *[_cell(c["fills"][f]["psnr"], c["fills"][f]["psnr_worst"], 2) for f in fills],
-             _cell(c["own"]["psnr"], c["own"]["psnr_worst"], 2)] for cond, c in summary.items()]
-    parts.append(_render(f"Luma PSNR of the filled pixels, dB (mean over scenes, worst in brackets; {where})",
+             _cell(c["own"]["psnr"], c["own"]["psnr_worst"], 2),
+             _cell(c.get("previous_truth_psnr"), c.get("previous_truth_psnr_worst"), 2)]
+            for cond, c in summary.items()]
+    parts.append(_render(f"Luma PSNR of the filled pixels, dB (mean over scenes, worst in brackets; {where}); "
+                         "own pixels = ours where not filled; previous truth = the previous frame's truth, "
+                         "exactly motion-compensated (a perfect copy from the nearest neighbour)",
                          header, rows, markdown))
     header = ["condition", "wholly filled", *[LABELS[f] for f in fills]]
     rows = [[cond, _num(c.get("beyond_fraction"), 3),

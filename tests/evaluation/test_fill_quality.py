@@ -148,6 +148,7 @@ def test_flicker_is_motion_compensated(world):
     s = fq.score_clip(truth, valid, filled, {"perfect": truth, "frozen": frozen}, full_maps(frames), own="perfect")
     assert s["fills"]["perfect"]["psnr"] == float("inf")
     assert s["fills"]["perfect"]["flicker"] == pytest.approx(s["truth_flicker"])
+    assert s["previous_truth_psnr"] > 25  # the world barely changes once its motion is compensated
     assert s["own"]["flicker"] < 3 * s["truth_flicker"] + 1  # the frame's own pixels, compensated
     assert s["fills"]["frozen"]["flicker"] > 3 * s["truth_flicker"]
     # uncompensated (a wrong output motion), the perfect output flickers too
@@ -166,7 +167,8 @@ def _fake_results():
     def cell(ours):
         return {"scenes": 2, "filled_fraction": 0.04, "filled_fraction_worst": 0.05, "beyond_fraction": 0.02,
                 "fills": fills(ours), "own": {"psnr": 40.0, "psnr_worst": 39.0, "flicker": 1.2, "flicker_worst": 1.3},
-                "truth_flicker": 0.9, "truth_flicker_worst": 1.0, "unscored_fraction": 0.0, "driver_max_diff": 0.0,
+                "truth_flicker": 0.9, "truth_flicker_worst": 1.0, "previous_truth_psnr": 45.0,
+                "previous_truth_psnr_worst": 44.0, "unscored_fraction": 0.0, "driver_max_diff": 0.0,
                 "driver_output_psnr_db": 41.0, "interpolated": 0.0001, "sources": 12.0}
 
     return {"config": {"frames": 90, "width": 480, "height": 270, "motion": "learned"}, "scenes": [{}, {}],
@@ -184,6 +186,7 @@ def test_the_tables_format_plain_and_markdown():
         assert "normal: ours 38.50 dB, +18.50 dB over the best naive fill" in text
         assert "at least 32 dB on clean frames" in text
         assert "rain: ours 21.00 dB, +1.00 dB" in text and "NOT 3 dB better" in text
+        assert "45.00 (44.00)" in text and "previous frame would score 45.00 dB" in text
     assert "| normal | 0.040 | 38.50 (37.50) |" in md and "|---|" in md
     assert "|" not in plain.split("\n")[1]
     header = plain.split("\n")[1]
