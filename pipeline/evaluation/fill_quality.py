@@ -705,8 +705,8 @@ def _render(title: str, header: list[str], rows: list[list[str]], markdown: bool
         lines = [f"**{title}**", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
         return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])
     widths = [max(len(h), *(len(r[k]) for r in rows)) if rows else len(h) for k, h in enumerate(header)]
-    lines = [title, "  ".join(h.ljust(wd) for h, wd in zip(header, widths))]
-    return "\n".join(lines + ["  ".join(v.ljust(wd) for v, wd in zip(r, widths)) for r in rows])
+    lines = [title, "  ".join(h.ljust(wd) for h, wd in zip(header, widths)).rstrip()]
+    return "\n".join(lines + ["  ".join(v.ljust(wd) for v, wd in zip(r, widths)).rstrip() for r in rows])
 
 
 def verdicts(summary: dict) -> list[str]:
