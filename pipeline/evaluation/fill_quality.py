@@ -42,11 +42,16 @@ Pixels measured
 ---------------
 Those the full-frame output fills: ``filled > 0.5`` (the weight of content not from the
 current frame, :func:`pipeline.stabilizer.fill.fill_frame`), where the truth is defined (the
-preimage lies on the padded sensor; :data:`unscored` counts the rest, ~0). Every fill is
+preimage lies on the padded sensor; ``unscored_fraction`` counts the rest, ~0). Every fill is
 scored on exactly these pixels of exactly the same output camera. Measures are on luma
 (BT.709, TV range, the input's encoding), 0-255 peak:
 
-- ``psnr``: over all measured pixels of the clip (pooled squared error);
+- ``psnr``: over all measured pixels of the clip (pooled squared error); ``psnr_beyond`` over
+  those wholly filled (weight 1: beyond the current frame's edge; the others are the seam's
+  cross-fade, where the naive fills still show the frame itself); beside them ``own`` (our
+  output's own, unfilled pixels: the codec's and the warp's loss) and ``previous truth``
+  (the previous frame's truth, exactly motion-compensated: a perfect copy from the nearest
+  neighbour, short only of the world's own change, i.e. the weather);
 - ``ssim``: the SSIM map (Gaussian window, sigma 1.5) averaged over the measured pixels;
 - ``flicker``: mean absolute change of a measured pixel from the previous output frame,
   motion-compensated by the known output motion ``K_i K_{i-1}^-1``; beside it the same on
