@@ -62,7 +62,7 @@ from pipeline.stabilizer.plan import (
     parse_crop,
     check_crop_ratio,
 )
-from pipeline.stabilizer.options import BUFFER_MB, DEFAULT_LOOKAHEAD_S, FILL_MARGIN, LIVE_LOOKAHEAD_S, LIVE_TRIP_S
+from pipeline.stabilizer.options import BUFFER_MB, DEFAULT_LOOKAHEAD_S, LIVE_LOOKAHEAD_S, LIVE_TRIP_S
 from pipeline.stabilizer.rolling import RollingPlanner
 from pipeline.stabilizer.smoothing import SMOOTHERS
 
@@ -255,8 +255,6 @@ def prepare_stabilization(input_path: str | os.PathLike | BinaryIO, output_path:
     if fill_mode not in fill.FILL_MODES:
         raise SynthstabError(f"unknown fill {fill_mode!r}; choose one of {', '.join(fill.FILL_MODES)}")
     crop = parse_crop(crop)
-    if fill_mode != "none" and crop == "auto":
-        crop = FILL_MARGIN  # nothing is cut away: plan with a generous fillable margin
     min_crop = check_crop_ratio(min_crop, "min_crop")
     zoom = check_zoom_option(stabilize_zoom)
     if smoothing not in SMOOTHERS:

@@ -34,6 +34,9 @@ from pipeline.stabilizer import warp
 NEIGHBOUR_OFFSETS = (1, 2, 3, 4, 6, 8, 12, 16, 24)
 #: Neighbours tried per output frame at most (nearest first).
 MAX_SOURCES = 18
+#: Mean luma difference (8-bit grey levels) in the seam band above which a neighbour is
+#: not used: its content is not where the global motion puts it.
+REJECT_GREY = 10.0
 #: Seam width as a fraction of the shorter side (7 px at 360p, 22 px at 1080p).
 FEATHER_FRACTION = 0.02
 #: Weight left below which a pixel counts as covered.
@@ -42,9 +45,11 @@ _COVERED = 1e-3
 #: 0.5 / feather); below it push-pull interpolation takes over, smoothly.
 _TRUSTED = 0.05
 #: A neighbour is used when it covers at least this fraction of the still open pixels of
-#: a box, and this fraction of the frame (each costs a warp of the box; 230 px at 640x360).
+#: a box, and this fraction of the frame (each costs a warp of the box; 46 px at 640x360).
+#: Measured on the fill benchmark (clean): 40.3 dB with no area bound, 40.1 with this one
+#: (a fifth less fill CPU on real clip 05), 39.1 with 0.001.
 _MIN_GAIN = 0.01
-_MIN_GAIN_AREA = 0.001
+_MIN_GAIN_AREA = 0.0002
 FILL_MODES = ("none", "neighbours")
 
 
@@ -224,15 +229,18 @@ def _fill_box(out: np.ndarray, chain: list[Source], box: tuple[int, int, int, in
         ox0, oy0, ox1, oy1 = open_box
         part = (x0 + ox0, y0 + oy0, x0 + ox1, y0 + oy1)
         left = remaining[oy0:oy1, ox0:ox1]
-        w = _weight_map(inverses[k], part, width, height, feather, step) * left
+        own = _weight_map(inverses[k], part, width, height, feather, step)
+        w = own * left
         if k == 0:
             filled[y0:y1, x0:x1] = 1.0
             filled[part[1]:part[3], part[0]:part[2]] = 1.0 - w
+            current = np.ones((bh, bw), dtype=np.float32)
+            current[oy0:oy1, ox0:ox1] = own
         if not w.any():
             continue
-        used.add(k)
-        w_chroma = None
-        for a, (view, sub), src_view in zip(acc, views, _plane_views(np.asarray(chain[k].planes))):
+        planes_k = _plane_views(np.asarray(chain[k].planes))
+        warps = []
+        for (view, sub), src_view in zip(views, planes_k):
             ph, pw = (oy1 - oy0) // sub, (ox1 - ox0) // sub
             if k == 0:  # the current frame is warped already: the output holds it
                 warped = view[part[1] // sub:part[1] // sub + ph, part[0] // sub:part[0] // sub + pw]
@@ -240,6 +248,18 @@ def _fill_box(out: np.ndarray, chain: list[Source], box: tuple[int, int, int, in
                 m = _plane_matrix(chain[k].matrix, part[0], part[1], sub)
                 warped = cv2.warpAffine(np.ascontiguousarray(src_view[0]), m, (pw, ph), flags=cv2.INTER_LINEAR,
                                         borderMode=cv2.BORDER_REPLICATE)
+            warps.append(warped)
+            if k and len(warps) == 1:  # the luma plane decides
+                luma = views[0][0][part[1]:part[3], part[0]:part[2]]
+                if _disagrees(warped, luma, own, current[oy0:oy1, ox0:ox1], out.dtype):
+                    warps = None  # parallax or a moving object the global motion does not explain
+                    break
+        if warps is None:
+            continue
+        used.add(k)
+        w_chroma = None
+        for a, (view, sub), warped in zip(acc, views, warps):
+            ph, pw = warped.shape
             warped = warped.astype(np.float32)
             if sub == 1:
                 weight = w
@@ -305,6 +325,19 @@ def _picks(inverses: list[np.ndarray], remaining: np.ndarray, box: tuple[int, in
         pick = next(k for k, g in zip(left, gains) if g >= 0.5 * best)
         left.remove(pick)
         yield pick
+
+
+def _disagrees(warped: np.ndarray, luma: np.ndarray, own: np.ndarray, current: np.ndarray, dtype) -> bool:
+    """Whether a neighbour, warped into the output, differs from the current frame where both
+    show content (the current frame's seam band) by more than :data:`REJECT_GREY` on average:
+    the global motion does not explain it there (parallax, a moving object), so its fill
+    would be misplaced."""
+    band = (current > 0.2) & (current < 0.99) & (own > 0.5)
+    if band.sum() < 50:
+        return False
+    scale = 1.0 if np.dtype(dtype) == np.uint8 else 1023 / 255  # 16-bit planes carry 10-bit video
+    diff = np.abs(warped[band].astype(np.float32) - luma[band].astype(np.float32))
+    return float(diff.mean()) > REJECT_GREY * scale
 
 
 def _open_box(remaining: np.ndarray) -> tuple[int, int, int, int] | None:

@@ -4,12 +4,6 @@
 #: Smallest crop ratio ``--crop auto`` may choose (:func:`pipeline.stabilizer.planner.choose_crop`
 #: picks the knee of the clip's residual-shake curve; this bound only caps strong shake).
 DEFAULT_MIN_CROP = 0.8
-#: Full-frame mode (``--fill neighbours``): ``--crop auto`` plans with this margin (the centred
-#: window of this ratio always shows the current frame; at most (1 - ratio) / 2 of each side
-#: is filled). Nothing is cut away, so the knee's trade of frame for steadiness does not apply;
-#: measured on real clip 03 (150 frames): residual shake 1.20 px at the knee's 0.83, 1.08 at
-#: 0.8, 1.07 at 0.7, with 8.3-8.5 % of the pixels filled in every case.
-FILL_MARGIN = 0.8
 #: Smallest crop ratio, fixed or ``auto``'s ``min_crop``: below it the window is under a
 #: tenth of each side (a 10x upscale of a few pixels), not a stabilized video.
 MIN_CROP_RATIO = 0.1
