@@ -313,12 +313,10 @@ def _picks(inverses: list[np.ndarray], remaining: np.ndarray, box: tuple[int, in
         if not open_.any():
             return
         sx, sy, sr = px[open_], py[open_], rem[open_]
-        gains = []
-        for k in left:
-            inv = inverses[k]
-            qx = inv[0, 0] * sx + inv[0, 1] * sy + inv[0, 2]
-            qy = inv[1, 0] * sx + inv[1, 1] * sy + inv[1, 2]
-            gains.append(float((_inside(qx, qy, width, height, feather) * sr).mean()))
+        inv = np.stack([inverses[k] for k in left])  # (K, 2, 3): every candidate at once
+        qx = inv[:, 0, 0, None] * sx + inv[:, 0, 1, None] * sy + inv[:, 0, 2, None]
+        qy = inv[:, 1, 0, None] * sx + inv[:, 1, 1, None] * sy + inv[:, 1, 2, None]
+        gains = (_inside(qx, qy, width, height, feather) * sr).mean(axis=1).tolist()
         best = max(gains)
         if best < _MIN_GAIN or best * open_.sum() * grid * grid < _MIN_GAIN_AREA * width * height:
             return  # what is left is a few pixels: push-pull does them

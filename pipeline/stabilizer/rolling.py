@@ -135,7 +135,7 @@ class RollingPlanner:
         self.crop_changes: list[tuple[int, float]] = []  # (frame, new crop) when an adapting crop tightened
         self.repaired = 0
         self._plan: StabilizationPlan | None = None
-        self._pair_cache: dict[int, np.ndarray] = {}
+        self._pair_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._cut_cache: tuple = (None, None)
 
     # -- input ---------------------------------------------------------------------------
@@ -213,17 +213,19 @@ class RollingPlanner:
             m = np.eye(3)
             if j < frame:
                 for k in range(j, frame):
-                    m = self._pair_matrix(k) @ m
+                    m = self._pair_matrix(k)[0] @ m
             else:
                 for k in range(frame, j):
-                    m = m @ np.linalg.inv(self._pair_matrix(k))
+                    m = m @ self._pair_matrix(k)[1]
             out.append((j, m))
         return out
 
-    def _pair_matrix(self, k: int) -> np.ndarray:
+    def _pair_matrix(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Pair ``k``'s 3x3 map (frame k -> k + 1) and its inverse, cached."""
         cached = self._pair_cache.get(k)
         if cached is None:
-            cached = np.vstack([motion.params_to_matrix(self._params[k], self.width, self.height), [0.0, 0.0, 1.0]])
+            m = np.vstack([motion.params_to_matrix(self._params[k], self.width, self.height), [0.0, 0.0, 1.0]])
+            cached = (m, np.linalg.inv(m))
             self._pair_cache[k] = cached
             self._pair_cache.pop(k - 64, None)  # neighbours reach at most a few dozen frames back
         return cached
