@@ -168,9 +168,13 @@ def split_method(method: str) -> tuple[str, list[str]]:
     return method, []
 
 
-def run_order(methods: Sequence[str], repeats: int, *, include_vidstab: bool, include_floor: bool) -> list[str]:
+def run_order(methods: Sequence[str], repeats: int, *, include_vidstab: bool, include_floor: bool,
+              paired: bool = True) -> list[str]:
     """The order of the runs: per repeat, ours then vid.stab for each of our methods (the pair
-    reversed on odd repeats), then the floor."""
+    reversed on odd repeats), then the floor. ``paired=False`` (nothing is timed, the outputs
+    are only scored): each method once, vid.stab once."""
+    if not paired:
+        return [*methods, *([VIDSTAB] if include_vidstab else []), *([FLOOR] if include_floor else [])]
     order = []
     for rep in range(repeats):
         for method in methods:
@@ -187,7 +191,8 @@ def _median(values: Sequence[float]) -> float:
 
 
 def time_methods(source: Path, out_dir: Path, *, methods: Sequence[str], repeats: int, include_vidstab: bool,
-                 include_floor: bool = True, label: str = "", progress=None) -> dict[str, list[ProcessRun]]:
+                 include_floor: bool = True, label: str = "", progress=None,
+                 paired: bool = True) -> dict[str, list[ProcessRun]]:
     """Whole-process runs of each method, vid.stab and the floor on ``source`` (:func:`run_order`).
 
     Every run writes ``out_dir / <stem>.<name>.mp4``; the last run's file stays there (the
@@ -202,7 +207,7 @@ def time_methods(source: Path, out_dir: Path, *, methods: Sequence[str], repeats
     outputs = {name: out_dir / f"{source.stem}.{name}.mp4" for name in names}
     runners = _runners(source, outputs, methods, include_vidstab=include_vidstab, include_floor=include_floor)
     runs: dict[str, list[ProcessRun]] = {name: [] for name in names}
-    order = run_order(methods, repeats, include_vidstab=include_vidstab, include_floor=include_floor)
+    order = run_order(methods, repeats, include_vidstab=include_vidstab, include_floor=include_floor, paired=paired)
     for name in order:
         run = runners[name]()
         runs[name].append(run)
@@ -296,7 +301,7 @@ def benchmark_input(source: Path, out_dir: Path, *, clip: str, condition: str, s
     frames = video_io.count_frames(source)
     runs = time_methods(source, out_dir, methods=methods, repeats=repeats if timing else 1,
                         include_vidstab=include_vidstab, include_floor=timing, label=f"{clip} {size}",
-                        progress=progress)
+                        progress=progress, paired=timing)
     times = timing_rows(runs, clip=clip, condition=condition, size=size, frames=frames) if timing else []
     quality_part = []
     if quality:

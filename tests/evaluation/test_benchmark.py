@@ -86,6 +86,9 @@ def test_runs_alternate_in_pairs_and_flip_every_repeat():
     assert run_order(["learned", "klt"], 2, include_vidstab=True, include_floor=True) == [
         "learned", "vidstab", "klt", "vidstab", "floor", "vidstab", "learned", "vidstab", "klt", "floor"]
     assert run_order(["klt"], 2, include_vidstab=False, include_floor=False) == ["klt", "klt"]
+    # scoring only: each once, vid.stab once (not once per method)
+    assert run_order(["learned", "learned+full"], 1, include_vidstab=True, include_floor=False,
+                     paired=False) == ["learned", "learned+full", "vidstab"]
 
 
 def test_a_process_is_timed_whole_with_its_own_cpu_time():
