@@ -37,9 +37,9 @@ _COLOURS = {"raw": (90, 90, 90), "upper": (120, 170, 230), "lower": (230, 160, 1
 
 
 def _small_jpeg(frame_bgr: np.ndarray, width: int, quality: int) -> bytes:
-    h, w = frame_bgr.shape[:2]
-    if w > width:  # only ever shrink: the recording is for looking, not for measuring
-        frame_bgr = cv2.resize(frame_bgr, (width, max(2, round(h * width / w))), interpolation=cv2.INTER_AREA)
+    size = _jpeg_size(frame_bgr, width)
+    if size[0] != frame_bgr.shape[1]:  # only ever shrink: the recording is for looking, not for measuring
+        frame_bgr = cv2.resize(frame_bgr, size, interpolation=cv2.INTER_AREA)
     ok, buf = cv2.imencode(".jpg", frame_bgr, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
     if not ok:
         raise RuntimeError("JPEG encoding of a recording frame failed")
@@ -138,6 +138,7 @@ def write_recording(path: str | os.PathLike, layers: Mapping[str, np.ndarray], *
 
 
 def _jpeg_size(frame: np.ndarray, width: int) -> tuple[int, int]:
+    """(width, height) a frame is logged at: at most ``width`` wide, aspect kept."""
     h, w = frame.shape[:2]
     return (width, max(2, round(h * width / w))) if w > width else (w, h)
 

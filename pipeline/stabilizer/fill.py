@@ -32,8 +32,6 @@ from pipeline.stabilizer import warp
 #: Time offsets of the neighbours tried, nearest first, each on both sides (past first):
 #: near ones cover fast shake, far ones the slow departures of the smooth path.
 NEIGHBOUR_OFFSETS = (1, 2, 3, 4, 6, 8, 12, 16, 24)
-#: Neighbours tried per output frame at most (nearest first).
-MAX_SOURCES = 18
 #: Mean luma difference (8-bit grey levels) in the seam band above which a neighbour is
 #: not used: its content is not where the global motion puts it.
 REJECT_GREY = 10.0
@@ -193,12 +191,13 @@ def fill_frame(planes: np.ndarray, matrix: np.ndarray, sources: list[Source] = (
     feather = default_feather(width, height) if feather is None else float(feather)
     out = warp.warp_planes(arr, matrix)
     filled = np.zeros((height, width), dtype=np.float32)
-    chain = [Source(arr, matrix), *sources[:MAX_SOURCES]]
+    chain = [Source(arr, matrix), *sources]
+    inverses = [_inverse(src.matrix) for src in chain]
     step = _weight_step(feather)
     used: set[int] = set()
     interpolated = 0.0
     for box in border_strips(matrix, width, height, feather):
-        box_used, box_interpolated = _fill_box(out, chain, box, width, height, feather, step, filled)
+        box_used, box_interpolated = _fill_box(out, chain, inverses, box, width, height, feather, step, filled)
         used |= box_used
         interpolated += box_interpolated
     stats = FillStats(filled=float(filled.mean()), interpolated=interpolated / (width * height),
@@ -212,15 +211,15 @@ def _weight_step(feather: float) -> int:
     return int(np.clip(feather // 4, 1, 8))
 
 
-def _fill_box(out: np.ndarray, chain: list[Source], box: tuple[int, int, int, int], width: int, height: int,
-              feather: float, step: int, filled: np.ndarray) -> tuple[set[int], float]:
-    """Composite one border box of ``out`` in place from ``chain`` (the current frame first)."""
+def _fill_box(out: np.ndarray, chain: list[Source], inverses: list[np.ndarray], box: tuple[int, int, int, int],
+              width: int, height: int, feather: float, step: int, filled: np.ndarray) -> tuple[set[int], float]:
+    """Composite one border box of ``out`` in place from ``chain`` (the current frame first;
+    ``inverses``: their output -> source maps)."""
     x0, y0, x1, y1 = box
     bw, bh = x1 - x0, y1 - y0
     views = _plane_views(out)
     remaining = np.ones((bh, bw), dtype=np.float32)
     acc = [np.zeros((bh // sub, bw // sub), dtype=np.float32) for _, sub in views]
-    inverses = [_inverse(src.matrix) for src in chain]
     used: set[int] = set()
     for k in _picks(inverses, remaining, box, width, height, feather, step):
         open_box = _open_box(remaining)

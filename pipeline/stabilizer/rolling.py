@@ -202,23 +202,18 @@ class RollingPlanner:
             if self._cut_cache[0] != key:
                 self._cut_cache = (key, self._window_cuts())
             cuts = self._cut_cache[1]
-        out = []
-        for off in offsets:
-            j = frame + off
-            if not 0 <= j < n:
-                continue
-            lo, hi = min(frame, j), max(frame, j)
-            if not all(self._ok[lo:hi]) or cuts[lo:hi].any():
-                continue
-            m = np.eye(3)
-            if j < frame:
-                for k in range(j, frame):
-                    m = self._pair_matrix(k)[0] @ m
-            else:
-                for k in range(frame, j):
-                    m = m @ self._pair_matrix(k)[1]
-            out.append((j, m))
-        return out
+        reach = {frame: np.eye(3)}  # j -> map of frame j to frame, grown outward on each side
+        for side in (-1, 1):
+            m, j = np.eye(3), frame
+            for _ in range(max((off * side for off in offsets), default=0)):
+                k = j - 1 if side < 0 else j  # the pair between j and its next frame outward
+                if not 0 <= k < n - 1 or not self._ok[k] or cuts[k]:
+                    break  # the end of the clip, a failed pair or a shot cut: no further
+                forward, inverse = self._pair_matrix(k)
+                m = m @ forward if side < 0 else m @ inverse
+                j += side
+                reach[j] = m
+        return [(frame + off, reach[frame + off]) for off in offsets if off and frame + off in reach]
 
     def _pair_matrix(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         """Pair ``k``'s 3x3 map (frame k -> k + 1) and its inverse, cached."""
