@@ -41,7 +41,7 @@ DOCS = REPO / "docs"
 
 # Fill colour per layer (bottom-up, as the layer numbers of the architecture test).
 LAYER_COLOURS = ["#dbe9f6", "#dcefdc", "#fbe7c6", "#f3dcef", "#fde2e1", "#e6e1f5", "#e8e8e8", "#ffffff", "#f6f6dc"]
-TOP_MODULES = ("cli", "definitions", "batch")  # single modules of pipeline/, each its own unit
+TOP_MODULES = ("definitions", "batch")  # single modules of pipeline/, each its own unit
 GROUP_COLOURS = {"real": "#fde2e1", "synthetic": "#dcefdc", "learning": "#fbe7c6", "evaluation": "#dbe9f6",
                  "reports": "#e6e1f5"}
 FONT = "Helvetica"
@@ -122,7 +122,7 @@ TITLES = {
     "evaluation": "metrics, evaluated methods, benchmarks",
     "reporting": "the report notebook, Rerun recordings",
     "defs": "thin Dagster assets, one folder per domain",
-    "cli": "the synthstab command line",
+    "cli": "the synthstab command line: its commands, the measuring ones, shared checks",
     "definitions": "the Dagster code location",
     "batch": "per-video runs of the code location in worker processes",
 }

@@ -210,7 +210,7 @@ def drawn_modules(unit: str, lines: list[str]) -> set[str]:
 
 def expected_modules(unit: str, names: list[str]) -> set[str]:
     """What the node of ``unit`` should list, from the modules of the tree."""
-    if unit in ("cli", "definitions", "batch"):
+    if unit in ("definitions", "batch"):
         return {f"{unit}.py"}
     inner = [n.split(".")[2:] for n in names]
     if unit == "defs":
