@@ -118,6 +118,10 @@ class FlowFitFrame:
     net_flow: np.ndarray           # (S, W') uint8 decluttered network image (the flow's input)
     _clear_corners: np.ndarray | None = None
     _has_clear_corners: bool = False
+    # the coarse motion of the pair ending here, computed ahead by ``prepare_pair``: the
+    # previous frame's state it was computed from, and ``coarse``'s (params, confidence)
+    _coarse_from: "FlowFitFrame | None" = None
+    _coarse: tuple | None = None
 
     def clear_corners(self) -> np.ndarray | None:
         """Corners of the decluttered frame (scene, not flakes), found when first needed."""
@@ -184,6 +188,14 @@ class FlowFitEstimator:
         net = to_network_gray(gray, self.size, full_frame=True)
         return FlowFitFrame(gray, declutter(gray), find_corners(gray) if self.refine else None, net, declutter(net))
 
+    def prepare_pair(self, prev: FlowFitFrame, curr: FlowFitFrame) -> None:
+        """The pair's work that needs no sequence state (DIS flow, FlowFitNet), done ahead.
+
+        The streaming pass calls it in the reading thread as each frame arrives, so the
+        network runs beside the tracking of earlier pairs; :meth:`estimate` uses the result.
+        """
+        curr._coarse_from, curr._coarse = prev, self.coarse(prev, curr)
+
     def coarse(self, prev: FlowFitFrame, curr: FlowFitFrame) -> tuple[np.ndarray, np.ndarray]:
         """FlowFitNet's motion (4,) and confidence map (h, w) of one pair."""
         flow = fit_flow(prev.net_flow, curr.net_flow, decluttered=True)
@@ -212,7 +224,9 @@ class FlowFitEstimator:
         return result
 
     def _estimate(self, prev: FlowFitFrame, curr: FlowFitFrame) -> PairMotion:
-        coarse, conf = self.coarse(prev, curr)
+        ahead = curr._coarse if curr._coarse_from is prev else None
+        curr._coarse_from = curr._coarse = None  # no chain of states kept alive
+        coarse, conf = ahead if ahead is not None else self.coarse(prev, curr)
         if not np.all(np.isfinite(coarse)) or coarse[3] <= 0:
             return failed_pair("network output not finite")
         trust = float(np.mean(conf))

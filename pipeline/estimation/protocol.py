@@ -8,6 +8,11 @@ has two methods, so the stabilizer, the benchmarks and the evaluation treat them
 - ``estimate(prev_state, curr_state) -> PairMotion``: the motion from the previous frame to
   the current one in :mod:`pipeline.core.motion`'s convention, or a failure (``ok=False``).
 
+Optionally ``prepare_pair(prev_state, curr_state)``: the part of a pair's work that needs no
+sequence state (a dense flow, a network's forward pass), run ahead beside ``prepare`` on the
+reading thread, its result kept on ``curr_state`` for ``estimate``; the results are the same
+with or without it (:func:`prepare_pair`).
+
 An estimator with ``accepts_gray = True`` takes small grayscale frames (``max_side``) from
 the decoder's fast path; the others take BGR frames.
 """
@@ -84,6 +89,13 @@ def bridge_failures(params: np.ndarray, ok: np.ndarray) -> np.ndarray:
     return motion.from_additive(add)
 
 
+def prepare_pair(estimator, prev_state, curr_state) -> None:
+    """The estimator's optional per-pair work ahead of ``estimate`` (nothing if it has none)."""
+    work = getattr(estimator, "prepare_pair", None)
+    if work is not None and prev_state is not None:
+        work(prev_state, curr_state)
+
+
 def estimate_motion(frames: Iterable[np.ndarray], estimator, *,
                     on_frame: Callable[[int], None] | None = None,
                     frame_size: tuple[int, int] | None = None) -> MotionTrack:
@@ -102,13 +114,17 @@ def estimate_motion(frames: Iterable[np.ndarray], estimator, *,
     MotionTrack with N-1 pairs (N = number of frames; an empty track for N < 2).
     """
     def prepared():
+        previous = None
         for frame in frames:
-            yield frame.shape[:2], estimator.prepare(frame)
+            state = estimator.prepare(frame)
+            prepare_pair(estimator, previous, state)
+            previous = state
+            yield frame.shape[:2], state
 
     results: list[PairMotion] = []
     prev_state = None
     width = height = 0
-    # prepare() (decode, grayscale, features) runs one frame ahead in a thread; estimate() here.
+    # prepare() (decode, grayscale, features) and prepare_pair() run ahead in a thread; estimate() here.
     for i, ((height, width), state) in enumerate(prefetch(prepared(), depth=4)):
         if prev_state is not None:
             results.append(estimator.estimate(prev_state, state))

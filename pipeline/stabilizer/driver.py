@@ -3,16 +3,18 @@
 Each frame is decoded once, and the stages run side by side on separate threads, joined by
 small bounded queues:
 
-1. **read**: demux and decode (audio and subtitle packets kept for the writer), the
-   estimator's per-frame work (``prepare``: grayscale, features, network image) and the
-   appearance thumbnail that finds shot cuts;
-2. **motion and plan**: the pair motion (``estimate``), fed to the
+1. **read**: demux and decode (audio and subtitle packets kept for the writer): the planes
+   and the estimator's image (the small grayscale frame);
+2. **prepare**: the estimator's per-frame work (``prepare``: features, network image), the
+   part of its per-pair work that needs no sequence state (``prepare_pair``: the default's
+   flow and network) and the appearance thumbnail that finds shot cuts;
+3. **motion and plan**: the pair motion (``estimate``), fed to the
    :class:`~pipeline.stabilizer.rolling.RollingPlanner`, which decides each frame's
    correction once ``lookahead`` frames after it are known; frames wait here until then;
-3. **warp**: the decided frames warped plane by plane as decoded
+4. **warp**: the decided frames warped plane by plane as decoded
    (:func:`pipeline.stabilizer.warp.warp_planes`: no colour conversion, the input's levels
    and colour tags kept);
-4. **encode** (this thread): x264 and the muxer, with the input's timestamps, pixel aspect
+5. **encode** (this thread): x264 and the muxer, with the input's timestamps, pixel aspect
    ratio, audio, subtitles, title and chapters.
 
 OpenCV, PyAV and x264 release the GIL in their C code, so the stages overlap on two cores.
@@ -50,7 +52,7 @@ from pipeline.core.errors import SynthstabError, VideoError
 from pipeline.core.prefetch import prefetch
 from pipeline.core.threads import single_threaded_blas
 from pipeline.estimation.factory import DEFAULT_METHOD, make_estimator
-from pipeline.estimation.protocol import MotionTrack
+from pipeline.estimation.protocol import MotionTrack, prepare_pair
 from pipeline.stabilizer import fill, warp
 from pipeline.stabilizer.cuts import pair_similarity, thumbnail
 from pipeline.stabilizer.plan import (
@@ -293,7 +295,8 @@ def run_stabilization(job: StabilizationJob, *, progress: Progress | None = None
 
 @dataclass
 class _Decoded:
-    """What the read stage hands on: the frame's planes, time, estimator state and similarity."""
+    """What the read stage hands on: the frame's planes, time, estimator image (``state``:
+    replaced by the estimator's state in the prepare stage) and similarity to the previous frame."""
 
     index: int
     time_s: float
@@ -317,23 +320,31 @@ def _timed(stage, name: str, cpu: dict):
 
 
 def _read_stage(reader: video_io.VideoReader, estimator):
-    """Decode, the estimator's per-frame work and the appearance similarity (its own thread)."""
+    """Decode: each frame's planes and the estimator's image (its own thread)."""
     gray = getattr(estimator, "accepts_gray", False)
     max_side = getattr(estimator, "max_side", 480)
-    previous = None
     for frame in reader.frames():
         arrived = time.perf_counter()
         image = frame.gray(max_side) if gray else frame.bgr()
-        thumb = thumbnail(image)
-        if previous is None:
-            sim = 1.0
-        else:
-            sim = 0.0 if thumb.shape != previous.shape else pair_similarity(previous, thumb)
-        previous = thumb
-        state = estimator.prepare(image)
         planes = frame.planes()
         frame.release()
-        yield _Decoded(frame.index, frame.time_s, planes, state, sim, arrived)
+        yield _Decoded(frame.index, frame.time_s, planes, image, 1.0, arrived)
+
+
+def _prepare_stage(decoded, estimator):
+    """The estimator's per-frame and stateless per-pair work, and the appearance similarity
+    (its own thread, so decoding, this and the tracking share the cores)."""
+    previous = previous_state = None
+    for item in decoded:
+        image = item.state
+        thumb = thumbnail(image)
+        if previous is not None:
+            item.similarity = 0.0 if thumb.shape != previous.shape else pair_similarity(previous, thumb)
+        previous = thumb
+        item.state = estimator.prepare(image)
+        prepare_pair(estimator, previous_state, item.state)
+        previous_state = item.state
+        yield item
 
 
 def _plan_stage(decoded, estimator, planner: RollingPlanner, held: dict, fill_mode: str = "none"):
@@ -405,7 +416,9 @@ def _run(job: StabilizationJob, progress: Progress | None) -> StabilizationResul
         halt = threading.Event()  # stops every stage at once (an error, a signal, a closed pipe)
         cpu: dict[str, float] = {}  # CPU seconds of each stage's own thread (not the codecs' threads)
         decoded = prefetch(_timed(_read_stage(reader, estimator), "read_cpu", cpu), depth=QUEUE_DEPTH, halt=halt)
-        decided = prefetch(_timed(_plan_stage(decoded, estimator, planner, held, job.fill), "plan_cpu", cpu),
+        prepared = prefetch(_timed(_prepare_stage(decoded, estimator), "prepare_cpu", cpu), depth=QUEUE_DEPTH,
+                            halt=halt)
+        decided = prefetch(_timed(_plan_stage(prepared, estimator, planner, held, job.fill), "plan_cpu", cpu),
                            depth=QUEUE_DEPTH, halt=halt)
         fill_stats: list = []
         warped = prefetch(_timed(_warp_stage(decided, fill_stats), "warp_cpu", cpu), depth=QUEUE_DEPTH, halt=halt)
@@ -426,7 +439,7 @@ def _run(job: StabilizationJob, progress: Progress | None) -> StabilizationResul
                     on_frame(i)
         finally:
             halt.set()
-            for stage in (warped, decided, decoded):  # each close joins its thread
+            for stage in (warped, decided, prepared, decoded):  # each close joins its thread
                 stage.close()
         if planner.n_frames < 2 and not closed_early:
             raise SynthstabError(f"'{job.input_path}' has {planner.n_frames} decodable frame(s); need at least 2")
