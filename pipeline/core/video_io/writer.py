@@ -415,8 +415,10 @@ class VideoWriter:
             what = "I420" if self.pix_fmt == "yuv420p" else self.pix_fmt
             raise ValueError(f"expected a {np.dtype(self.layout.dtype).name} {what} frame of shape "
                              f"{self.layout.shape}, got {image.dtype} {image.shape}")
-        self._encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format=self.pix_fmt), time_s,
-                     duration_s)
+        image = np.ascontiguousarray(image)
+        # 8-bit I420 is wrapped without a copy (x264 copies the picture in while encoding it)
+        make = av.VideoFrame.from_numpy_buffer if self.pix_fmt == "yuv420p" else av.VideoFrame.from_ndarray
+        self._encode(make(image, format=self.pix_fmt), time_s, duration_s)
 
     def write_yuv420(self, frame: np.ndarray, time_s: float | None = None) -> None:
         """Append one 8-bit I420 frame of shape (height * 3 / 2, width) (even sizes)."""
