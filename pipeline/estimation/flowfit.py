@@ -112,16 +112,24 @@ class FlowFitFrame:
     """What ``prepare`` computes once per frame."""
 
     track: np.ndarray              # (h, w) uint8 tracking image (the frame)
-    clear: np.ndarray              # (h, w) uint8 decluttered tracking image
     corners: np.ndarray | None     # (K, 1, 2) float32 corners of ``track``
     net: np.ndarray                # (S, W') uint8 network image
     net_flow: np.ndarray           # (S, W') uint8 decluttered network image (the flow's input)
+    _clear: np.ndarray | None = None
     _clear_corners: np.ndarray | None = None
     _has_clear_corners: bool = False
     # the coarse motion of the pair ending here, computed ahead by ``prepare_pair``: the
     # previous frame's state it was computed from, and ``coarse``'s (params, confidence)
     _coarse_from: "FlowFitFrame | None" = None
     _coarse: tuple | None = None
+
+    @property
+    def clear(self) -> np.ndarray:
+        """The (h, w) uint8 decluttered tracking image, made when first needed (a clean clip
+        tracks it on about one pair in eight)."""
+        if self._clear is None:
+            self._clear = declutter(self.track)
+        return self._clear
 
     def clear_corners(self) -> np.ndarray | None:
         """Corners of the decluttered frame (scene, not flakes), found when first needed."""
@@ -186,7 +194,7 @@ class FlowFitEstimator:
             k = self.max_side / max(h, w)
             gray = cv2.resize(gray, (max(2, round(w * k)), max(2, round(h * k))), interpolation=cv2.INTER_AREA)
         net = to_network_gray(gray, self.size, full_frame=True)
-        return FlowFitFrame(gray, declutter(gray), find_corners(gray) if self.refine else None, net, declutter(net))
+        return FlowFitFrame(gray, find_corners(gray) if self.refine else None, net, declutter(net))
 
     def prepare_pair(self, prev: FlowFitFrame, curr: FlowFitFrame) -> None:
         """The pair's work that needs no sequence state (DIS flow, FlowFitNet), done ahead.

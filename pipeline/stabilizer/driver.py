@@ -410,9 +410,6 @@ def _run(job: StabilizationJob, progress: Progress | None) -> StabilizationResul
         held: dict[int, _Decoded] = {}
         latency: list[float] = []
         closed_early = False
-        # The planner's first window needs scipy.linalg (banded Cholesky): import it now, beside
-        # the first frames' decoding, not on the planning thread when that window comes (~0.25 s).
-        threading.Thread(target=_import_linalg, daemon=True, name="synthstab-import").start()
         halt = threading.Event()  # stops every stage at once (an error, a signal, a closed pipe)
         cpu: dict[str, float] = {}  # CPU seconds of each stage's own thread (not the codecs' threads)
         decoded = prefetch(_timed(_read_stage(reader, estimator), "read_cpu", cpu), depth=QUEUE_DEPTH, halt=halt)
@@ -461,10 +458,6 @@ def _run(job: StabilizationJob, progress: Progress | None) -> StabilizationResul
                                warp_path=reader.layout.pix_fmt,
                                lookahead=planner.lookahead, latency_s=np.array(latency), notes=notes,
                                frames_written=writer.frames_written, fill=job.fill, fill_stats=fill_stats)
-
-
-def _import_linalg() -> None:
-    import scipy.linalg  # noqa: F401  (the import is the point)
 
 
 def _is_closed_pipe(err: BaseException) -> bool:

@@ -75,6 +75,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.core import geometry, motion
+from pipeline.core.banded import cho_solve_banded, cholesky_banded
 
 #: Weights of |D1 x|, |D2 x|, |D3 x| for Grundmann's L1 path (the paper's 10, 1, 100), and a
 #: tiny pull towards the raw path (first entry, times 1e-3) that makes the optimum unique.
@@ -255,8 +256,6 @@ def _qp_window(bands: np.ndarray, linear: np.ndarray, A: np.ndarray, c: np.ndarr
     order) and is solved by a banded Cholesky factorisation: O(n) per iteration, about 15-25
     iterations. Returns ``e`` (n, 4), or None if it did not converge.
     """
-    from scipy.linalg import cho_solve_banded, cholesky_banded
-
     n, m = c.shape
     d = A.shape[-1]
     if A.ndim == 2:  # one set of rows for every frame
@@ -293,19 +292,19 @@ def _qp_window(bands: np.ndarray, linear: np.ndarray, A: np.ndarray, c: np.ndarr
         ab = base.copy()
         ab[band_rows, band_cols] += block[:, rows, cols].T
         try:
-            factor = cholesky_banded(ab, lower=True, check_finite=False)
+            factor = cholesky_banded(ab)
         except np.linalg.LinAlgError:
             # Near the optimum lambda / s of an active row grows without bound and the
             # factorisation can lose positive definiteness to rounding: regularise slightly.
             ab[0] += 1e-10 * ab[0].max()
             try:
-                factor = cholesky_banded(ab, lower=True, check_finite=False)
+                factor = cholesky_banded(ab)
             except np.linalg.LinAlgError:
                 return e if mu < 1e-6 and np.abs(rp).max() < 1e-6 * scale_c else None
 
         def newton(rc):
             rhs = -rd + a_t((rc - lam * rp) / s)
-            de = cho_solve_banded((factor, True), rhs.reshape(-1), check_finite=False).reshape(n, d)
+            de = cho_solve_banded(factor, rhs.reshape(-1)).reshape(n, d)
             ds = -rp - a_e(de)
             return de, ds, (-rc - lam * ds) / s
 
@@ -484,13 +483,11 @@ def _qp_frames(g: np.ndarray, weights, G: np.ndarray, b: np.ndarray, lower: np.n
 def _unconstrained(bands: np.ndarray, linear: np.ndarray) -> np.ndarray | None:
     """``argmin 1/2 e^T Q e + linear . e`` column by column (``bands`` (4, n, d): each column's
     banded ``Q``), or None when a ``Q`` is not positive definite."""
-    from scipy.linalg import cho_solve_banded, cholesky_banded
-
     out = np.empty_like(linear)
     try:
         for j in range(linear.shape[1]):
-            factor = cholesky_banded(bands[:, :, j], lower=True, check_finite=False)
-            out[:, j] = cho_solve_banded((factor, True), -linear[:, j], check_finite=False)
+            factor = cholesky_banded(bands[:, :, j])
+            out[:, j] = cho_solve_banded(factor, -linear[:, j])
     except np.linalg.LinAlgError:
         return None
     return out

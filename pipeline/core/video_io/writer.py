@@ -237,6 +237,9 @@ class VideoWriter:
         context.colorspace, context.color_primaries, context.color_trc = c.colorspace, c.primaries, c.transfer
         context.color_range = c.range
         context.time_base = self._time_base
+        # per-frame arithmetic in floats and ticks (Fractions cost ~0.3 ms a frame)
+        self._tick_s = float(self._time_base)
+        self._frame_ticks = max(1, round(float((1 / self.fps) / self._time_base)))
         sar = Fraction(sar) if sar else Fraction(1)
         if sar != 1:
             context.sample_aspect_ratio = sar
@@ -433,13 +436,13 @@ class VideoWriter:
             raise ValueError("write on a closed VideoWriter")
 
     def _encode(self, video_frame: av.VideoFrame, time_s: float | None, duration_s: float | None = None) -> None:
-        frame_ticks = max(1, round(float((1 / self.fps) / self._time_base)))
+        frame_ticks, tick = self._frame_ticks, self._tick_s
         if duration_s is not None and duration_s > 0 and not self._cfr:
-            frame_ticks = max(1, round(duration_s / float(self._time_base)))
+            frame_ticks = max(1, round(duration_s / tick))
         if time_s is None or self._cfr:
             pts = self.frames_written * frame_ticks
         else:
-            pts = max(round(float(time_s) / float(self._time_base)), self._last_pts + 1)
+            pts = max(round(float(time_s) / tick), self._last_pts + 1)
         video_frame.pts, video_frame.time_base = pts, self._time_base
         video_frame.duration = frame_ticks
         c = self.colour
@@ -450,8 +453,8 @@ class VideoWriter:
                 self._flush_stream()
             self.frames_written += 1
             self._last_pts = pts
-            self._end_s = float((pts + frame_ticks) * self._time_base)
-            self._pump_side(float(pts * self._time_base) + float(frame_ticks * self._time_base))
+            self._end_s = (pts + frame_ticks) * tick
+            self._pump_side(self._end_s)
         except (av.FFmpegError, OSError) as err:
             raise VideoError(f"cannot write {quoted(self.path)}: {reason(err)}") from err
 
