@@ -40,6 +40,8 @@ from typing import Any
 import cv2
 import numpy as np
 
+from pipeline.core.threads import single_threaded_blas
+
 # Frames are scored at this longer side: metrics are scale-free (shake is reported in input
 # pixels), and 480 keeps a 400-frame clip to seconds of SIFT rather than a minute.
 DEFAULT_MAX_SIDE = 480
@@ -170,11 +172,13 @@ def _two_nearest(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     """Brute-force L2 kNN (k=2) of rows of ``a`` among rows of ``b`` (as BFMatcher NORM_L2).
 
     Returns the index of the nearest neighbour and the squared distances to the two nearest.
-    ``cv2.gemm`` rather than ``@``: OpenBLAS threads spin against the SIFT threads (3x the CPU).
+    The product runs in numpy's BLAS, which :func:`fit_many_homographies` holds to one
+    thread (its workers would spin against the SIFT threads): ~3x faster than ``cv2.gemm``.
     ``|a_i|^2`` is the same along a row, so it is added to the two selected distances only
     (two fewer passes over the K x K matrix; the ranking is unchanged).
     """
-    d2 = cv2.gemm(a, b, -2.0, None, 0.0, flags=cv2.GEMM_2_T)
+    d2 = a @ b.T
+    d2 *= -2.0
     d2 += (b * b).sum(1)[None, :]
     rows = np.arange(len(a))
     nearest = np.argmin(d2, axis=1)
@@ -398,8 +402,8 @@ def fit_many_homographies(
             collect(fitting.popleft())
 
     outputs = {n: iter(frames) for n, frames in stabilized.items()}
-    with _opencv_threads(1 if workers > 1 else None), ThreadPoolExecutor(max_workers=workers) as pool, \
-            ThreadPoolExecutor(max_workers=1) as fitter:
+    with _opencv_threads(1 if workers > 1 else None), single_threaded_blas(), \
+            ThreadPoolExecutor(max_workers=workers) as pool, ThreadPoolExecutor(max_workers=1) as fitter:
         for f_in in original_frames:
             fut_in = pool.submit(extract, f_in)
             futs_out = []
