@@ -260,12 +260,13 @@ def _args_render_benchmark(p: argparse.ArgumentParser) -> None:
 
 
 def _args_yardstick(p: argparse.ArgumentParser) -> None:
-    from pipeline.core.conditions import CONDITIONS
+    from pipeline.core.conditions import CONDITIONS, HARD_CONDITIONS
 
     p.add_argument("--methods", nargs="+", default=["klt", "learned", "vid.stab"],
                    help="estimators (any --motion name) and/or vid.stab")
     p.add_argument("--conditions", nargs="+", default=list(CONDITIONS),
-                   help=f"conditions to render: {', '.join(CONDITIONS)} (older names such as 'clean' are read too)")
+                   help=f"conditions to render: {', '.join(CONDITIONS)} (the default), or the harder "
+                        f"{', '.join(HARD_CONDITIONS)} (older names such as 'clean' are read too)")
     p.add_argument("--scenes", type=int, default=3, help="stills drawn from the clip folder")
     p.add_argument("--scene", action="append", default=None, metavar="KEY", help="take this clip's still (repeatable)")
     p.add_argument("--videos", default=None, help="folder of clips for the stills (default: the real clip folder)")

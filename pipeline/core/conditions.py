@@ -17,8 +17,11 @@ from __future__ import annotations
 NORMAL = "normal"
 CONDITIONS = (NORMAL, "fog", "rain", "snow", "night")
 ADVERSE_CONDITIONS = CONDITIONS[1:]
-#: Degradations of the test beds that are no weather: sensor noise alone.
-EXTRA_CONDITIONS = ("noise",)
+#: The test beds' harder versions of fog and night, and drops on the lens
+#: (:mod:`pipeline.core.degrade`): what real adverse footage adds to the paper's conditions.
+HARD_CONDITIONS = ("dense-fog", "lens-drops", "night-codec")
+#: Degradations of the test beds beyond the five: sensor noise alone, and the hard ones.
+EXTRA_CONDITIONS = ("noise",) + HARD_CONDITIONS
 #: Earlier spellings, read (a CLI argument, an old JSON file) but never written.
 ALIASES = {"clean": NORMAL, "none": NORMAL, "lowlight": "night"}
 
@@ -31,7 +34,7 @@ def canonical_condition(name: str) -> str:
     ValueError
         For a name that is neither a condition, an extra condition nor an alias.
     """
-    key = str(name).strip().lower()
+    key = str(name).strip().lower().replace("_", "-")
     key = ALIASES.get(key, key)
     if key not in CONDITIONS and key not in EXTRA_CONDITIONS:
         known = ", ".join(CONDITIONS + EXTRA_CONDITIONS)

@@ -23,6 +23,18 @@ feature trackers (a test bed that everything passes measures nothing):
   yardstick feeds it motion-blurred linear radiance with lamps instead);
 - :func:`noise`: Gaussian sensor noise alone (an extra condition, no weather).
 
+Three harder extra conditions model what real adverse footage adds (the yardstick renders
+them on request, :data:`pipeline.core.conditions.HARD_CONDITIONS`):
+
+- :func:`dense_fog`: uneven haze whose density pattern stays fixed in the frame (thickest
+  at the bottom, contrast down to ~10 %): its airlight gradients do not move with the scene,
+  so flow and corners there read zero motion;
+- :func:`lens_drops`: water drops on the lens, fixed to the screen: each shows a blurred,
+  inverted view of its surroundings inside a dark rim with a highlight (corners a tracker
+  loves, none of them moving with the scene);
+- :func:`night_codec`: :func:`night` recorded by a cheap camera: MPEG-4 Part 2 at a coarse
+  quantiser, whose 8x8 blocks stay fixed to the screen and smear the noise.
+
 Conventions: frames are ``(N, H, W, 3)`` uint8 BGR arrays; every function returns a new
 array of the same shape and dtype and draws from ``rng`` in a fixed order (the same
 generator state gives the same frames). Amplitudes are given for a 270 px short side and
@@ -37,6 +49,7 @@ import cv2
 import numpy as np
 
 from pipeline.core.conditions import NORMAL, canonical_condition
+from pipeline.core.video_io import codec_roundtrip
 
 #: The night camera (:func:`night_sensor`): exposure relative to the day frame (~170x less
 #: light), ISO gain, electrons at saturation of the unamplified signal, read noise (electrons).
@@ -234,8 +247,89 @@ def noise(frames: np.ndarray, rng: np.random.Generator, *, sigma: float = NOISE_
     return _to_uint8(clean.astype(np.float32) + rng.normal(0.0, sigma, clean.shape).astype(np.float32))
 
 
+#: :func:`dense_fog`: transmission where the haze is thickest and where it is thinnest.
+DENSE_FOG_T = (0.06, 0.30)
+#: :func:`night_codec`: MPEG-4 Part 2 at this fixed quantiser (2 fine .. 31 coarse; ~200
+#: kbit/s for a 480x270 night clip at 30 fps).
+NIGHT_CODEC_Q = 14
+
+
+def dense_fog(frames: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Uneven haze fixed in the frame: transmission from ``DENSE_FOG_T[0]`` (the bottom and
+    the thickest patches) to ``DENSE_FOG_T[1]``, static over the clip, plus sensor noise.
+    Parameters and returns as :func:`fog`."""
+    clean = _check_frames(frames)
+    n, h, w = clean.shape[:3]
+    rows = np.linspace(0.0, 1.0, h, dtype=np.float32)[:, None]
+    patches = 0.5 + 0.5 * _smooth_noise(rng, h, w, cell=0.5 * h)    # [0, 1], large and static
+    density = np.clip(0.55 * rows + 0.6 * patches - 0.1, 0.0, 1.0)    # thickest near the ground
+    lo, hi = DENSE_FOG_T
+    t = (hi - density * (hi - lo))[..., None].astype(np.float32)
+    airlight = np.array([206.0, 204.0, 200.0], np.float32) * (1.0 + 0.04 * patches[..., None])
+    veil = airlight * (1.0 - t)
+    scatter = 0.004 * h  # forward scattering softens what the haze lets through
+    out = np.empty_like(clean)
+    for i in range(n):
+        frame = cv2.GaussianBlur(clean[i].astype(np.float32), (0, 0), scatter) * t + veil
+        frame += rng.normal(0.0, 1.5, frame.shape).astype(np.float32)
+        out[i] = _to_uint8(frame)
+    return out
+
+
+def _drop_layer(rng: np.random.Generator, h: int, w: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Static drops: per-pixel opacity (H, W, 1), refraction maps (H, W) x and y, and the
+    rim-and-highlight shading (H, W, 1) to add."""
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    alpha = np.zeros((h, w), np.float32)
+    shade = np.zeros((h, w), np.float32)
+    map_x, map_y = xx.copy(), yy.copy()
+    for _ in range(int(rng.integers(10, 18))):
+        r = float(rng.uniform(0.04, 0.10)) * h
+        cx, cy = rng.uniform(0.05 * w, 0.95 * w), rng.uniform(0.05 * h, 0.95 * h)
+        d = np.hypot(xx - cx, yy - cy) / r
+        inside = np.clip((1.0 - d) * r / 1.5, 0.0, 1.0)             # a 1.5 px soft edge
+        # a drop is a small lens: it shows its surroundings inverted and minified
+        take = inside > alpha
+        map_x[take] = (cx - 1.8 * (xx - cx))[take]
+        map_y[take] = (cy - 1.8 * (yy - cy))[take]
+        alpha = np.maximum(alpha, inside)
+        rim = np.exp(-((d - 0.9) / 0.12) ** 2) * inside
+        spot = np.exp(-((xx - (cx - 0.35 * r)) ** 2 + (yy - (cy - 0.4 * r)) ** 2) / (2 * (0.12 * r) ** 2))
+        shade += -70.0 * rim + 120.0 * spot * (d < 1)
+    return alpha[..., None], map_x, map_y, shade[..., None]
+
+
+def lens_drops(frames: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Water drops on the lens, fixed to the screen (module doc). Parameters and returns as
+    :func:`fog`."""
+    clean = _check_frames(frames)
+    n, h, w = clean.shape[:3]
+    alpha, map_x, map_y, shade = _drop_layer(rng, h, w)
+    sigma = 0.02 * h
+    out = np.empty_like(clean)
+    for i in range(n):
+        frame = clean[i].astype(np.float32)
+        blurred = cv2.GaussianBlur(frame, (0, 0), sigma)
+        seen = cv2.remap(blurred, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT101)
+        out[i] = _to_uint8(frame * (1.0 - alpha) + (seen * 0.85 + 20.0) * alpha + shade)
+    return out
+
+
+def night_codec(frames: np.ndarray, rng: np.random.Generator, *, fps: float = 30.0) -> np.ndarray:
+    """:func:`night`, then :func:`block_codec`. Parameters and returns as :func:`fog`."""
+    return block_codec(night(frames, rng), fps=fps)
+
+
+def block_codec(frames: np.ndarray, *, fps: float = 30.0) -> np.ndarray:
+    """``frames`` through MPEG-4 Part 2 at :data:`NIGHT_CODEC_Q`: :func:`night_codec`'s block
+    damage, also for frames already dark (the yardstick renders its night itself)."""
+    clip = _check_frames(frames)
+    return codec_roundtrip(clip, codec="mpeg4", quantiser=NIGHT_CODEC_Q, fps=max(1, round(fps)))
+
+
 #: The degradation of each condition of the vocabulary (``normal`` leaves the frames as they are).
-DEGRADATIONS = {"fog": fog, "rain": rain, "snow": snow, "night": night, "noise": noise}
+DEGRADATIONS = {"fog": fog, "rain": rain, "snow": snow, "night": night, "noise": noise,
+                "dense-fog": dense_fog, "lens-drops": lens_drops, "night-codec": night_codec}
 
 
 def degrade(frames: np.ndarray, condition: str, rng: np.random.Generator, *, fps: float = 30.0) -> np.ndarray:
@@ -246,6 +340,6 @@ def degrade(frames: np.ndarray, condition: str, rng: np.random.Generator, *, fps
     name = canonical_condition(condition)
     if name == NORMAL:
         return _check_frames(frames).copy()
-    if name == "snow":
-        return snow(frames, rng, fps=fps)
+    if name in ("snow", "night-codec"):
+        return DEGRADATIONS[name](frames, rng, fps=fps)
     return DEGRADATIONS[name](frames, rng)

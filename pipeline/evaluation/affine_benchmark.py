@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 
 from pipeline.core import degrade, motion, tables
-from pipeline.core.conditions import CONDITIONS, EXTRA_CONDITIONS, canonical_condition
+from pipeline.core.conditions import CONDITIONS, canonical_condition
 from pipeline.core.layout import SyntheticVideo
 from pipeline.estimation.factory import make_estimator
 from pipeline.estimation.refine import corner_distance_px
@@ -37,7 +37,7 @@ def random_similarity(rng: np.random.Generator) -> np.ndarray:
 
 
 #: Conditions of the real test bed: the vocabulary's five, then sensor noise alone.
-REAL_CONDITIONS = (*CONDITIONS, *EXTRA_CONDITIONS)
+REAL_CONDITIONS = (*CONDITIONS, "noise")
 
 
 def real_pairs(clip_paths, *, pairs_per_clip: int = 6, conditions=REAL_CONDITIONS, seed: int = 0):

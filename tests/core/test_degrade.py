@@ -17,7 +17,8 @@ def rng(seed=0):
 def test_every_degradation_changes_pixels_keeps_the_shape_and_repeats_per_seed(name):
     out = degrade.degrade(CLIP, name, rng(1))
     assert out.shape == CLIP.shape and out.dtype == np.uint8
-    assert np.abs(out.astype(int) - CLIP).mean() > 5, name
+    # drops on the lens cover a tenth of the frame; the weathers all of it
+    assert np.abs(out.astype(int) - CLIP).mean() > (2 if name == "lens-drops" else 5), name
     assert np.array_equal(out, degrade.degrade(CLIP, name, rng(1))), name
     assert not np.array_equal(out, degrade.degrade(CLIP, name, rng(2))), name
 
@@ -69,3 +70,42 @@ def test_a_clip_that_is_not_n_h_w_3_uint8_is_refused(bad):
 def test_snow_needs_a_frame_rate():
     with pytest.raises(ValueError, match="fps"):
         degrade.snow(CLIP, rng(), fps=0)
+
+
+def test_dense_fog_is_fixed_in_the_frame_and_thickest_at_the_bottom():
+    still = np.repeat(CLIP[:1], 3, axis=0)  # a static scene: only the sensor noise may change
+    fogged = degrade.dense_fog(still, rng()).astype(float)
+    assert np.abs(fogged[1] - fogged[0]).mean() < 2.5
+    contrast = lambda a: a.std(axis=(0, 1)).mean()  # noqa: E731
+    bottom, top = slice(70, 90), slice(0, 20)
+    assert contrast(fogged[0, bottom]) < degrade.DENSE_FOG_T[0] * 2.5 * contrast(CLIP[0, bottom].astype(float))
+    assert contrast(fogged[0, bottom]) / contrast(CLIP[0, bottom].astype(float)) < \
+        contrast(fogged[0, top]) / contrast(CLIP[0, top].astype(float))
+
+
+def test_lens_drops_stay_on_the_screen_while_the_scene_moves():
+    black = np.zeros((3, 90, 160, 3), np.uint8)
+    dropped = degrade.lens_drops(black, rng())
+    assert np.array_equal(dropped[0], dropped[2])  # the same drops, rims and highlights on every frame
+    covered = (dropped[0].max(axis=-1) > 0).mean()
+    assert 0.01 < covered < 0.4
+    moved = degrade.lens_drops(CLIP, rng())
+    assert not np.array_equal(moved[0], moved[1])  # what a drop shows follows the scene
+
+
+def test_night_codec_is_the_night_through_a_coarse_block_codec():
+    night = degrade.night(CLIP, rng())
+    coded = degrade.night_codec(CLIP, rng())
+    assert np.array_equal(coded, degrade.block_codec(night))
+    assert np.abs(coded.astype(float) - night).mean() > 2.0  # the codec smears the noise
+
+
+def test_codec_roundtrip_repeats_and_refuses_odd_sizes():
+    from pipeline.core.video_io import codec_roundtrip
+
+    a = codec_roundtrip(CLIP, quantiser=20)
+    assert a.shape == CLIP.shape and a.dtype == np.uint8
+    assert np.array_equal(a, codec_roundtrip(CLIP, quantiser=20))
+    assert np.abs(codec_roundtrip(CLIP, quantiser=2).astype(float) - CLIP).mean() < np.abs(a.astype(float) - CLIP).mean()
+    with pytest.raises(ValueError, match="even size"):
+        codec_roundtrip(CLIP[:, :89])

@@ -76,9 +76,9 @@ from pipeline.core.video_io.reader import (
     probe_video,
     yuv420_passthrough,
 )
-from pipeline.core.video_io.writer import VideoWriter, trim_video
+from pipeline.core.video_io.writer import VideoWriter, codec_roundtrip, trim_video
 
 __all__ = ["VideoError", "CONTAINER_FORMATS", "MAX_PIXELS", "STREAM_FORMATS", "ColourTags", "PathLike", "PlaneLayout", "VideoInfo",
            "frame_size_even", "local_url", "plane_layout", "same_file", "DECODER_THREADS", "DecodedFrame",
            "FrameClock", "SideStreams", "is_stream", "VideoReader", "count_frames", "iter_frames", "iter_gray_frames", "iter_planes",
-           "iter_yuv420_frames", "probe_video", "yuv420_passthrough", "VideoWriter", "trim_video"]
+           "iter_yuv420_frames", "probe_video", "yuv420_passthrough", "VideoWriter", "codec_roundtrip", "trim_video"]

@@ -572,3 +572,43 @@ def trim_video(src: PathLike, dst: PathLike, *, max_frames: int | None, crf: int
             if (width, height) != (info.width, info.height):
                 frame = cv2.resize(frame, cover, interpolation=interpolation)[y0:y0 + height, x0:x0 + width]
             writer.write(frame)
+
+
+def codec_roundtrip(frames, *, codec: str = "mpeg4", quantiser: int = 14, fps: int = 30) -> "np.ndarray":
+    """``frames`` encoded with a lossy ``codec`` at a fixed ``quantiser`` and decoded back, in memory.
+
+    The codec damage of cheap cameras and old phones, for test beds: MPEG-4 Part 2 at a
+    coarse quantiser (14: ~200 kbit/s for a dark 480x270 clip) leaves 8x8 blocks and ringing
+    that stay fixed to the screen while the scene moves. A fixed quantiser (``qmin = qmax``)
+    and one thread, so the same frames give the same output.
+
+    Parameters
+    ----------
+    frames : (N, H, W, 3) uint8 BGR clip, even H and W.
+    codec : an FFmpeg encoder name with MPEG-style quantisers (``"mpeg4"``, ``"mpeg2video"``...).
+    quantiser : 2 (fine) to 31 (coarse).
+
+    Returns
+    -------
+    (N, H, W, 3) uint8 BGR.
+    """
+    import io
+
+    clip = np.asarray(frames)
+    if clip.ndim != 4 or clip.shape[-1] != 3 or clip.dtype != np.uint8 or clip.shape[1] % 2 or clip.shape[2] % 2:
+        raise ValueError(f"expected an (N, H, W, 3) uint8 clip of even size, got {clip.dtype} {clip.shape}")
+    buf = io.BytesIO()
+    with av.open(buf, "w", format="avi") as out:
+        stream = out.add_stream(codec, rate=fps)
+        stream.width, stream.height, stream.pix_fmt = clip.shape[2], clip.shape[1], "yuv420p"
+        stream.options = {"qmin": str(int(quantiser)), "qmax": str(int(quantiser))}
+        stream.codec_context.thread_count = 1
+        for image in clip:
+            out.mux(stream.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format="bgr24")))
+        out.mux(stream.encode(None))
+    buf.seek(0)
+    with av.open(buf, "r") as src:
+        decoded = [f.to_ndarray(format="bgr24") for f in src.decode(video=0)]
+    if len(decoded) != len(clip):
+        raise VideoError(f"{codec} round trip returned {len(decoded)} of {len(clip)} frames")
+    return np.stack(decoded)

@@ -18,8 +18,11 @@ from pipeline.core.errors import SynthstabError
 from pipeline.evaluation.yardstick.rendering import Scene, render_clean, render_views, still_trajectory
 from pipeline.evaluation.yardstick.trajectory import Trajectory
 
-#: The conditions the yardstick renders (the vocabulary's, in its order: normal first).
+#: The conditions the yardstick renders by default (the vocabulary's, in its order: normal first).
 CONDITIONS = vocabulary.CONDITIONS
+#: Rendered on request: dense uneven fog, drops on the lens, night under a block codec.
+HARD_CONDITIONS = vocabulary.HARD_CONDITIONS
+_ALL = CONDITIONS + HARD_CONDITIONS
 #: Motion blur of a night frame: sub-frames over the exposed fraction of the frame interval.
 NIGHT_SUBFRAMES, NIGHT_SHUTTER = 5, 1.0
 
@@ -31,13 +34,13 @@ def canonical(condition: str) -> str:
         name = vocabulary.canonical_condition(condition)
     except ValueError:
         name = None
-    if name not in CONDITIONS:
-        raise SynthstabError(f"unknown condition {condition!r}; choose from {', '.join(CONDITIONS)}")
+    if name not in _ALL:
+        raise SynthstabError(f"unknown condition {condition!r}; choose from {', '.join(_ALL)}")
     return name
 
 
 def _condition_rng(seed: int, condition: str) -> np.random.Generator:
-    return np.random.default_rng([int(seed), 11, CONDITIONS.index(condition)])
+    return np.random.default_rng([int(seed), 11, _ALL.index(condition)])
 
 
 def _lamps(rng: np.random.Generator, h: int, w: int, scale: float) -> np.ndarray:
@@ -72,13 +75,15 @@ def render_condition(scene: Scene, traj: Trajectory, condition: str, *, seed: in
                      clean: np.ndarray | None = None) -> np.ndarray:
     """(N, H, W, 3) uint8 shaky frames under ``condition`` (deterministic per ``seed``).
 
-    ``condition`` is one of :data:`CONDITIONS` (an alias such as ``clean`` is read);
+    ``condition`` is one of :data:`CONDITIONS` or :data:`HARD_CONDITIONS` (an alias such as
+    ``clean`` is read; ``night-codec`` is the rendered night through the block codec);
     ``clean`` (the output of :func:`pipeline.evaluation.yardstick.rendering.render_clean`)
     saves re-rendering it.
     """
     condition = canonical(condition)
     rng = _condition_rng(seed, condition)
-    if condition == "night":
-        return render_night(scene, traj, rng)
+    if condition in ("night", "night-codec"):
+        dark = render_night(scene, traj, rng)
+        return dark if condition == "night" else degrade.block_codec(dark, fps=traj.fps)
     clean = render_clean(scene, traj) if clean is None else clean
     return degrade.degrade(clean, condition, rng, fps=traj.fps)
