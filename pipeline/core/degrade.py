@@ -249,9 +249,9 @@ def noise(frames: np.ndarray, rng: np.random.Generator, *, sigma: float = NOISE_
 
 #: :func:`dense_fog`: transmission where the haze is thickest and where it is thinnest.
 DENSE_FOG_T = (0.06, 0.30)
-#: :func:`night_codec`: MPEG-4 Part 2 at this fixed quantiser (2 fine .. 31 coarse; ~200
-#: kbit/s for a 480x270 night clip at 30 fps).
-NIGHT_CODEC_Q = 14
+#: :func:`night_codec`: MPEG-4 Part 2 at this fixed quantiser (2 fine .. 31 coarse; ~250
+#: kbit/s for a 480x270 night clip at 30 fps): an old phone or a cheap dashcam.
+NIGHT_CODEC_Q = 10
 
 
 def dense_fog(frames: np.ndarray, rng: np.random.Generator) -> np.ndarray:

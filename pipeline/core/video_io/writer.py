@@ -578,7 +578,7 @@ def codec_roundtrip(frames, *, codec: str = "mpeg4", quantiser: int = 14, fps: i
     """``frames`` encoded with a lossy ``codec`` at a fixed ``quantiser`` and decoded back, in memory.
 
     The codec damage of cheap cameras and old phones, for test beds: MPEG-4 Part 2 at a
-    coarse quantiser (14: ~200 kbit/s for a dark 480x270 clip) leaves 8x8 blocks and ringing
+    coarse quantiser (10: ~250 kbit/s for a dark 480x270 clip) leaves 8x8 blocks and ringing
     that stay fixed to the screen while the scene moves. A fixed quantiser (``qmin = qmax``)
     and one thread, so the same frames give the same output.
 
