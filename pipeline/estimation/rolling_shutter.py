@@ -1,0 +1,392 @@
+"""Rolling-shutter motion: per-row-band pair motions, a continuous camera path, and the readout.
+
+A rolling shutter exposes row ``y`` of frame ``i`` at time ``i + r * y / H`` (in frames),
+``r`` the readout as a fraction of the frame interval. A 4-DoF similarity per pair cannot
+describe such a pair under fast shake or vibration: each row band of it moved by a
+different amount ("jello"). This module measures that and explains it by one continuous
+camera path, following the idea of Grundmann et al. 2012 ("Calibration-free rolling
+shutter removal": a mixture of per-band motions with soft weights over the rows) with the
+readout found per clip.
+
+1. :func:`track_corners`: the corners of frame i tracked into frame i + 1 by Lucas-Kanade,
+   started where the pair's global motion (the default estimator's) puts them, so the
+   tracks inherit its robustness (a track far from that prediction is not scene).
+2. :func:`band_motions`: per pair, ``K`` similarities, one per horizontal row band, each a
+   weighted Huber fit of all tracks with Gaussian weights over the row distance to the
+   band's centre (neighbouring bands share tracks: a smooth, never empty, mixture).
+3. :func:`fit_path`: the camera path ``c(t)`` in additive coordinates
+   (:func:`pipeline.core.motion.to_additive`) on a fine time grid. A band of pair i whose
+   tracks sit on rows ``y0`` (frame i) and ``y1`` (frame i + 1) observes the lag-1
+   difference ``c(i + 1 + r y1 / H) - c(i + r y0 / H)``; the K bands of every pair sample
+   the path at interleaved phases. Weighted least squares on those differences plus a
+   second-difference smoothness penalty (the lag-1 differences alone leave any period-1
+   component of the path free; the penalty resolves it to the smoothest path) gives the
+   path at sub-frame times. A banded Cholesky solve: linear in the clip's length.
+4. :func:`estimate_readout`: the readout ``r`` minimising the held-out prediction error of
+   the band motions (even bands fitted, odd bands predicted, and the reverse), the
+   smallest readout within :data:`PARSIMONY` of the best: a global-shutter clip, whose
+   bands move alike, gives ``r = 0``.
+
+Pure numpy / OpenCV. Coordinates are OpenCV pixel coordinates of the tracking image; the
+motions are in :mod:`pipeline.core.motion`'s convention (resolution-independent), so a path
+found at the tracking resolution serves the video's.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from pipeline.core import motion
+from pipeline.estimation.refine import LK_LEVELS, LK_WINDOW, weighted_similarity
+
+#: Row bands per pair: enough to resolve a 13 Hz vibration within a 30 ms readout, few
+#: enough that each band still holds a dozen tracks at 300 corners a frame.
+BAND_COUNT = 10
+#: Gaussian width of a band's track weights over rows, in band heights.
+BAND_SOFTNESS = 0.6
+#: A band whose effective track count is below this is not observed.
+MIN_SUPPORT = 6.0
+#: Path samples per frame interval (the fine time grid).
+SAMPLES_PER_FRAME = 12
+#: Second-difference penalty of the path, relative to the mean observation weight.
+SMOOTHNESS = 20.0
+#: Readouts tried, as fractions of the frame interval (coarse grid; refined around the best).
+READOUT_GRID = np.linspace(0.0, 1.0, 11)
+#: The smallest readout whose held-out error is within this fraction of the best wins:
+#: on a global-shutter clip the error is flat near 0 and noise must not buy a readout.
+PARSIMONY = 0.02
+#: A track farther than this from where the global motion puts it is not scene (tracking
+#: px): larger than the refinement's gate, since a rolling shutter moves rows apart.
+GATE_PX = 4.0
+
+
+def track_corners(prev_gray: np.ndarray, curr_gray: np.ndarray, corners: np.ndarray | None,
+                  global_params: np.ndarray, *, gate_px: float = GATE_PX) -> tuple[np.ndarray, np.ndarray]:
+    """Corners of ``prev_gray`` tracked into ``curr_gray``, started at the global prediction.
+
+    Parameters
+    ----------
+    prev_gray, curr_gray : (H, W) uint8 tracking images of frames i and i + 1.
+    corners : (K, 1, 2) float32 corners of ``prev_gray``
+        (:func:`pipeline.estimation.refine.find_corners`), or None.
+    global_params : (4,) the pair's global motion (:mod:`pipeline.core.motion`).
+    gate_px : tracks landing farther than this from the prediction are dropped.
+
+    Returns
+    -------
+    p0, p1 : (M, 2) float64 matching positions in frames i and i + 1 (M may be 0).
+    """
+    if corners is None or len(corners) == 0:
+        return np.zeros((0, 2)), np.zeros((0, 2))
+    h, w = prev_gray.shape
+    pts = corners.reshape(-1, 2).astype(np.float64)
+    m = motion.params_to_matrix(np.asarray(global_params, dtype=np.float64), w, h)
+    predicted = pts @ m[:, :2].T + m[:, 2]
+    start = predicted.astype(np.float32).reshape(-1, 1, 2)
+    moved, status, _ = cv2.calcOpticalFlowPyrLK(prev_gray, curr_gray, corners.astype(np.float32), start.copy(),
+                                                winSize=LK_WINDOW, maxLevel=LK_LEVELS,
+                                                flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+    moved = moved.reshape(-1, 2).astype(np.float64)
+    keep = (status.ravel() == 1) & (np.hypot(*(moved - predicted).T) < gate_px)
+    return pts[keep], moved[keep]
+
+
+@dataclass(frozen=True)
+class BandMotions:
+    """The row-band motions of one pair (i, i + 1).
+
+    Attributes
+    ----------
+    params : (K, 4) similarity per band (:mod:`pipeline.core.motion`), frame i -> i + 1.
+    rows0, rows1 : (K,) weighted mean row of each band's tracks in frames i and i + 1 (px),
+        the rows whose exposure times the band's motion spans.
+    support : (K,) effective track count of each band (0: not observed).
+    width, height : the tracking image's size.
+    """
+
+    params: np.ndarray
+    rows0: np.ndarray
+    rows1: np.ndarray
+    support: np.ndarray
+    width: int
+    height: int
+
+    @property
+    def n_bands(self) -> int:
+        return len(self.params)
+
+
+def band_centres(height: int, n_bands: int = BAND_COUNT) -> np.ndarray:
+    """(K,) centre rows (px) of ``n_bands`` equal horizontal bands of a frame ``height`` tall."""
+    return (np.arange(n_bands) + 0.5) * height / n_bands - 0.5
+
+
+def band_motions(p0: np.ndarray, p1: np.ndarray, width: int, height: int, *, weights: np.ndarray | None = None,
+                 n_bands: int = BAND_COUNT, softness: float = BAND_SOFTNESS, min_support: float = MIN_SUPPORT,
+                 fallback: np.ndarray | None = None) -> BandMotions:
+    """Per-band similarities of one pair from its tracks (a soft mixture over the rows).
+
+    Parameters
+    ----------
+    p0, p1 : (M, 2) matching positions in frames i and i + 1 (tracking px).
+    width, height : the tracking image's size.
+    weights : (M,) prior confidences of the tracks (uniform when None).
+    n_bands : bands K.
+    softness : Gaussian width of a band's weights over rows, in band heights.
+    min_support : bands with a smaller effective track count are reported unobserved.
+    fallback : (4,) motion given to unobserved bands (identity when None).
+
+    Returns
+    -------
+    BandMotions with K bands.
+    """
+    p0 = np.asarray(p0, dtype=np.float64).reshape(-1, 2)
+    p1 = np.asarray(p1, dtype=np.float64).reshape(-1, 2)
+    prior = np.ones(len(p0)) if weights is None else np.asarray(weights, dtype=np.float64).reshape(-1)
+    centres = band_centres(height, n_bands)
+    sigma = softness * height / n_bands
+    params = np.tile(motion.IDENTITY if fallback is None else np.asarray(fallback, float), (n_bands, 1))
+    rows0, rows1 = centres.copy(), centres.copy()
+    support = np.zeros(n_bands)
+    for k, yc in enumerate(centres):
+        w = prior * np.exp(-0.5 * ((p0[:, 1] - yc) / sigma) ** 2)
+        # effective count: (sum w)^2 / sum w^2 would reward spread; the plain sum in units of
+        # a track at the band centre is what bounds the fit's noise
+        support_k = float(w.sum())
+        if support_k < min_support or len(p0) < 3:
+            continue
+        params[k], _ = weighted_similarity(p0, p1, w + 1e-9, width, height)
+        support[k] = support_k
+        rows0[k] = float(np.sum(w * p0[:, 1]) / w.sum())
+        rows1[k] = float(np.sum(w * p1[:, 1]) / w.sum())
+    return BandMotions(params, rows0, rows1, support, int(width), int(height))
+
+
+def pair_band_motions(prev_gray: np.ndarray, curr_gray: np.ndarray, corners: np.ndarray | None,
+                      global_params: np.ndarray, *, n_bands: int = BAND_COUNT) -> BandMotions:
+    """:func:`track_corners` then :func:`band_motions` of one pair (unobserved bands: the global motion)."""
+    h, w = prev_gray.shape
+    p0, p1 = track_corners(prev_gray, curr_gray, corners, global_params)
+    return band_motions(p0, p1, w, h, n_bands=n_bands, fallback=global_params)
+
+
+@dataclass(frozen=True)
+class ShutterPath:
+    """A camera path at sub-frame times and the readout it was fitted with.
+
+    Attributes
+    ----------
+    times : (T,) sample times in frames (uniform grid, ``1 / samples_per_frame`` apart).
+    values : (T, 4) additive coordinates ``(tx, ty, theta, log s)`` of the path there
+        (:func:`pipeline.core.motion.to_additive`); a pair's motion is a difference of it.
+    readout : the readout as a fraction of the frame interval (row y of frame i is exposed
+        at ``i + readout * y / height``).
+    height : rows of the frame the readout refers to (the path is resolution-independent;
+        ``row_times`` takes rows of this height).
+    """
+
+    times: np.ndarray
+    values: np.ndarray
+    readout: float
+    height: int
+
+    def at(self, t) -> np.ndarray:
+        """(n, 4) path at times ``t`` (frames; linear between samples, held beyond the ends)."""
+        t = np.asarray(t, dtype=np.float64).reshape(-1)
+        return np.column_stack([np.interp(t, self.times, self.values[:, c]) for c in range(4)])
+
+    def row_times(self, frame: int | np.ndarray, rows) -> np.ndarray:
+        """Exposure times (frames) of ``rows`` (px, rows of a ``height``-tall frame) of ``frame``."""
+        return np.asarray(frame, dtype=np.float64) + self.readout * np.asarray(rows, dtype=np.float64) / self.height
+
+    def mid_exposure(self, frame) -> np.ndarray:
+        """The frame's mid-exposure instant(s): when its middle row was read."""
+        return np.asarray(frame, dtype=np.float64) + self.readout * 0.5
+
+    def readout_seconds(self, fps: float) -> float:
+        return self.readout / float(fps)
+
+
+def _observations(bands: Sequence[BandMotions | None], readout: float, pairs=None, keep=None):
+    """Flattened band observations: times t0, t1 (frames), additive motions d (n, 4), weights."""
+    t0, t1, d, w = [], [], [], []
+    for i, b in enumerate(bands):
+        if b is None:
+            continue
+        k = np.flatnonzero(b.support > 0)
+        if keep is not None:
+            k = k[keep(k)]
+        if len(k) == 0:
+            continue
+        pair = i if pairs is None else pairs[i]
+        t0.append(pair + readout * b.rows0[k] / b.height)
+        t1.append(pair + 1 + readout * b.rows1[k] / b.height)
+        d.append(motion.to_additive(b.params[k]))
+        w.append(b.support[k])
+    if not t0:
+        return np.zeros(0), np.zeros(0), np.zeros((0, 4)), np.zeros(0)
+    return np.concatenate(t0), np.concatenate(t1), np.vstack(d), np.concatenate(w)
+
+
+def _interp_weights(t: np.ndarray, start: float, step: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Grid indices (n_obs, 2) and linear-interpolation weights (n_obs, 2) of times ``t``."""
+    u = np.clip((t - start) / step, 0.0, n - 1 - 1e-9)
+    j = np.floor(u).astype(int)
+    f = u - j
+    return np.column_stack([j, j + 1]), np.column_stack([1.0 - f, f])
+
+
+def _banded_solve(band: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve ``A x = rhs`` for a symmetric positive definite banded ``A``.
+
+    ``band[j, d] = A[j + d, j]`` (lower band, (n, b + 1)); ``rhs`` (n, m). A right-looking
+    Cholesky on the band storage, then two triangular sweeps: O(n b^2) memory-light work.
+    """
+    s = band.copy()
+    n, width = s.shape
+    b = width - 1
+    for j in range(n):
+        s[j] /= np.sqrt(s[j, 0])
+        col = s[j, 1:]                                    # L[j + 1 .. j + b, j]
+        for q in range(min(b, n - 1 - j)):
+            s[j + 1 + q, :b - q] -= col[q:] * col[q]
+    y = np.array(rhs, dtype=np.float64)
+    for j in range(n):                                    # L y = rhs
+        y[j] /= s[j, 0]
+        m = min(b, n - 1 - j)
+        y[j + 1:j + 1 + m] -= s[j, 1:1 + m, None] * y[j]
+    for j in range(n - 1, -1, -1):                        # L^T x = y
+        m = min(b, n - 1 - j)
+        if m:
+            y[j] -= s[j, 1:1 + m] @ y[j + 1:j + 1 + m]
+        y[j] /= s[j, 0]
+    return y
+
+
+def fit_path(bands: Sequence[BandMotions | None], readout: float, *, samples_per_frame: int = SAMPLES_PER_FRAME,
+             smoothness: float = SMOOTHNESS, keep=None) -> ShutterPath:
+    """The camera path whose lag-1 differences at the bands' exposure times best match them.
+
+    Parameters
+    ----------
+    bands : one :class:`BandMotions` per pair (0, 1), (1, 2), ... (None: pair not observed).
+    readout : readout as a fraction of the frame interval.
+    samples_per_frame : path samples per frame interval.
+    smoothness : weight of the squared second differences of the path (per sample),
+        relative to the mean observation weight; resolves what lag-1 differences leave free.
+    keep : optional ``band indices -> bool mask`` choosing the bands used (cross-validation).
+
+    Returns
+    -------
+    ShutterPath on the grid ``0 .. N - 1 + readout`` (N = pairs + 1 frames), zero at time 0.
+    """
+    n_pairs = len(bands)
+    height = next((b.height for b in bands if b is not None), 1)
+    step = 1.0 / samples_per_frame
+    n = int(np.ceil((n_pairs + max(readout, 0.0)) / step)) + 2
+    times = np.arange(n) * step
+    t0, t1, d, w = _observations(bands, readout, keep=keep)
+    band = np.zeros((n, samples_per_frame + 4))
+    rhs = np.zeros((n, 4))
+    if len(w):
+        w = w / w.mean()
+        j1, f1 = _interp_weights(t1, 0.0, step, n)
+        j0, f0 = _interp_weights(t0, 0.0, step, n)
+        idx = np.hstack([j1, j0])                         # (n_obs, 4) grid samples of each difference
+        coef = np.hstack([f1, -f0])
+        if (idx.max(axis=1) - idx.min(axis=1)).max() >= band.shape[1]:
+            band = np.zeros((n, int((idx.max(axis=1) - idx.min(axis=1)).max()) + 1))
+        for a in range(4):
+            np.add.at(rhs, idx[:, a], (w * coef[:, a])[:, None] * d)
+            for c in range(4):
+                lo = np.minimum(idx[:, a], idx[:, c])
+                off = np.abs(idx[:, a] - idx[:, c])
+                # each unordered off-diagonal pair is met twice (a, c) and (c, a): halve them
+                np.add.at(band, (lo, off), np.where(off == 0, 1.0, 0.5) * w * coef[:, a] * coef[:, c])
+    lam = float(smoothness)
+    # second differences: D^T D has the stencil (1, -4, 6, -4, 1) inside, fewer terms at the ends
+    diag = np.full(n, 6.0)
+    diag[[0, -1]], diag[[1, -2]] = 1.0, 5.0
+    off1 = np.full(n - 1, -4.0)
+    off1[[0, -1]] = -2.0
+    band[:, 0] += lam * diag
+    band[:-1, 1] += lam * off1
+    band[:-2, 2] += lam * 1.0
+    # the path is defined up to a constant: pin its start softly at zero
+    band[0, 0] += 1.0
+    values = _banded_solve(band, rhs)
+    return ShutterPath(times, values, float(readout), int(height))
+
+
+def _held_out_error(bands: Sequence[BandMotions | None], readout: float, **options) -> float:
+    """Weighted mean squared error (px^2 at the band centre) predicting odd bands from even ones and back."""
+    total, weight = 0.0, 0.0
+    for parity in (0, 1):
+        path = fit_path(bands, readout, keep=lambda k, p=parity: k % 2 == p, **options)
+        t0, t1, d, w = _observations(bands, readout, keep=lambda k, p=parity: k % 2 != p)
+        if not len(w):
+            continue
+        err = _pixel_error(path.at(t1) - path.at(t0) - d, bands)
+        total += float(np.sum(w * err))
+        weight += float(np.sum(w))
+    return total / weight if weight else float("inf")
+
+
+def _pixel_error(diff: np.ndarray, bands: Sequence[BandMotions | None]) -> np.ndarray:
+    """Squared size (px^2) of additive motion differences: translation plus roll and zoom at a
+    quarter of the frame's short side from the centre (where a band's motion is measured)."""
+    b = next(b for b in bands if b is not None)
+    length = motion.reference_length(b.width, b.height)
+    lever = 0.25 * length
+    return (diff[:, 0] ** 2 + diff[:, 1] ** 2) * length ** 2 + (diff[:, 2] ** 2 + diff[:, 3] ** 2) * lever ** 2
+
+
+@dataclass(frozen=True)
+class ReadoutEstimate:
+    """Outcome of :func:`estimate_readout`.
+
+    Attributes
+    ----------
+    path : the camera path fitted with all bands at the chosen readout.
+    readout : the chosen readout (fraction of the frame interval).
+    candidates, errors : the readouts tried and their held-out errors (px^2).
+    """
+
+    path: ShutterPath
+    readout: float
+    candidates: np.ndarray
+    errors: np.ndarray
+
+
+def estimate_readout(bands: Sequence[BandMotions | None], *, grid: np.ndarray = READOUT_GRID,
+                     parsimony: float = PARSIMONY, refine_steps: int = 4, **options) -> ReadoutEstimate:
+    """The clip's readout by held-out prediction of its band motions, and the path there.
+
+    Parameters
+    ----------
+    bands : one :class:`BandMotions` per pair (None: not observed).
+    grid : readouts tried first (fractions of the frame interval), ascending, 0 included.
+    parsimony : the smallest readout whose error is within this fraction of the best wins.
+    refine_steps : candidates added on each side of the best grid point (a finer grid).
+    **options : :func:`fit_path`'s tuning (``samples_per_frame``, ``smoothness``).
+
+    Returns
+    -------
+    ReadoutEstimate.
+    """
+    grid = np.asarray(grid, dtype=np.float64)
+    errors = {float(r): _held_out_error(bands, float(r), **options) for r in grid}
+    best = min(errors, key=errors.get)
+    spacing = float(np.min(np.diff(grid))) if len(grid) > 1 else 0.1
+    for r in best + spacing * np.arange(-refine_steps, refine_steps + 1) / (refine_steps + 1):
+        if r >= 0 and float(r) not in errors:
+            errors[float(r)] = _held_out_error(bands, float(r), **options)
+    tried = np.array(sorted(errors))
+    errs = np.array([errors[r] for r in tried])
+    floor = float(errs.min())
+    readout = float(tried[np.flatnonzero(errs <= floor * (1.0 + parsimony))[0]])
+    return ReadoutEstimate(fit_path(bands, readout, **options), readout, tried, errs)
