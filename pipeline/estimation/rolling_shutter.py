@@ -199,9 +199,11 @@ class ShutterPath:
         t = np.asarray(t, dtype=np.float64).reshape(-1)
         return np.column_stack([np.interp(t, self.times, self.values[:, c]) for c in range(4)])
 
-    def row_times(self, frame: int | np.ndarray, rows) -> np.ndarray:
-        """Exposure times (frames) of ``rows`` (px, rows of a ``height``-tall frame) of ``frame``."""
-        return np.asarray(frame, dtype=np.float64) + self.readout * np.asarray(rows, dtype=np.float64) / self.height
+    def row_times(self, frame: int | np.ndarray, rows, height: int | None = None) -> np.ndarray:
+        """Exposure times (frames) of ``rows`` (px) of ``frame``, rows of a frame ``height`` tall
+        (default: the tracking image's :attr:`height`; the video's when it is larger)."""
+        h = self.height if height is None else int(height)
+        return np.asarray(frame, dtype=np.float64) + self.readout * np.asarray(rows, dtype=np.float64) / h
 
     def mid_exposure(self, frame) -> np.ndarray:
         """The frame's mid-exposure instant(s): when its middle row was read."""
