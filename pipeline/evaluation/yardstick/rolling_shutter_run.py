@@ -50,9 +50,10 @@ TRACK_SIDE = 480
 #: to the global motion (tracking px at the corners).
 AGREE_PX = 0.5
 #: A path pair motion farther than this from the global estimator's (tracking px at the
-#: corners) is not trusted: a 30 ms readout under a 10 Hz, 2.5 px vibration biases a
-#: global similarity by about a pixel there.
-STRAY_PX = 2.0
+#: corners) is not trusted (dragged tracks): a 30 ms readout under a 13 Hz, 2.5 px vibration
+#: and hand shake biases a global similarity by up to ~2-3 px there (measured: 2 px let
+#: too few pairs through, 0.59 px residual shake instead of 0.36 on the clean 30 ms clip).
+STRAY_PX = 3.0
 
 
 @dataclass
@@ -137,9 +138,13 @@ def mid_exposure_track(path: rs.ShutterPath, track: MotionTrack, bands: Sequence
 
     A global similarity fitted to a rolling-shutter pair is biased (the skew of a sideways
     shake is half a rotation), so the plan follows the path instead; pairs without band
-    motions keep ``track``'s motion.
+    motions, or farther than :data:`STRAY_PX` from the track's, keep ``track``'s motion.
+    With a global shutter (readout 0) the bands say nothing the global estimator did not,
+    and the track is kept whole.
     """
     n = len(track.params)
+    if path.readout <= 0.0:
+        return track
     mids = path.at(path.mid_exposure(np.arange(n + 1)))
     params = motion.from_additive(mids[1:] - mids[:-1])
     observed = np.array([b is not None and b.support.sum() > 0 for b in bands], dtype=bool)
