@@ -266,13 +266,15 @@ def similarity_backward(matrices: np.ndarray):
 
 
 def register_bands(reference: np.ndarray, output: np.ndarray, view_to_output: np.ndarray, *,
-                   mask: np.ndarray | None = None, n_bands: int = WOBBLE_BANDS, sigma: float = 1.0,
-                   iterations: int = 8, stride: int = 2) -> np.ndarray:
+                   mask: np.ndarray | None = None, n_bands: int = WOBBLE_BANDS, sigmas: tuple = (3.0, 1.0),
+                   iterations: int = 10, stride: int = 2) -> np.ndarray:
     """Per-band residual translation (px, output coordinates) after a frame's similarity.
 
     The output shows reference point ``p`` at ``T p + d_k`` for ``p`` in band k (bands of
     output rows): ``d_k`` by Gauss-Newton on the brightness of the reference band (gain and
-    offset fitted), sampling the output at exact positions (cubic B-spline).
+    offset fitted), sampling the output at exact positions (cubic B-spline), coarse to fine
+    (both images blurred by each of ``sigmas`` in turn: a band may sit 2 px off its frame's
+    similarity).
 
     Parameters
     ----------
@@ -282,7 +284,7 @@ def register_bands(reference: np.ndarray, output: np.ndarray, view_to_output: np
 
     Returns
     -------
-    (n_bands, 2) displacements; NaN rows for bands with too few valid pixels or a failed fit.
+    (n_bands, 2) displacements; NaN rows for bands with too few valid pixels.
     """
     from scipy import ndimage
 
@@ -291,38 +293,37 @@ def register_bands(reference: np.ndarray, output: np.ndarray, view_to_output: np
     out = np.full((n_bands, 2), np.nan)
     if not np.isfinite(t).all():
         return out
-    scale = float(np.sqrt(abs(np.linalg.det(t[:2, :2]))))
-    ref = ndimage.gaussian_filter(np.asarray(reference, np.float64), sigma / scale, mode="mirror")
-    coeffs = ndimage.spline_filter(ndimage.gaussian_filter(np.asarray(output, np.float64), sigma, mode="mirror"),
-                                   order=3, mode="mirror")
+    a, b = t[:2, :2], t[:2, 2]
+    scale = float(np.sqrt(abs(np.linalg.det(a))))
     valid = None if mask is None else (np.asarray(mask) > 0).astype(np.float64)
-    gy, gx = np.gradient(ref)
     ys, xs = np.mgrid[3:h - 3:stride, 3:w - 3:stride]
     xs, ys = xs.ravel(), ys.ravel()
     p = np.column_stack([xs, ys]).astype(np.float64)
-    tp = p @ t[:2, :2].T + t[:2, 2]
-    band = np.clip((tp[:, 1] / h * n_bands).astype(int), 0, n_bands - 1)
-    a = t[:2, :2]
-    for k in range(n_bands):
-        sel = band == k
-        pk, gk = p[sel], np.column_stack([gx[ys[sel], xs[sel]], gy[ys[sel], xs[sel]]])
-        rk = ref[ys[sel], xs[sel]]
-        u = np.zeros(2)
-        for _ in range(iterations):
-            y = (pk + u) @ a.T + t[:2, 2]
-            ok = (y[:, 0] >= 2) & (y[:, 0] <= w - 3) & (y[:, 1] >= 2) & (y[:, 1] <= h - 3)
-            if valid is not None:
-                ok[ok] = ndimage.map_coordinates(valid, [y[ok, 1], y[ok, 0]], order=1, mode="constant") > 0.999
-            if ok.sum() < 200:
-                u = np.full(2, np.nan)
-                break
-            warped = ndimage.map_coordinates(coeffs, [y[ok, 1], y[ok, 0]], order=3, prefilter=False, mode="mirror")
-            design = np.column_stack([gk[ok], rk[ok], np.ones(ok.sum())])
-            sol, *_ = np.linalg.lstsq(design, warped - rk[ok], rcond=None)
-            gain = 1.0 + sol[2]
-            step = sol[:2] / gain
-            u = u - step
-            if np.abs(step).max() < 1e-4:
-                break
-        out[k] = a @ u
-    return out
+    band = np.clip(((p @ a.T + b)[:, 1] / h * n_bands).astype(int), 0, n_bands - 1)
+    u = np.zeros((n_bands, 2))
+    for sigma in sigmas:
+        ref = ndimage.gaussian_filter(np.asarray(reference, np.float64), sigma / scale, mode="mirror")
+        coeffs = ndimage.spline_filter(ndimage.gaussian_filter(np.asarray(output, np.float64), sigma, mode="mirror"),
+                                       order=3, mode="mirror")
+        gy, gx = np.gradient(ref)
+        for k in range(n_bands):
+            sel = band == k
+            pk, rk = p[sel], ref[ys[sel], xs[sel]]
+            gk = np.column_stack([gx[ys[sel], xs[sel]], gy[ys[sel], xs[sel]]])
+            for _ in range(iterations):
+                y = (pk + u[k]) @ a.T + b
+                ok = (y[:, 0] >= 2) & (y[:, 0] <= w - 3) & (y[:, 1] >= 2) & (y[:, 1] <= h - 3)
+                if valid is not None:
+                    ok[ok] = ndimage.map_coordinates(valid, [y[ok, 1], y[ok, 0]], order=1, mode="constant") > 0.999
+                if ok.sum() < 200 or not np.isfinite(u[k]).all():
+                    u[k] = np.nan
+                    break
+                warped = ndimage.map_coordinates(coeffs, [y[ok, 1], y[ok, 0]], order=3, prefilter=False,
+                                                 mode="mirror")
+                design = np.column_stack([gk[ok], rk[ok], np.ones(ok.sum())])
+                sol, *_ = np.linalg.lstsq(design, warped - rk[ok], rcond=None)
+                step = sol[:2] / (1.0 + sol[2])
+                u[k] -= step
+                if np.abs(step).max() < 1e-4:
+                    break
+    return u @ a.T

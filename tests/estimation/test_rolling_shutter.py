@@ -1,0 +1,111 @@
+"""Row-band motions, the sub-frame camera path and the readout of pipeline.estimation.rolling_shutter."""
+
+import cv2
+import numpy as np
+import pytest
+
+from pipeline.core import motion
+from pipeline.estimation import rolling_shutter as rs
+
+W, H, L = 480, 270, 270.0
+
+
+def _path(t):
+    """A known path (additive coordinates): hand shake plus a 10-11.5 Hz vibration at 30 fps."""
+    t = np.asarray(t, float)
+    tx = (2.0 * np.sin(2 * np.pi * 10 / 30 * t + 0.3) + 4 * np.sin(2 * np.pi * 3 / 30 * t + 1)) / L
+    ty = (1.8 * np.sin(2 * np.pi * 11.5 / 30 * t + 2) + 3 * np.sin(2 * np.pi * 2 / 30 * t)) / L
+    th = np.deg2rad(0.4) * np.sin(2 * np.pi * 4 / 30 * t)
+    return np.stack([tx, ty, th, 0.002 * np.sin(2 * np.pi * 2.5 / 30 * t)], -1)
+
+
+def _bands(readout, n_pairs=80, noise_px=0.1, seed=0):
+    rng = np.random.default_rng(seed)
+    rows = rs.band_centres(H)
+    out = []
+    for i in range(n_pairs):
+        d = _path(i + 1 + readout * rows / H) - _path(i + readout * rows / H)
+        d[:, :2] += rng.normal(0, noise_px / L, d[:, :2].shape)
+        out.append(rs.BandMotions(motion.from_additive(d), rows.copy(), rows.copy(), np.full(len(rows), 30.0), W, H))
+    return out
+
+
+@pytest.mark.parametrize("readout", [0.45, 0.9])
+def test_readout_and_within_frame_path_recovered(readout):
+    est = rs.estimate_readout(_bands(readout))
+    assert abs(est.readout - readout) < 0.06
+    rows = rs.band_centres(H)
+    err = []
+    for i in range(5, 75):
+        got = est.path.at(est.path.row_times(i, rows)) - est.path.at(est.path.mid_exposure(i))
+        want = _path(i + readout * rows / H) - _path(i + readout / 2)
+        err.append((got - want)[:, :2] * L)
+    rms = float(np.sqrt(np.mean(np.sum(np.square(err), -1))))
+    assert rms < 0.1  # the true within-frame offsets are ~0.6-1.2 px RMS
+
+
+def test_global_shutter_gives_zero_readout():
+    est = rs.estimate_readout(_bands(0.0, noise_px=0.2, seed=3))
+    assert est.readout == 0.0
+    assert est.errors[0] == pytest.approx(est.errors.min(), rel=rs.PARSIMONY)
+
+
+def test_path_differences_match_pair_motions():
+    bands = _bands(0.5, noise_px=0.0)
+    path = rs.fit_path(bands, 0.5)
+    assert path.values.shape == (len(path.times), 4)
+    b = bands[10]
+    pred = path.at(10 + 1 + 0.5 * b.rows1 / H) - path.at(10 + 0.5 * b.rows0 / H)
+    assert np.abs(pred - motion.to_additive(b.params))[:, :2].max() * L < 0.1  # the smoothness costs a little
+
+
+def test_banded_solve_matches_dense():
+    rng = np.random.default_rng(1)
+    n, b = 40, 5
+    a = np.zeros((n, n))
+    for d in range(b + 1):
+        v = rng.normal(size=n - d)
+        a += np.diag(v, -d) + (np.diag(v, d) if d else 0)
+    a += np.eye(n) * 20  # symmetric, diagonally dominant: positive definite
+    band = np.zeros((n, b + 1))
+    for d in range(b + 1):
+        band[:n - d, d] = np.diag(a, -d)
+    rhs = rng.normal(size=(n, 3))
+    np.testing.assert_allclose(rs._banded_solve(band, rhs), np.linalg.solve(a, rhs), atol=1e-10)
+
+
+def _texture(seed=0, h=H + 60, w=W + 60):
+    rng = np.random.default_rng(seed)
+    img = cv2.GaussianBlur(rng.uniform(0, 255, (h, w)).astype(np.float32), (0, 0), 2.0)
+    return cv2.normalize(img, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+
+
+def test_band_motions_from_a_sheared_pair():
+    """A pair whose rows shift by a row-dependent amount: each band recovers its own shift."""
+    tex = _texture()
+    prev = tex[30:30 + H, 30:30 + W]
+    shift = lambda y: 1.0 + 3.0 * y / H  # noqa: E731  px to the right, growing down the frame
+    ys, xs = np.mgrid[0:H, 0:W].astype(np.float32)
+    curr = cv2.remap(tex, xs + 30 - shift(ys), ys + 30, cv2.INTER_CUBIC)
+    from pipeline.estimation.refine import find_corners
+
+    corners = find_corners(prev)
+    bands = rs.pair_band_motions(prev, curr, corners, np.array([2.5 / L, 0, 0, 1.0]))
+    assert bands.params.shape == (rs.BAND_COUNT, 4) and bands.support.shape == (rs.BAND_COUNT,)
+    assert (bands.support > 0).all()
+    c = motion.image_centre(W, H)
+    for k in range(rs.BAND_COUNT):
+        m = motion.params_to_matrix(bands.params[k], W, H)
+        at = np.array([c[0], bands.rows0[k]])
+        moved = m[:, :2] @ at + m[:, 2]
+        assert moved[0] - at[0] == pytest.approx(shift(bands.rows0[k]), abs=0.15)
+        assert abs(moved[1] - at[1]) < 0.15
+
+
+def test_unobserved_bands_fall_back():
+    p0 = np.column_stack([np.linspace(10, 400, 40), np.full(40, 20.0)])  # tracks only near the top
+    fallback = np.array([0.01, 0.0, 0.0, 1.0])
+    b = rs.band_motions(p0, p0 + [2.7, 0.0], W, H, fallback=fallback)
+    assert b.support[0] > 0 and b.support[-1] == 0
+    np.testing.assert_allclose(b.params[-1], fallback)
+    assert b.params[0][0] * L == pytest.approx(2.7, abs=1e-6)
