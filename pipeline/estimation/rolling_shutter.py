@@ -213,7 +213,7 @@ class ShutterPath:
         return self.readout / float(fps)
 
 
-def _observations(bands: Sequence[BandMotions | None], readout: float, pairs=None, keep=None):
+def _observations(bands: Sequence[BandMotions | None], readout: float, first_pair: int = 0, keep=None):
     """Flattened band observations: times t0, t1 (frames), additive motions d (n, 4), weights."""
     t0, t1, d, w = [], [], [], []
     for i, b in enumerate(bands):
@@ -224,7 +224,7 @@ def _observations(bands: Sequence[BandMotions | None], readout: float, pairs=Non
             k = k[keep(k)]
         if len(k) == 0:
             continue
-        pair = i if pairs is None else pairs[i]
+        pair = first_pair + i
         t0.append(pair + readout * b.rows0[k] / b.height)
         t1.append(pair + 1 + readout * b.rows1[k] / b.height)
         d.append(motion.to_additive(b.params[k]))
@@ -270,7 +270,7 @@ def _banded_solve(band: np.ndarray, rhs: np.ndarray) -> np.ndarray:
 
 
 def fit_path(bands: Sequence[BandMotions | None], readout: float, *, samples_per_frame: int = SAMPLES_PER_FRAME,
-             smoothness: float = SMOOTHNESS, keep=None) -> ShutterPath:
+             smoothness: float = SMOOTHNESS, first_pair: int = 0, keep=None) -> ShutterPath:
     """The camera path whose lag-1 differences at the bands' exposure times best match them.
 
     Parameters
@@ -280,24 +280,27 @@ def fit_path(bands: Sequence[BandMotions | None], readout: float, *, samples_per
     samples_per_frame : path samples per frame interval.
     smoothness : weight of the squared second differences of the path (per sample),
         relative to the mean observation weight; resolves what lag-1 differences leave free.
+    first_pair : index of the first pair of ``bands`` in the clip (a window of a stream):
+        the path's times are the clip's frame indices.
     keep : optional ``band indices -> bool mask`` choosing the bands used (cross-validation).
 
     Returns
     -------
-    ShutterPath on the grid ``0 .. N - 1 + readout`` (N = pairs + 1 frames), zero at time 0.
+    ShutterPath on the grid ``first_pair .. first_pair + N - 1 + readout`` (N = pairs + 1
+    frames), zero at its first sample (a path is known up to a constant).
     """
     n_pairs = len(bands)
     height = next((b.height for b in bands if b is not None), 1)
     step = 1.0 / samples_per_frame
     n = int(np.ceil((n_pairs + max(readout, 0.0)) / step)) + 2
-    times = np.arange(n) * step
-    t0, t1, d, w = _observations(bands, readout, keep=keep)
+    times = first_pair + np.arange(n) * step
+    t0, t1, d, w = _observations(bands, readout, first_pair, keep=keep)
     band = np.zeros((n, samples_per_frame + 4))
     rhs = np.zeros((n, 4))
     if len(w):
         w = w / w.mean()
-        j1, f1 = _interp_weights(t1, 0.0, step, n)
-        j0, f0 = _interp_weights(t0, 0.0, step, n)
+        j1, f1 = _interp_weights(t1, float(first_pair), step, n)
+        j0, f0 = _interp_weights(t0, float(first_pair), step, n)
         idx = np.hstack([j1, j0])                         # (n_obs, 4) grid samples of each difference
         coef = np.hstack([f1, -f0])
         if (idx.max(axis=1) - idx.min(axis=1)).max() >= band.shape[1]:
@@ -329,7 +332,8 @@ def _held_out_error(bands: Sequence[BandMotions | None], readout: float, **optio
     total, weight = 0.0, 0.0
     for parity in (0, 1):
         path = fit_path(bands, readout, keep=lambda k, p=parity: k % 2 == p, **options)
-        t0, t1, d, w = _observations(bands, readout, keep=lambda k, p=parity: k % 2 != p)
+        t0, t1, d, w = _observations(bands, readout, options.get("first_pair", 0),
+                                     keep=lambda k, p=parity: k % 2 != p)
         if not len(w):
             continue
         err = _pixel_error(path.at(t1) - path.at(t0) - d, bands)
@@ -374,7 +378,7 @@ def estimate_readout(bands: Sequence[BandMotions | None], *, grid: np.ndarray = 
     grid : readouts tried first (fractions of the frame interval), ascending, 0 included.
     parsimony : the smallest readout whose error is within this fraction of the best wins.
     refine_steps : candidates added on each side of the best grid point (a finer grid).
-    **options : :func:`fit_path`'s tuning (``samples_per_frame``, ``smoothness``).
+    **options : :func:`fit_path`'s options (``samples_per_frame``, ``smoothness``, ``first_pair``).
 
     Returns
     -------

@@ -109,3 +109,18 @@ def test_unobserved_bands_fall_back():
     assert b.support[0] > 0 and b.support[-1] == 0
     np.testing.assert_allclose(b.params[-1], fallback)
     assert b.params[0][0] * L == pytest.approx(2.7, abs=1e-6)
+
+
+def test_a_window_of_the_clip_gives_the_same_path_at_the_same_times():
+    bands = _bands(0.6, noise_px=0.0)
+    whole = rs.fit_path(bands, 0.6)
+    window = rs.fit_path(bands[30:60], 0.6, first_pair=30)
+    assert window.times[0] == 30
+    t = np.linspace(40, 50, 7)
+    rows = rs.band_centres(H)[[0, -1]]
+    # within-frame offsets (what the warp uses) agree; the path's constant is free
+    for frame in (40, 45, 50):
+        a = whole.at(whole.row_times(frame, rows)) - whole.at(whole.mid_exposure(frame))
+        b = window.at(window.row_times(frame, rows)) - window.at(window.mid_exposure(frame))
+        np.testing.assert_allclose(a[:, :2] * L, b[:, :2] * L, atol=0.02)
+    assert np.ptp(window.at(t)[:, 0] - whole.at(t)[:, 0]) * L < 0.05
