@@ -245,28 +245,46 @@ def _interp_weights(t: np.ndarray, start: float, step: float, n: int) -> tuple[n
 def _banded_solve(band: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     """Solve ``A x = rhs`` for a symmetric positive definite banded ``A``.
 
-    ``band[j, d] = A[j + d, j]`` (lower band, (n, b + 1)); ``rhs`` (n, m). A right-looking
-    Cholesky on the band storage, then two triangular sweeps: O(n b^2) memory-light work.
+    ``band[j, d] = A[j + d, j]`` (lower band, (n, b + 1)); ``rhs`` (n, m). With blocks of
+    ``b`` unknowns ``A`` is block tridiagonal; a block Cholesky (one small dense
+    factorisation and solve per block) and two block sweeps solve it: O(n b^2) work, O(n b)
+    memory, a few numpy calls per ``b`` unknowns.
     """
-    s = band.copy()
-    n, width = s.shape
-    b = width - 1
-    for j in range(n):
-        s[j] /= np.sqrt(s[j, 0])
-        col = s[j, 1:]                                    # L[j + 1 .. j + b, j]
-        for q in range(min(b, n - 1 - j)):
-            s[j + 1 + q, :b - q] -= col[q:] * col[q]
-    y = np.array(rhs, dtype=np.float64)
-    for j in range(n):                                    # L y = rhs
-        y[j] /= s[j, 0]
-        m = min(b, n - 1 - j)
-        y[j + 1:j + 1 + m] -= s[j, 1:1 + m, None] * y[j]
-    for j in range(n - 1, -1, -1):                        # L^T x = y
-        m = min(b, n - 1 - j)
-        if m:
-            y[j] -= s[j, 1:1 + m] @ y[j + 1:j + 1 + m]
-        y[j] /= s[j, 0]
-    return y
+    n, width = band.shape
+    size = max(width - 1, 1)
+    blocks = -(-n // size)
+    pad = blocks * size
+    diag = np.zeros((blocks, size, size))
+    sub = np.zeros((blocks, size, size))                  # sub[k]: rows of block k + 1, columns of block k
+    j, d = np.nonzero(np.ones((n, width), dtype=bool))
+    keep = j + d < n
+    j, d = j[keep], d[keep]
+    r = j + d
+    value = band[j, d]
+    same = r // size == j // size
+    diag[j[same] // size, r[same] % size, j[same] % size] = value[same]
+    diag[j[same] // size, j[same] % size, r[same] % size] = value[same]
+    sub[j[~same] // size, r[~same] % size, j[~same] % size] = value[~same]
+    idx = np.arange(n, pad)
+    diag[idx // size, idx % size, idx % size] = 1.0       # padding unknowns: uncoupled
+    y = np.zeros((pad, rhs.shape[1]))
+    y[:n] = rhs
+    y = y.reshape(blocks, size, -1)
+    chol = np.empty_like(diag)
+    low = np.zeros_like(sub)                              # L's sub-diagonal blocks
+    for k in range(blocks):
+        m = diag[k] - (low[k - 1] @ low[k - 1].T if k else 0.0)
+        chol[k] = np.linalg.cholesky(m)
+        if k:
+            y[k] -= low[k - 1] @ y[k - 1]
+        y[k] = np.linalg.solve(chol[k], y[k])
+        if k + 1 < blocks:
+            low[k] = np.linalg.solve(chol[k], sub[k].T).T
+    for k in range(blocks - 1, -1, -1):
+        if k + 1 < blocks:
+            y[k] -= low[k].T @ y[k + 1]
+        y[k] = np.linalg.solve(chol[k].T, y[k])
+    return y.reshape(pad, -1)[:n]
 
 
 def fit_path(bands: Sequence[BandMotions | None], readout: float, *, samples_per_frame: int = SAMPLES_PER_FRAME,

@@ -118,12 +118,17 @@ def plane_maps(matrices: np.ndarray, rows: np.ndarray, width: int, height: int, 
 
     ``matrices`` and ``rows`` are in luma pixels; a plane subsampled by 2 (4:2:0 chroma)
     holds sample ``c`` at luma ``2 c + 0.5`` (:func:`pipeline.stabilizer.warp.chroma_matrix`).
-    The maps are exact on a grid every ``step`` plane pixels (plus the last row and column)
-    and bilinear in between.
+    The maps are exact on nodes every ``step`` plane pixels, at ``(j + 1/2) step - 1/2``
+    (with a ring of nodes outside the plane), and bilinear in between: that is exactly
+    what ``cv2.resize`` by the factor ``step`` computes from the nodes (float weights, no
+    quantisation), so the dense maps cost one resize each.
     """
     pw, ph = width // subsample, height // subsample
-    gx = np.unique(np.append(np.arange(0, pw, step), pw - 1)).astype(np.float64)
-    gy = np.unique(np.append(np.arange(0, ph, step), ph - 1)).astype(np.float64)
+    if step <= 1:
+        gx, gy = np.arange(pw, dtype=np.float64), np.arange(ph, dtype=np.float64)
+    else:
+        gx = (np.arange(-1, -(-pw // step) + 1) + 0.5) * step - 0.5
+        gy = (np.arange(-1, -(-ph // step) + 1) + 0.5) * step - 0.5
     xx, yy = np.meshgrid(gx, gy)
     q = np.column_stack([xx.ravel(), yy.ravel()])
     if subsample != 1:
@@ -131,26 +136,16 @@ def plane_maps(matrices: np.ndarray, rows: np.ndarray, width: int, height: int, 
     p = backward_points(q, matrices, rows)
     if subsample != 1:
         p = (p - 0.5 * (subsample - 1)) / subsample
-    px = p[:, 0].reshape(xx.shape)
-    py = p[:, 1].reshape(xx.shape)
-    if len(gx) == pw and len(gy) == ph:
-        return px.astype(np.float32), py.astype(np.float32)
-    return _upsample(px, gx, gy, pw, ph), _upsample(py, gx, gy, pw, ph)
+    px = p[:, 0].reshape(xx.shape).astype(np.float32)
+    py = p[:, 1].reshape(xx.shape).astype(np.float32)
+    if step <= 1:
+        return px, py
 
+    def dense(nodes: np.ndarray) -> np.ndarray:
+        big = cv2.resize(nodes, (nodes.shape[1] * step, nodes.shape[0] * step), interpolation=cv2.INTER_LINEAR)
+        return np.ascontiguousarray(big[step:step + ph, step:step + pw])
 
-def _upsample(values: np.ndarray, gx: np.ndarray, gy: np.ndarray, width: int, height: int) -> np.ndarray:
-    """Bilinear interpolation of grid values at every pixel (exact weights: OpenCV's remap
-    would quantise them to 1/32, a tenth of a pixel on a map that changes by 8 px a cell)."""
-
-    def weights(nodes: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-        at = np.arange(n, dtype=np.float64)
-        k = np.clip(np.searchsorted(nodes, at, side="right") - 1, 0, len(nodes) - 2)
-        return k, ((at - nodes[k]) / (nodes[k + 1] - nodes[k]))
-
-    kx, fx = weights(gx, width)
-    ky, fy = weights(gy, height)
-    along_x = values[:, kx] * (1.0 - fx) + values[:, kx + 1] * fx                 # (len(gy), width)
-    return (along_x[ky] * (1.0 - fy)[:, None] + along_x[ky + 1] * fy[:, None]).astype(np.float32)
+    return dense(px), dense(py)
 
 
 def _remap(plane: np.ndarray, maps: tuple[np.ndarray, np.ndarray], out: np.ndarray | None = None) -> np.ndarray:

@@ -61,11 +61,11 @@ def test_backward_points_invert_the_per_row_map():
 
 def test_coarse_maps_match_exact_ones():
     rows = rs_warp.sample_rows(H, 7)
-    mats = _shifts(lambda y: 1.5 * np.cos(y / 20.0), rows)
+    mats = _shifts(lambda y: 2.0 * np.sin(y / H * np.pi) - 1.0, rows)  # a rolling shutter's smooth offsets
     mx, my = rs_warp.plane_maps(mats, rows, W, H, step=8)
     ex, ey = rs_warp.plane_maps(mats, rows, W, H, step=1)
     assert mx.shape == (H, W) and mx.dtype == np.float32
-    assert np.abs(mx - ex).max() < 0.05 and np.abs(my - ey).max() < 0.05
+    assert np.abs(mx - ex).max() < 0.02 and np.abs(my - ey).max() < 0.02
 
 
 def test_i420_matches_bgr_warp_for_one_similarity():
