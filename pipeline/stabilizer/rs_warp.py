@@ -5,7 +5,8 @@ correction: rectify the row to the frame's mid-exposure instant, then apply the 
 stabilizing correction (and the crop). The corrections are given at ``K`` sample rows of the
 input frame as ``(K, 2, 3)`` input -> output pixel maps (:func:`rectifying_corrections`
 makes them from the camera path) and interpolated linearly in the input row between the
-sample rows (held beyond the first and last), so the warp is continuous: no seams.
+sample rows (continued along the end segments beyond the first and last), so the warp is
+continuous: no seams.
 
 The warp is backward: an output pixel ``q`` samples the input at the ``p`` with
 ``A(p_y) p = q``, found by a few fixed-point steps (:func:`backward_points`; the
@@ -72,13 +73,15 @@ def _check_bands(matrices: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np
 
 
 def matrices_at_rows(matrices: np.ndarray, rows: np.ndarray, y) -> np.ndarray:
-    """(n, 2, 3) corrections at input rows ``y``: linear between sample rows, held beyond."""
+    """(n, 2, 3) corrections at input rows ``y``: linear between sample rows, and beyond them
+    continued along the end segments (no kink at the frame's edge rows: the coarse map grid
+    has nodes just outside the plane, and a kink there would bend the rows inside)."""
     m, r = _check_bands(matrices, rows)
     y = np.asarray(y, dtype=np.float64).reshape(-1)
     if len(r) == 1:
         return np.broadcast_to(m[0], (len(y), 2, 3)).copy()
     k = np.clip(np.searchsorted(r, y) - 1, 0, len(r) - 2)
-    f = np.clip((y - r[k]) / (r[k + 1] - r[k]), 0.0, 1.0)[:, None, None]
+    f = ((y - r[k]) / (r[k + 1] - r[k]))[:, None, None]
     return (1.0 - f) * m[k] + f * m[k + 1]
 
 
