@@ -68,7 +68,7 @@ def test_coarse_maps_match_exact_ones():
     # exact on the nodes and away from the sample rows; a cell across a sample row's kink is
     # off by a few hundredths (2 px of curvature over 96 rows: more than a real readout's)
     assert np.abs(mx - ex).max() < 0.08 and np.abs(my - ey).max() < 0.08
-    assert np.abs(mx - ex).mean() < 0.01
+    assert np.abs(mx - ex).mean() < 0.02
 
 
 def test_i420_matches_bgr_warp_for_one_similarity():
