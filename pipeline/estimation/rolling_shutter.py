@@ -41,7 +41,8 @@ import cv2
 import numpy as np
 
 from pipeline.core import motion
-from pipeline.estimation.refine import LK_LEVELS, LK_WINDOW, weighted_similarity
+from pipeline.estimation.protocol import MotionTrack
+from pipeline.estimation.refine import LK_LEVELS, LK_WINDOW, corner_distance_px, weighted_similarity
 
 #: Row bands per pair: enough to resolve a 13 Hz vibration within a 30 ms readout, few
 #: enough that each band still holds a dozen tracks at 300 corners a frame.
@@ -59,6 +60,17 @@ READOUT_GRID = np.linspace(0.0, 1.0, 11)
 #: The smallest readout whose held-out error is within this fraction of the best wins:
 #: on a global-shutter clip the error is flat near 0 and noise must not buy a readout.
 PARSIMONY = 0.02
+#: A pair with fewer tracks than this has no band motions.
+MIN_TRACKS = 12
+#: The frame's tracks are kept unless the decluttered frame's similarity is this much closer
+#: to the global motion (tracking px at the corners).
+AGREE_PX = 0.5
+#: A mid-exposure pair motion of the path farther than this from the global estimator's
+#: (tracking px at the corners) is not trusted (dragged tracks): a 30 ms readout under a
+#: 13 Hz, 2.5 px vibration and hand shake biases a global similarity by up to ~2-3 px there
+#: (measured: 2 px let too few pairs through, 0.59 px residual shake instead of 0.36 on the
+#: clean 30 ms yardstick clip).
+STRAY_PX = 3.0
 #: A track farther than this from where the global motion puts it is not scene (tracking
 #: px): larger than the refinement's gate, since a rolling shutter moves rows apart.
 GATE_PX = 4.0
@@ -167,10 +179,37 @@ def band_motions(p0: np.ndarray, p1: np.ndarray, width: int, height: int, *, wei
 
 
 def pair_band_motions(prev_gray: np.ndarray, curr_gray: np.ndarray, corners: np.ndarray | None,
-                      global_params: np.ndarray, *, n_bands: int = BAND_COUNT) -> BandMotions:
-    """:func:`track_corners` then :func:`band_motions` of one pair (unobserved bands: the global motion)."""
+                      global_params: np.ndarray, *, n_bands: int = BAND_COUNT,
+                      decluttered: tuple | None = None) -> BandMotions | None:
+    """:func:`track_corners` then :func:`band_motions` of one pair (unobserved bands: the global motion).
+
+    Parameters
+    ----------
+    prev_gray, curr_gray, corners : the pair's tracking images and the first one's corners.
+    global_params : (4,) the pair's global motion (the default estimator's).
+    n_bands : bands K.
+    decluttered : optional ``(prev_clear, curr_clear, clear_corners)``: the pair decluttered
+        (:func:`pipeline.estimation.network_input.declutter`: rain and snow opened away) and
+        its own corners. Both are then tracked and the frame's tracks kept unless the
+        decluttered ones' similarity is :data:`AGREE_PX` closer to the global motion (the
+        frame is the more precise; in falling snow its tracks follow the flakes).
+
+    Returns
+    -------
+    BandMotions, or None when fewer than :data:`MIN_TRACKS` tracks held.
+    """
     h, w = prev_gray.shape
-    p0, p1 = track_corners(prev_gray, curr_gray, corners, global_params)
+    found = []
+    candidates = [(prev_gray, curr_gray, corners)] + ([tuple(decluttered)] if decluttered is not None else [])
+    for k, (a, b, c) in enumerate(candidates):
+        p0, p1 = track_corners(a, b, c, global_params)
+        if len(p0) < MIN_TRACKS:
+            continue
+        fit, _ = weighted_similarity(p0, p1, np.ones(len(p0)), w, h)
+        found.append((corner_distance_px(fit, global_params, w, h) + (AGREE_PX if k else 0.0), p0, p1))
+    if not found:
+        return None
+    _, p0, p1 = min(found, key=lambda f: f[0])
     return band_motions(p0, p1, w, h, n_bands=n_bands, fallback=global_params)
 
 
@@ -414,3 +453,32 @@ def estimate_readout(bands: Sequence[BandMotions | None], *, grid: np.ndarray = 
     floor = float(errs.min())
     readout = float(tried[np.flatnonzero(errs <= floor * (1.0 + parsimony))[0]])
     return ReadoutEstimate(fit_path(bands, readout, **options), readout, tried, errs)
+
+
+def mid_exposure_track(path: ShutterPath, track: MotionTrack, bands: Sequence[BandMotions | None]) -> MotionTrack:
+    """The pair motions between the frames' mid-exposure instants, for the planner.
+
+    A global similarity fitted to a rolling-shutter pair is biased (the skew of a sideways
+    shake is half a rotation), so the plan should follow the path's
+    ``c(i + 1 + r/2) - c(i + r/2)`` instead. Pairs without band motions, or whose path
+    motion is more than :data:`STRAY_PX` from the track's (dragged tracks: the global
+    estimator is the robust one), keep the track's motion. With a global shutter (readout 0)
+    the bands say nothing the global estimator did not, and the track is returned as is.
+
+    Parameters
+    ----------
+    path : the clip's :class:`ShutterPath` (its ``height``: the tracking image's).
+    track : the global pair motions (:class:`pipeline.estimation.protocol.MotionTrack`).
+    bands : one :class:`BandMotions` (or None) per pair of ``track``.
+    """
+    n = len(track.params)
+    if path.readout <= 0.0:
+        return track
+    mids = path.at(path.mid_exposure(np.arange(n + 1)))
+    params = motion.from_additive(mids[1:] - mids[:-1])
+    observed = np.array([b is not None and b.support.sum() > 0 for b in bands], dtype=bool)
+    w, h = path.height * track.width / max(track.height, 1), path.height
+    near = corner_distance_px(params, track.params, w, h) <= STRAY_PX
+    params = np.where((observed & near)[:, None], params, track.params)
+    return MotionTrack(params=params, ok=track.ok.copy(), n_inliers=track.n_inliers.copy(), width=track.width,
+                       height=track.height)

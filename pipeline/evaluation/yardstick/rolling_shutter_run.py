@@ -25,18 +25,19 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pipeline.core import motion, video_io
+from pipeline.core import video_io
+from pipeline.core.atomic import atomic_write_json
 from pipeline.estimation import rolling_shutter as rs
 from pipeline.estimation.protocol import MotionTrack
 from pipeline.estimation.network_input import declutter
-from pipeline.estimation.refine import corner_distance_px, find_corners, weighted_similarity
+from pipeline.estimation.refine import find_corners
 from pipeline.evaluation import baselines
 from pipeline.evaluation.yardstick import rolling_shutter as bed
 from pipeline.evaluation.yardstick.conditions import CONDITIONS, canonical
 from pipeline.evaluation.yardstick.measures import VIDSTAB_OPTIONS, residual_measures
 from pipeline.evaluation.yardstick.registration import gray_frames, register_outputs, valid_mask
 from pipeline.evaluation.yardstick.rendering import fit_scene, pick_scenes, render_intended
-from pipeline.evaluation.yardstick.run import INPUT, VIDSTAB, write_input
+from pipeline.evaluation.yardstick.run import INPUT, VIDSTAB, _clean_json, write_input
 from pipeline.evaluation.yardstick.trajectory import DEFAULT_FPS, DEFAULT_FRAMES, DEFAULT_SIZE, MotionSpec, full_maps
 from pipeline.stabilizer import rs_warp
 from pipeline.stabilizer.plan import StabilizationPlan, plan_stabilization
@@ -46,14 +47,6 @@ RS_METHOD = "learned+rs"
 DEFAULT_METHODS = (INPUT, "learned", RS_METHOD, VIDSTAB)
 #: Longer side of the tracking images (the default estimator's).
 TRACK_SIDE = 480
-#: The frame's tracks are kept unless the decluttered frame's global fit is this much closer
-#: to the global motion (tracking px at the corners).
-AGREE_PX = 0.5
-#: A path pair motion farther than this from the global estimator's (tracking px at the
-#: corners) is not trusted (dragged tracks): a 30 ms readout under a 13 Hz, 2.5 px vibration
-#: and hand shake biases a global similarity by up to ~2-3 px there (measured: 2 px let
-#: too few pairs through, 0.59 px residual shake instead of 0.36 on the clean 30 ms clip).
-STRAY_PX = 3.0
 
 
 @dataclass
@@ -101,60 +94,19 @@ def tracking_images(video: Path, *, max_side: int = TRACK_SIDE) -> tuple[list[np
 
 def clip_band_motions(images: Sequence[np.ndarray], track: MotionTrack, *,
                       n_bands: int = rs.BAND_COUNT) -> list[rs.BandMotions | None]:
-    """Band motions of every pair, tracked from the track's global motions (None: a failed pair).
-
-    Each pair is tracked on the frame and on the frame decluttered
-    (:func:`pipeline.estimation.network_input.declutter`: rain and snow opened away), each
-    with its own corners; the bands of the image whose tracks agree better with the global
-    motion are kept (the frame's when both agree: it is the more precise).
-    """
-    bands: list[rs.BandMotions | None] = []
+    """Band motions of every pair (:func:`pipeline.estimation.rolling_shutter.pair_band_motions`
+    on the frame and its decluttered copy), tracked from the track's global motions
+    (None: a failed pair)."""
     clear = [declutter(g) for g in images]
     corners = [(find_corners(g), find_corners(c)) for g, c in zip(images, clear)]
+    bands: list[rs.BandMotions | None] = []
     for i in range(len(images) - 1):
         if not track.ok[i]:
             bands.append(None)
             continue
-        h, w = images[i].shape
-        found = []
-        for k, pair in enumerate(((images[i], images[i + 1]), (clear[i], clear[i + 1]))):
-            p0, p1 = rs.track_corners(*pair, corners[i][k], track.params[i])
-            if len(p0) < 12:
-                continue
-            fit, _ = weighted_similarity(p0, p1, np.ones(len(p0)), w, h)
-            found.append((corner_distance_px(fit, track.params[i], w, h), k, p0, p1))
-        if not found:
-            bands.append(None)
-            continue
-        # the frame unless the decluttered image agrees clearly better with the global motion
-        best = min(found, key=lambda f: f[0] + (AGREE_PX if f[1] == 1 else 0.0))
-        bands.append(rs.band_motions(best[2], best[3], w, h, n_bands=n_bands, fallback=track.params[i]))
+        bands.append(rs.pair_band_motions(images[i], images[i + 1], corners[i][0], track.params[i], n_bands=n_bands,
+                                          decluttered=(clear[i], clear[i + 1], corners[i][1])))
     return bands
-
-
-def mid_exposure_track(path: rs.ShutterPath, track: MotionTrack, bands: Sequence[rs.BandMotions | None]
-                       ) -> MotionTrack:
-    """The pair motions between the frames' mid-exposure instants, from the path.
-
-    A global similarity fitted to a rolling-shutter pair is biased (the skew of a sideways
-    shake is half a rotation), so the plan follows the path instead; pairs without band
-    motions, or farther than :data:`STRAY_PX` from the track's, keep ``track``'s motion.
-    With a global shutter (readout 0) the bands say nothing the global estimator did not,
-    and the track is kept whole.
-    """
-    n = len(track.params)
-    if path.readout <= 0.0:
-        return track
-    mids = path.at(path.mid_exposure(np.arange(n + 1)))
-    params = motion.from_additive(mids[1:] - mids[:-1])
-    observed = np.array([b is not None and b.support.sum() > 0 for b in bands], dtype=bool)
-    w, h = path.height * track.width / max(track.height, 1), path.height
-    # the global estimator is robust, the bands may be dragged (particles): keep the global
-    # motion where the two disagree by more than a rolling shutter can explain
-    near = corner_distance_px(params, track.params, w, h) <= STRAY_PX
-    params = np.where((observed & near)[:, None], params, track.params)
-    return MotionTrack(params=params, ok=track.ok.copy(), n_inliers=track.n_inliers.copy(), width=track.width,
-                       height=track.height)
 
 
 def stabilize_rolling_shutter(video: Path, *, track: MotionTrack | None = None, weights=None,
@@ -179,7 +131,7 @@ def stabilize_rolling_shutter(video: Path, *, track: MotionTrack | None = None, 
         track = estimate_motion(iter(video_io.iter_frames(video)), make_estimator("learned", weights=weights))
     bands = clip_band_motions(images, track)
     estimate = rs.estimate_readout(bands)
-    track = mid_exposure_track(estimate.path, track, bands)
+    track = rs.mid_exposure_track(estimate.path, track, bands)
     plan = plan_stabilization(track, crop=crop)
     crops = plan.crops if plan.crops is not None else plan.crop
     matrices, rows = rs_warp.plan_corrections(estimate.path, plan.delta, crops, width, height, n_rows=n_rows)
@@ -272,12 +224,14 @@ def format_rolling_tables(rows: list[dict], readouts_ms: Sequence[float], condit
             lines.append(f"| {method} | " + " | ".join(cells) + " |")
         parts.append("\n".join(lines))
     if RS_METHOD in methods:
-        lines = [f"**Estimated readout, ms ({RS_METHOD})**\n", "| true | " + " | ".join(conditions) + " |",
-                 "|---|" + "---|" * len(conditions)]
-        for readout in readouts_ms:
-            lines.append(f"| {readout:g} | " + " | ".join(_cell(mean(RS_METHOD, readout, c, "est_readout_ms"), 1)
-                                                        for c in conditions) + " |")
-        parts.append("\n".join(lines))
+        for title, key, digits in (("Estimated readout, ms", "est_readout_ms", 1),
+                                   ("Border (fraction of frames showing one)", "border", 2)):
+            lines = [f"**{title} ({RS_METHOD})**\n", "| true readout, ms | " + " | ".join(conditions) + " |",
+                     "|---|" + "---|" * len(conditions)]
+            for readout in readouts_ms:
+                lines.append(f"| {readout:g} | " + " | ".join(_cell(mean(RS_METHOD, readout, c, key), digits)
+                                                            for c in conditions) + " |")
+            parts.append("\n".join(lines))
     return "\n\n".join(parts)
 
 
@@ -287,7 +241,7 @@ def run_rolling_shutter_yardstick(*, readouts_ms: Sequence[float] = (0, 15, 30),
                                   height: int = DEFAULT_SIZE[1], n_frames: int = DEFAULT_FRAMES,
                                   fps: float = DEFAULT_FPS, spec: MotionSpec | None = None,
                                   vibration: bed.VibrationSpec | None = None, weights=None,
-                                  check: bool = False, markdown: bool = True) -> dict:
+                                  check: bool = False, markdown: bool = True, json_path=None) -> dict:
     """Render, stabilize and measure every (scene, readout, condition); print the tables.
 
     Parameters
@@ -299,6 +253,7 @@ def run_rolling_shutter_yardstick(*, readouts_ms: Sequence[float] = (0, 15, 30),
         the seed of the shake, the vibration and the weather.
     check : also register ``learned``'s output (clean frames) like vid.stab's and report its
         wobble and shake beside the analytic ones.
+    json_path : also write the rows and the tables there (strict JSON, atomically).
 
     Returns
     -------
@@ -342,4 +297,11 @@ def run_rolling_shutter_yardstick(*, readouts_ms: Sequence[float] = (0, 15, 30),
         shutil.rmtree(work_root, ignore_errors=True)
     tables = format_rolling_tables(rows, readouts_ms, conditions, methods)
     print(tables if markdown else tables.replace("**", ""))
-    return {"rows": rows, "tables": tables}
+    results = {"config": {"readouts_ms": list(readouts_ms), "conditions": conditions, "methods": methods,
+                          "scenes": [s.key for s in scenes], "seed": seed, "width": width, "height": height,
+                          "frames": n_frames, "fps": fps, "motion": vars(spec or MotionSpec()),
+                          "vibration": vars(vibration or bed.VibrationSpec())},
+               "rows": rows, "tables": tables}
+    if json_path:
+        atomic_write_json(json_path, _clean_json(results))
+    return results
