@@ -124,3 +124,34 @@ def test_a_window_of_the_clip_gives_the_same_path_at_the_same_times():
         b = window.at(window.row_times(frame, rows)) - window.at(window.mid_exposure(frame))
         np.testing.assert_allclose(a[:, :2] * L, b[:, :2] * L, atol=0.02)
     assert np.ptp(window.at(t)[:, 0] - whole.at(t)[:, 0]) * L < 0.05
+
+
+def test_mid_exposure_track_follows_the_path_unless_it_strays():
+    from pipeline.estimation.protocol import MotionTrack
+
+    readout = 0.6
+    bands = _bands(readout, n_pairs=40, noise_px=0.0)
+    path = rs.fit_path(bands, readout)
+    truth = motion.from_additive(_path(np.arange(1, 41) + readout / 2) - _path(np.arange(40) + readout / 2))
+    biased = truth.copy()
+    biased[:, 2] += 0.002                                   # a global fit's rotation bias (~0.3 px at the corners)
+    biased[7, 0] += 10.0 / L                                # and one pair the path cannot be (10 px away)
+    track = MotionTrack(biased, np.ones(40, bool), np.zeros(40, int), W, H)
+    mid = rs.mid_exposure_track(path, track, bands)
+    err = np.abs(mid.params - truth)[:, :2] * L
+    assert np.delete(err, 7, axis=0).max() < 0.1
+    np.testing.assert_allclose(mid.params[7], biased[7])    # strayed: the global motion is kept
+    assert rs.mid_exposure_track(rs.fit_path(bands, 0.0), track, bands) is track  # global shutter: unchanged
+
+
+def test_pair_band_motions_prefers_the_decluttered_pair_when_the_frame_is_dragged():
+    from pipeline.estimation.refine import find_corners
+
+    tex = _texture(4)
+    prev, curr = tex[30:30 + H, 30:30 + W], tex[30:30 + H, 28:28 + W]   # the scene moves 2 px right
+    wrong = tex[30:30 + H, 25:25 + W]       # a "frame" moving 5 px: within the gate, 3 px off the global motion
+    glob = np.array([2.0 / L, 0, 0, 1.0])
+    b = rs.pair_band_motions(prev, wrong, find_corners(prev), glob, decluttered=(prev, curr, find_corners(prev)))
+    assert b is not None
+    assert np.allclose(b.params[b.support > 0, 0] * L, 2.0, atol=0.1)
+    assert rs.pair_band_motions(prev, curr, None, glob) is None
