@@ -40,12 +40,17 @@ import cv2
 import numpy as np
 
 from pipeline.core import degrade, motion
-from pipeline.evaluation.yardstick.conditions import _condition_rng, _lamps, canonical
-from pipeline.evaluation.yardstick.conditions import NIGHT_SHUTTER, NIGHT_SUBFRAMES
+from pipeline.evaluation.yardstick.conditions import NIGHT_SHUTTER, NIGHT_SUBFRAMES, _condition_rng, _lamps, canonical
 from pipeline.evaluation.yardstick.measures import residual_measures
 from pipeline.evaluation.yardstick.rendering import Scene, spline_coefficients, still_trajectory
-from pipeline.evaluation.yardstick.trajectory import (DEFAULT_FPS, DEFAULT_FRAMES, DEFAULT_SIZE, MotionSpec,
-                                                      Trajectory, full_maps)
+from pipeline.evaluation.yardstick.trajectory import (
+    DEFAULT_FPS,
+    DEFAULT_FRAMES,
+    DEFAULT_SIZE,
+    MotionSpec,
+    Trajectory,
+    full_maps,
+)
 
 #: Output row bands of the wobble measure.
 WOBBLE_BANDS = 12

@@ -28,8 +28,8 @@ import numpy as np
 from pipeline.core import video_io
 from pipeline.core.atomic import atomic_write_json
 from pipeline.estimation import rolling_shutter as rs
-from pipeline.estimation.protocol import MotionTrack
 from pipeline.estimation.network_input import declutter
+from pipeline.estimation.protocol import MotionTrack
 from pipeline.estimation.refine import find_corners
 from pipeline.evaluation import baselines
 from pipeline.evaluation.yardstick import rolling_shutter as bed
