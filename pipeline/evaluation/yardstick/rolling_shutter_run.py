@@ -55,7 +55,9 @@ class RollingShutterResult:
 
     Attributes
     ----------
-    track : the global pair motions the plan follows (the default estimator's).
+    track : the pair motions the plan follows: between mid-exposure instants
+        (:func:`pipeline.estimation.rolling_shutter.mid_exposure_track` of the default
+        estimator's global motions).
     plan : the whole-clip plan of ``track``.
     readout : the estimate (:class:`pipeline.estimation.rolling_shutter.ReadoutEstimate`).
     matrices : (N, R, 2, 3) per-row input -> output maps at input ``rows`` (R,).
