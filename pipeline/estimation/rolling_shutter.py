@@ -482,3 +482,46 @@ def mid_exposure_track(path: ShutterPath, track: MotionTrack, bands: Sequence[Ba
     params = np.where((observed & near)[:, None], params, track.params)
     return MotionTrack(params=params, ok=track.ok.copy(), n_inliers=track.n_inliers.copy(), width=track.width,
                        height=track.height)
+
+
+class RollingShutterState:
+    """The rolling-shutter side of a streaming pass: band motions as the pairs arrive, the
+    readout once enough are known, and the path over any window.
+
+    Parameters
+    ----------
+    warmup : pairs after which the readout is estimated (once; it is the camera's and does
+        not change within a clip). Before that :attr:`readout` is None.
+    n_bands : bands per pair.
+    readout : a known readout (fraction of the frame interval): no estimate is made.
+    """
+
+    def __init__(self, *, warmup: int = 60, n_bands: int = BAND_COUNT, readout: float | None = None):
+        self.warmup, self.n_bands = int(warmup), int(n_bands)
+        self.bands: list[BandMotions | None] = []
+        self.estimate: ReadoutEstimate | None = None
+        self._readout = readout
+
+    @property
+    def readout(self) -> float | None:
+        """The clip's readout, once known (a fraction of the frame interval)."""
+        if self._readout is None and len(self.bands) >= self.warmup:
+            self.estimate = estimate_readout(self.bands)
+            self._readout = self.estimate.readout
+        return self._readout
+
+    def add_pair(self, prev_gray: np.ndarray, curr_gray: np.ndarray, corners: np.ndarray | None,
+                 global_params: np.ndarray, *, ok: bool = True, decluttered: tuple | None = None) -> None:
+        """Band motions of the next pair (:func:`pair_band_motions`); a failed pair (``ok``
+        False) is recorded as unobserved."""
+        self.bands.append(pair_band_motions(prev_gray, curr_gray, corners, global_params, n_bands=self.n_bands,
+                                            decluttered=decluttered) if ok else None)
+
+    def path(self, start: int = 0, stop: int | None = None) -> ShutterPath | None:
+        """The path over pairs ``start .. stop`` (frames ``start .. stop``) at the clip's
+        readout (None while it is unknown; with a readout of 0 the path is still fitted)."""
+        readout = self.readout
+        if readout is None:
+            return None
+        stop = len(self.bands) if stop is None else stop
+        return fit_path(self.bands[start:stop], readout, first_pair=start)

@@ -155,3 +155,16 @@ def test_pair_band_motions_prefers_the_decluttered_pair_when_the_frame_is_dragge
     assert b is not None
     assert np.allclose(b.params[b.support > 0, 0] * L, 2.0, atol=0.1)
     assert rs.pair_band_motions(prev, curr, None, glob) is None
+
+
+def test_streaming_state_estimates_the_readout_once_warm():
+    state = rs.RollingShutterState(warmup=50)
+    bands = _bands(0.6, n_pairs=70, noise_px=0.05)
+    state.bands.extend(bands[:30])
+    assert state.readout is None and state.path() is None
+    state.bands.extend(bands[30:])
+    assert abs(state.readout - 0.6) < 0.06
+    first = state.readout
+    window = state.path(20, 60)
+    assert window.times[0] == 20 and window.readout == first
+    assert rs.RollingShutterState(readout=0.3).path(0, 10).readout == 0.3  # a known readout: no estimate
