@@ -23,9 +23,9 @@ readout found per clip.
    component of the path free; the penalty resolves it to the smoothest path) gives the
    path at sub-frame times. A banded Cholesky solve: linear in the clip's length.
 4. :func:`estimate_readout`: the readout ``r`` minimising the held-out prediction error of
-   the band motions (even bands fitted, odd bands predicted, and the reverse), the
-   smallest readout within :data:`PARSIMONY` of the best: a global-shutter clip, whose
-   bands move alike, gives ``r = 0``.
+   the band motions (even bands fitted, odd bands predicted, and the reverse), or 0 when
+   the global-shutter model predicts within :data:`PARSIMONY` of the best: a
+   global-shutter clip, whose bands move alike, gives ``r = 0``.
 
 Pure numpy / OpenCV. Coordinates are OpenCV pixel coordinates of the tracking image; the
 motions are in :mod:`pipeline.core.motion`'s convention (resolution-independent), so a path
@@ -57,8 +57,9 @@ SAMPLES_PER_FRAME = 12
 SMOOTHNESS = 20.0
 #: Readouts tried, as fractions of the frame interval (coarse grid; refined around the best).
 READOUT_GRID = np.linspace(0.0, 1.0, 11)
-#: The smallest readout whose held-out error is within this fraction of the best wins:
-#: on a global-shutter clip the error is flat near 0 and noise must not buy a readout.
+#: A readout of 0 wins when its held-out error is within this fraction of the best: noise
+#: must not buy a readout. (Measured on the yardstick: with a global shutter the error rises
+#: from 0 by 2 % at 0.02 frames, 30 % at 0.1; with a rolling shutter err(0) is 10-30x the best.)
 PARSIMONY = 0.02
 #: A pair with fewer tracks than this has no band motions.
 MIN_TRACKS = 12
@@ -433,7 +434,8 @@ def estimate_readout(bands: Sequence[BandMotions | None], *, grid: np.ndarray = 
     ----------
     bands : one :class:`BandMotions` per pair (None: not observed).
     grid : readouts tried first (fractions of the frame interval), ascending, 0 included.
-    parsimony : the smallest readout whose error is within this fraction of the best wins.
+    parsimony : 0 wins when its error is within this fraction of the best; otherwise the
+        best, refined by a parabola through it and its neighbours.
     refine_steps : candidates added on each side of the best grid point (a finer grid).
     **options : :func:`fit_path`'s options (``samples_per_frame``, ``smoothness``, ``first_pair``).
 
@@ -450,8 +452,15 @@ def estimate_readout(bands: Sequence[BandMotions | None], *, grid: np.ndarray = 
             errors[float(r)] = _held_out_error(bands, float(r), **options)
     tried = np.array(sorted(errors))
     errs = np.array([errors[r] for r in tried])
-    floor = float(errs.min())
-    readout = float(tried[np.flatnonzero(errs <= floor * (1.0 + parsimony))[0]])
+    k = int(np.argmin(errs))
+    readout = float(tried[k])
+    if 0 < k < len(tried) - 1:  # the vertex of the parabola through the best and its neighbours
+        x, y = tried[k - 1:k + 2], errs[k - 1:k + 2]
+        a, b, _ = np.polyfit(x, y, 2)
+        if a > 0:
+            readout = float(np.clip(-b / (2 * a), x[0], x[2]))
+    if errs[0] <= errs[k] * (1.0 + parsimony) and tried[0] == 0.0:
+        readout = 0.0  # noise must not buy a readout the global-shutter model explains as well
     return ReadoutEstimate(fit_path(bands, readout, **options), readout, tried, errs)
 
 
