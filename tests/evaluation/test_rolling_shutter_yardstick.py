@@ -92,4 +92,10 @@ def test_stabilize_rolling_shutter_removes_the_wobble_and_finds_the_readout(tmp_
     plain = bed.analytic_measures(traj, bed.similarity_backward(result.plan.matrices))
     assert ours["wobble_px"] < 0.4 * plain["wobble_px"]
     assert ours["shake_px"] < 0.5 * bed.analytic_measures(traj, lambda i, q: q)["shake_px"]
-    assert video_io.probe_video(out).frame_count in (45, None)
+    # the written video is those maps applied: registered like vid.stab's, it shows the same wobble
+    decoded = gray_frames(np.stack(list(video_io.iter_frames(out))))
+    assert len(decoded) == 45
+    refs = render_intended(scene, traj)
+    registered = run.registered_measures(refs[::5], decoded[::5], None, 320, 180)
+    assert registered["wobble_px"] < 0.4 * plain["wobble_px"]
+    assert abs(registered["wobble_px"] - ours["wobble_px"]) < 0.1, (registered, ours)
