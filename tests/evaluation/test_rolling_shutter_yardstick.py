@@ -77,16 +77,16 @@ def test_registered_band_displacements_match_the_analytic_ones():
 
 def test_stabilize_rolling_shutter_removes_the_wobble_and_finds_the_readout(tmp_path):
     """End to end on a small 30 ms clip: the default's global motions, our bands and per-row warp."""
-    traj = bed.make_rolling_trajectory(320, 180, 45, readout_s=0.03, seed=6)
+    traj = bed.make_rolling_trajectory(256, 144, 36, readout_s=0.03, seed=6)
     scene = _scene(traj)
     frames = bed.render_rolling_clean(scene, traj)
     video = tmp_path / "in.mp4"
-    with video_io.VideoWriter(video, fps=30, width=320, height=180, crf=14) as writer:
+    with video_io.VideoWriter(video, fps=30, width=256, height=144, crf=14) as writer:
         for f in frames:
             writer.write(f)
     out = tmp_path / "out.mp4"
     result = run.stabilize_rolling_shutter(video, output=out)
-    assert result.matrices.shape == (45, len(result.rows), 2, 3)
+    assert result.matrices.shape == (36, len(result.rows), 2, 3)
     assert abs(result.readout_ms(30) - 30) < 5
     ours = bed.analytic_measures(traj, result.backward)
     plain = bed.analytic_measures(traj, bed.similarity_backward(result.plan.matrices))
@@ -94,8 +94,8 @@ def test_stabilize_rolling_shutter_removes_the_wobble_and_finds_the_readout(tmp_
     assert ours["shake_px"] < 0.5 * bed.analytic_measures(traj, lambda i, q: q)["shake_px"]
     # the written video is those maps applied: registered like vid.stab's, it shows the same wobble
     decoded = gray_frames(np.stack(list(video_io.iter_frames(out))))
-    assert len(decoded) == 45
+    assert len(decoded) == 36
     refs = render_intended(scene, traj)
-    registered = run.registered_measures(refs[::5], decoded[::5], None, 320, 180)
+    registered = run.registered_measures(refs[::5], decoded[::5], None, 256, 144)
     assert registered["wobble_px"] < 0.4 * plain["wobble_px"]
     assert abs(registered["wobble_px"] - ours["wobble_px"]) < 0.1, (registered, ours)
