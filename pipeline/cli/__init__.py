@@ -79,7 +79,8 @@ def cmd_stabilize(args: argparse.Namespace) -> int:
                                            motion_method=args.motion, weights=args.weights,
                                            smoothing=args.smoothing, crop=args.crop, min_crop=args.min_crop,
                                            crf=args.crf, stabilize_zoom=args.stabilize_zoom,
-                                           lookahead=args.lookahead, fill_mode=args.fill)
+                                           lookahead=args.lookahead, fill_mode=args.fill,
+                                           rolling_shutter=args.rolling_shutter)
     result = stabilizer.run_stabilization(job, progress=_progress_factory(not args.quiet))
     for option, path in (("--transforms", args.transforms), ("--rrd", args.rrd)):
         if not path:
@@ -100,8 +101,10 @@ def cmd_stabilize(args: argparse.Namespace) -> int:
         frames = result.frames_written if result.frames_written is not None else summary["frames"]
         framing = (f"full frame ({100 * summary['filled_fraction']:.1f}% filled from neighbours)"
                    if args.fill != "none" else f"crop {summary['crop']:.3f}")
+        shutter = (f", rolling shutter {summary['readout_ms']:.0f} ms corrected" if summary["rolling_shutter_corrected"]
+                   else "")
         print(f"wrote {where}: {frames} frames, {framing}, "
-              f"{summary['failed_pairs']} failed pair(s) bridged", file=sys.stderr)
+              f"{summary['failed_pairs']} failed pair(s) bridged{shutter}", file=sys.stderr)
     return 0
 
 
@@ -245,6 +248,9 @@ def _args_stabilize(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fill", choices=("none", "neighbours"), default="none",
                    help="'neighbours': keep the full frame, filling the border a correction uncovers from "
                         "motion-compensated neighbouring frames (--crop is then the fillable margin)")
+    p.add_argument("--rolling-shutter", default="auto", metavar="auto|off|MS",
+                   help="'auto' (default): estimate the camera's readout and, when it has one, rectify each "
+                        "row (jello); 'off'; or a known readout in milliseconds")
     p.add_argument("--stabilize-zoom", default="auto", choices=("auto", "on", "off"),
                    help="smooth the zoom too: 'auto' (default) unless its jitter looks like parallax "
                    "rather than hand shake")

@@ -204,6 +204,12 @@ class FlowFitEstimator:
         """
         curr._coarse_from, curr._coarse = prev, self.coarse(prev, curr)
 
+    @staticmethod
+    def band_inputs(prev: FlowFitFrame, curr: FlowFitFrame) -> tuple:
+        """What the rolling-shutter model tracks (:func:`pipeline.estimation.rolling_shutter.pair_band_motions`):
+        ``(prev image, curr image, prev corners, (prev decluttered, curr decluttered, their corners))``."""
+        return prev.track, curr.track, prev.corners, (prev.clear, curr.clear, prev.clear_corners())
+
     def coarse(self, prev: FlowFitFrame, curr: FlowFitFrame) -> tuple[np.ndarray, np.ndarray]:
         """FlowFitNet's motion (4,) and confidence map (h, w) of one pair."""
         flow = fit_flow(prev.net_flow, curr.net_flow, decluttered=True)

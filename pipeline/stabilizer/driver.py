@@ -66,6 +66,7 @@ from pipeline.stabilizer.plan import (
 )
 from pipeline.stabilizer.options import BUFFER_MB, DEFAULT_LOOKAHEAD_S, LIVE_LOOKAHEAD_S, LIVE_TRIP_S
 from pipeline.stabilizer.rolling import RollingPlanner
+from pipeline.stabilizer.shutter import ShutterCorrection, parse_readout
 from pipeline.stabilizer.smoothing import SMOOTHERS
 
 log = logging.getLogger(__name__)
@@ -101,6 +102,7 @@ class StabilizationJob:
     live: bool = False
     auto_lookahead: bool = False  # "auto" on a file: the whole clip while it fits BUFFER_MB
     fill: str = "none"  # "neighbours": full-frame output, the crop ratio is the fillable margin
+    rolling_shutter: float | None = None  # readout in seconds (0: off), None: estimated (stabilizer.shutter)
 
     @property
     def lookahead_frames(self) -> int | None:
@@ -150,6 +152,8 @@ class StabilizationResult:
     frames_written: int | None = None
     fill: str = "none"
     fill_stats: list = field(default_factory=list)  # one fill.FillStats per frame, full-frame mode
+    readout_ms: float | None = None  # the rolling-shutter readout found (None: not estimated)
+    rolling_rows: bool = False  # whether frames were warped row by row (a rolling shutter corrected)
 
     @property
     def n_frames(self) -> int:
@@ -171,6 +175,8 @@ class StabilizationResult:
         return {"estimator": self.estimator, "smoothing": self.plan.smoothing, "frames": self.n_frames,
                 "failed_pairs": self.track.n_failed, "cuts": int(self.plan.cuts.sum()),
                 "crop": round(self.output_crop, 4), **fill_summary, "zoom_stabilized": self.plan.zoom_stabilized,
+                "readout_ms": None if self.readout_ms is None else round(self.readout_ms, 2),
+                "rolling_shutter_corrected": self.rolling_rows,
                 "limited_frames": int((self.plan.alpha < 0.999).sum()),
                 "repaired_frames": int(self.plan.repaired_frames), "lookahead_frames": self.lookahead,
                 **{f"{k}_s": round(v, 3) for k, v in self.timings.items()}}
@@ -224,7 +230,8 @@ def prepare_stabilization(input_path: str | os.PathLike | BinaryIO, output_path:
                           smoothing: str = DEFAULT_SMOOTHING, crop: str | float = "auto",
                           min_crop: float = DEFAULT_MIN_CROP, smoothing_options: dict | None = None,
                           estimator=None, crf: int = 18, stabilize_zoom: bool | str = STABILIZE_ZOOM,
-                          lookahead: float | str | None = "auto", fill_mode: str = "none") -> StabilizationJob:
+                          lookahead: float | str | None = "auto", fill_mode: str = "none",
+                          rolling_shutter: str | float = "auto") -> StabilizationJob:
     """Check a request before any work, open the input and build the estimator.
 
     Parameters
@@ -246,6 +253,8 @@ def prepare_stabilization(input_path: str | os.PathLike | BinaryIO, output_path:
     fill_mode : ``"none"`` (crop to what every frame covers) or ``"neighbours"`` (the full
         frame, its uncovered border filled from neighbouring frames, :mod:`fill`; ``crop``
         is then the planner's margin: at most ``(1 - crop) / 2`` of each side is filled).
+    rolling_shutter : ``"auto"`` (estimate the readout and correct it where the plan is the
+        whole clip's, :mod:`pipeline.stabilizer.shutter`), ``"off"``, or a known readout in ms.
 
     Raises
     ------
@@ -258,6 +267,10 @@ def prepare_stabilization(input_path: str | os.PathLike | BinaryIO, output_path:
         raise SynthstabError(f"unknown fill {fill_mode!r}; choose one of {', '.join(fill.FILL_MODES)}")
     crop = parse_crop(crop)
     min_crop = check_crop_ratio(min_crop, "min_crop")
+    try:
+        readout = parse_readout(rolling_shutter)
+    except ValueError as err:
+        raise SynthstabError(str(err)) from None
     zoom = check_zoom_option(stabilize_zoom)
     if smoothing not in SMOOTHERS:
         raise SynthstabError(f"unknown smoothing {smoothing!r}; choose one of {', '.join(SMOOTHERS)}")
@@ -274,7 +287,7 @@ def prepare_stabilization(input_path: str | os.PathLike | BinaryIO, output_path:
     return StabilizationJob("-" if live else Path(input_path), "-" if out_stream else Path(output_path),
                             reader.info, estimator, smoothing, dict(smoothing_options or {}), crop, min_crop, crf, zoom,
                             seconds, reader, output_path if out_stream else None, live, auto_lookahead=auto and not live,
-                            fill=fill_mode)
+                            fill=fill_mode, rolling_shutter=0.0 if fill_mode != "none" else readout)
 
 
 def run_stabilization(job: StabilizationJob, *, progress: Progress | None = None) -> StabilizationResult:
@@ -355,6 +368,8 @@ def _plan_stage(decoded, estimator, planner: RollingPlanner, held: dict, fill_mo
         held[item.index] = item
         if prev is not None:
             pair = estimator.estimate(prev.state, item.state)
+            if planner.shutter is not None:
+                planner.shutter.add(estimator, prev.state, item.state, pair)
             prev.state = None  # each state serves the pair before and the pair after it
             for i in planner.add(pair, item.similarity):
                 yield _handover(held, i, planner, fill_mode, past)
@@ -381,10 +396,12 @@ def _handover(held: dict, i: int, planner: RollingPlanner, fill_mode: str = "non
     return item, correction, sources
 
 
-def _warp_stage(decided, fill_stats: list | None = None):
+def _warp_stage(decided, fill_stats: list | None = None, shutter: ShutterCorrection | None = None):
     for item, matrix, sources in decided:
         if sources is None:
-            frame = warp.warp_planes(item.planes, matrix)
+            frame = shutter.warp(item.index, item.planes) if shutter is not None else None
+            if frame is None:
+                frame = warp.warp_planes(item.planes, matrix)
         else:
             frame, filled, stats = fill.fill_frame(item.planes, matrix, sources)
             stats.mask = fill.small_mask(filled)
@@ -397,9 +414,12 @@ def _run(job: StabilizationJob, progress: Progress | None) -> StabilizationResul
     reader, info, estimator = job.reader, job.info, job.estimator
     total = info.frame_count if info.frame_count > 0 else 0
     t0 = time.perf_counter()
+    shutter = None if job.rolling_shutter == 0.0 else ShutterCorrection(info.width, info.height, info.fps,
+                                                                         readout_s=job.rolling_shutter)
     planner = RollingPlanner(info.width, info.height, lookahead=job.lookahead_frames, smoothing=job.smoothing,
                              smoothing_options=job.smoothing_options, crop=job.crop, min_crop=job.min_crop,
-                             stabilize_zoom=job.stabilize_zoom, fps=info.fps, cap=job.buffer_cap_frames)
+                             stabilize_zoom=job.stabilize_zoom, fps=info.fps, cap=job.buffer_cap_frames,
+                             shutter=shutter)
     target = job.output_stream if job.output_stream is not None else job.output_path
     writer = video_io.VideoWriter(target, fps=info.fps_fraction, width=info.width, height=info.height, crf=job.crf,
                                   layout=reader.layout, colour=reader.colour, sar=info.sar, side=reader.side,
@@ -418,7 +438,8 @@ def _run(job: StabilizationJob, progress: Progress | None) -> StabilizationResul
         decided = prefetch(_timed(_plan_stage(prepared, estimator, planner, held, job.fill), "plan_cpu", cpu),
                            depth=QUEUE_DEPTH, halt=halt)
         fill_stats: list = []
-        warped = prefetch(_timed(_warp_stage(decided, fill_stats), "warp_cpu", cpu), depth=QUEUE_DEPTH, halt=halt)
+        warped = prefetch(_timed(_warp_stage(decided, fill_stats, shutter), "warp_cpu", cpu), depth=QUEUE_DEPTH,
+                          halt=halt)
         cpu_start, encode_cpu = time.process_time(), 0.0
         try:
             for i, (item, frame) in enumerate(warped):
@@ -457,7 +478,10 @@ def _run(job: StabilizationJob, progress: Progress | None) -> StabilizationResul
                                         "process_cpu": time.process_time() - cpu_start},
                                warp_path=reader.layout.pix_fmt,
                                lookahead=planner.lookahead, latency_s=np.array(latency), notes=notes,
-                               frames_written=writer.frames_written, fill=job.fill, fill_stats=fill_stats)
+                               frames_written=writer.frames_written, fill=job.fill, fill_stats=fill_stats,
+                               readout_ms=None if shutter is None or shutter.readout_s is None
+                               else 1000.0 * shutter.readout_s,
+                               rolling_rows=shutter is not None and shutter.corrected)
 
 
 def _is_closed_pipe(err: BaseException) -> bool:
@@ -470,7 +494,8 @@ def stabilize_video(input_path: str | os.PathLike, output_path: str | os.PathLik
                     smoothing: str = DEFAULT_SMOOTHING, crop: str | float = "auto", min_crop: float = DEFAULT_MIN_CROP,
                     smoothing_options: dict | None = None, estimator=None, crf: int = 18,
                     stabilize_zoom: bool | str = STABILIZE_ZOOM, lookahead: float | str | None = "auto",
-                    fill_mode: str = "none", progress: Progress | None = None) -> StabilizationResult:
+                    fill_mode: str = "none", rolling_shutter: str | float = "auto",
+                    progress: Progress | None = None) -> StabilizationResult:
     """Stabilize a video into ``output_path`` (H.264; the input's size, timing, aspect,
     audio and subtitles).
 
@@ -484,5 +509,6 @@ def stabilize_video(input_path: str | os.PathLike, output_path: str | os.PathLik
     job = prepare_stabilization(input_path, output_path, motion_method=motion_method, weights=weights,
                                 smoothing=smoothing, crop=crop, min_crop=min_crop,
                                 smoothing_options=smoothing_options, estimator=estimator, crf=crf,
-                                stabilize_zoom=stabilize_zoom, lookahead=lookahead, fill_mode=fill_mode)
+                                stabilize_zoom=stabilize_zoom, lookahead=lookahead, fill_mode=fill_mode,
+                                rolling_shutter=rolling_shutter)
     return run_stabilization(job, progress=progress)

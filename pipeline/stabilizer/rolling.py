@@ -102,7 +102,7 @@ class RollingPlanner:
                  smoothing_options: dict | None = None, crop: str | float = "auto",
                  min_crop: float = DEFAULT_MIN_CROP, stabilize_zoom: bool | str = STABILIZE_ZOOM,
                  history: int = DEFAULT_HISTORY, step: int | None = None, warmup: int = 0, fps: float = 30.0,
-                 cap: int | None = None):
+                 cap: int | None = None, shutter=None):
         if smoothing not in SMOOTHERS:
             raise ValueError(f"unknown smoothing {smoothing!r}")
         if lookahead is not None and int(lookahead) < 1:
@@ -117,6 +117,8 @@ class RollingPlanner:
         self.warmup = max(int(warmup), self.lookahead or 0)
         self.cap = None if cap is None else max(2, int(cap))
         self.fps = float(fps) if fps and fps > 0 else 30.0
+        # a stabilizer.shutter.ShutterCorrection: a whole-clip plan follows its mid-exposure motions
+        self.shutter = shutter
         self._crops = np.zeros(0)      # decided crop ratio of frames [0, decided)
         self._last_check = 0
         self._params: list[np.ndarray] = []
@@ -237,9 +239,12 @@ class RollingPlanner:
 
     def _whole_clip(self) -> None:
         sim = np.array(self._similarity)
-        plan = plan_stabilization(self.track(), smoothing=self.smoothing, crop=self.crop_option,
+        track = self.track() if self.shutter is None else self.shutter.plan_track(self.track())
+        plan = plan_stabilization(track, smoothing=self.smoothing, crop=self.crop_option,
                                   min_crop=self.min_crop, smoothing_options=self.options, similarity=sim,
                                   stabilize_zoom=self.zoom_option)
+        if self.shutter is not None:
+            self.shutter.plan_corrections(plan)
         self._plan = plan
         self._matrices = plan.matrices
         self.crop, self.zoom, self.crop_curve = plan.crop, plan.zoom_stabilized, plan.crop_curve
