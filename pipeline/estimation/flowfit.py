@@ -204,11 +204,14 @@ class FlowFitEstimator:
         """
         curr._coarse_from, curr._coarse = prev, self.coarse(prev, curr)
 
-    @staticmethod
-    def band_inputs(prev: FlowFitFrame, curr: FlowFitFrame) -> tuple:
-        """What the rolling-shutter model tracks (:func:`pipeline.estimation.rolling_shutter.pair_band_motions`):
-        ``(prev image, curr image, prev corners, (prev decluttered, curr decluttered, their corners))``."""
-        return prev.track, curr.track, prev.corners, (prev.clear, curr.clear, prev.clear_corners())
+    def band_inputs(self, prev: FlowFitFrame, curr: FlowFitFrame) -> tuple:
+        """What the rolling-shutter model tracks for the pair just estimated
+        (:func:`pipeline.estimation.rolling_shutter.pair_band_motions`): the images and corners
+        the refinement trusted (the frame, or the decluttered frame in falling snow), and no
+        alternative: ``(prev image, curr image, prev corners, None)``."""
+        images = self._images if self._last is curr and self._images is not None else (prev.track, curr.track,
+                                                                                        prev.corners)
+        return (*images, None)
 
     def coarse(self, prev: FlowFitFrame, curr: FlowFitFrame) -> tuple[np.ndarray, np.ndarray]:
         """FlowFitNet's motion (4,) and confidence map (h, w) of one pair."""
