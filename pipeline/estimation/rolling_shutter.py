@@ -41,6 +41,7 @@ import cv2
 import numpy as np
 
 from pipeline.core import motion
+from pipeline.core.banded import cho_solve_banded, cholesky_banded
 from pipeline.estimation.protocol import MotionTrack
 from pipeline.estimation.refine import LK_LEVELS, LK_WINDOW, corner_distance_px, weighted_similarity
 
@@ -165,18 +166,47 @@ def band_motions(p0: np.ndarray, p1: np.ndarray, width: int, height: int, *, wei
     params = np.tile(motion.IDENTITY if fallback is None else np.asarray(fallback, float), (n_bands, 1))
     rows0, rows1 = centres.copy(), centres.copy()
     support = np.zeros(n_bands)
-    for k, yc in enumerate(centres):
-        w = prior * np.exp(-0.5 * ((p0[:, 1] - yc) / sigma) ** 2)
-        # effective count: (sum w)^2 / sum w^2 would reward spread; the plain sum in units of
-        # a track at the band centre is what bounds the fit's noise
-        support_k = float(w.sum())
-        if support_k < min_support or len(p0) < 3:
-            continue
-        params[k], _ = weighted_similarity(p0, p1, w + 1e-9, width, height)
-        support[k] = support_k
-        rows0[k] = float(np.sum(w * p0[:, 1]) / w.sum())
-        rows1[k] = float(np.sum(w * p1[:, 1]) / w.sum())
+    # effective count: (sum w)^2 / sum w^2 would reward spread; the plain sum in units of a
+    # track at the band centre is what bounds the fit's noise
+    w = prior[None, :] * np.exp(-0.5 * ((p0[None, :, 1] - centres[:, None]) / sigma) ** 2)   # (K, M)
+    totals = w.sum(axis=1)
+    fitted = totals >= min_support if len(p0) >= 3 else np.zeros(n_bands, dtype=bool)
+    if fitted.any():
+        wk = w[fitted]
+        params[fitted] = _band_similarities(p0, p1, wk + 1e-9, width, height)
+        support[fitted] = totals[fitted]
+        rows0[fitted] = wk @ p0[:, 1] / totals[fitted]
+        rows1[fitted] = wk @ p1[:, 1] / totals[fitted]
     return BandMotions(params, rows0, rows1, support, int(width), int(height))
+
+
+def _band_similarities(p0: np.ndarray, p1: np.ndarray, weights: np.ndarray, width: int, height: int, *,
+                       huber_px: float = 1.0, steps: int = 3) -> np.ndarray:
+    """:func:`pipeline.estimation.refine.weighted_similarity` for K weightings of the same
+    tracks at once (``weights`` (K, M)): (K, 4) motions, the same numbers to ~1e-9 px.
+
+    The weighted least-squares similarity in closed form per band (both point sets centred on
+    their weighted means, rotation and scale from the cross moments), then Huber reweighting.
+    """
+    c = motion.image_centre(width, height)
+    px, py = p0[:, 0] - c[0], p0[:, 1] - c[1]
+    qx, qy = p1[:, 0] - c[0], p1[:, 1] - c[1]
+    w = weights
+    for step in range(steps + 1):
+        sw = w.sum(axis=1)
+        mpx, mpy, mqx, mqy = (w @ px) / sw, (w @ py) / sw, (w @ qx) / sw, (w @ qy) / sw
+        cpx, cpy = px[None] - mpx[:, None], py[None] - mpy[:, None]
+        cqx, cqy = qx[None] - mqx[:, None], qy[None] - mqy[:, None]
+        spread = (w * (cpx * cpx + cpy * cpy)).sum(axis=1) + 1e-9
+        a = (w * (cpx * cqx + cpy * cqy)).sum(axis=1) / spread
+        b = (w * (cpx * cqy - cpy * cqx)).sum(axis=1) / spread
+        ox, oy = mqx - (a * mpx - b * mpy), mqy - (b * mpx + a * mpy)
+        if step < steps:
+            rx = a[:, None] * px[None] - b[:, None] * py[None] + ox[:, None] - qx[None]
+            ry = b[:, None] * px[None] + a[:, None] * py[None] + oy[:, None] - qy[None]
+            w = weights * (huber_px / np.maximum(np.hypot(rx, ry), huber_px))
+    ref = motion.reference_length(width, height)
+    return np.column_stack([ox / ref, oy / ref, np.arctan2(b, a), np.hypot(a, b)])
 
 
 def pair_band_motions(prev_gray: np.ndarray, curr_gray: np.ndarray, corners: np.ndarray | None,
@@ -254,24 +284,26 @@ class ShutterPath:
 
 
 def _observations(bands: Sequence[BandMotions | None], readout: float, first_pair: int = 0, keep=None):
-    """Flattened band observations: times t0, t1 (frames), additive motions d (n, 4), weights."""
-    t0, t1, d, w = [], [], [], []
-    for i, b in enumerate(bands):
-        if b is None:
-            continue
-        k = np.flatnonzero(b.support > 0)
-        if keep is not None:
-            k = k[keep(k)]
-        if len(k) == 0:
-            continue
-        pair = first_pair + i
-        t0.append(pair + readout * b.rows0[k] / b.height)
-        t1.append(pair + 1 + readout * b.rows1[k] / b.height)
-        d.append(motion.to_additive(b.params[k]))
-        w.append(b.support[k])
-    if not t0:
+    """Flattened band observations: times t0, t1 (frames), additive motions d (n, 4), weights
+    (pair by pair, bands in order; one vectorised pass over the clip)."""
+    valid = [(i, b) for i, b in enumerate(bands) if b is not None]
+    if not valid or len({b.n_bands for _, b in valid}) != 1:
+        if valid:
+            raise ValueError("every pair needs the same number of bands")
         return np.zeros(0), np.zeros(0), np.zeros((0, 4)), np.zeros(0)
-    return np.concatenate(t0), np.concatenate(t1), np.vstack(d), np.concatenate(w)
+    support = np.stack([b.support for _, b in valid])                     # (P, K)
+    mask = support > 0
+    if keep is not None:
+        mask &= np.asarray(keep(np.arange(support.shape[1])), dtype=bool)[None, :]
+    pi, ki = np.nonzero(mask)
+    if not len(pi):
+        return np.zeros(0), np.zeros(0), np.zeros((0, 4)), np.zeros(0)
+    pair = first_pair + np.array([i for i, _ in valid], dtype=np.float64)[pi]
+    height = np.array([b.height for _, b in valid], dtype=np.float64)[pi]
+    rows0 = np.stack([b.rows0 for _, b in valid])[pi, ki]
+    rows1 = np.stack([b.rows1 for _, b in valid])[pi, ki]
+    d = motion.to_additive(np.stack([b.params for _, b in valid])[pi, ki])
+    return pair + readout * rows0 / height, pair + 1 + readout * rows1 / height, d, support[pi, ki]
 
 
 def _interp_weights(t: np.ndarray, start: float, step: float, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -285,46 +317,10 @@ def _interp_weights(t: np.ndarray, start: float, step: float, n: int) -> tuple[n
 def _banded_solve(band: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     """Solve ``A x = rhs`` for a symmetric positive definite banded ``A``.
 
-    ``band[j, d] = A[j + d, j]`` (lower band, (n, b + 1)); ``rhs`` (n, m). With blocks of
-    ``b`` unknowns ``A`` is block tridiagonal; a block Cholesky (one small dense
-    factorisation and solve per block) and two block sweeps solve it: O(n b^2) work, O(n b)
-    memory, a few numpy calls per ``b`` unknowns.
+    ``band[j, d] = A[j + d, j]`` (lower band, (n, b + 1)); ``rhs`` (n, m). LAPACK's banded
+    Cholesky (:mod:`pipeline.core.banded`, whose storage is this band transposed): O(n b^2).
     """
-    n, width = band.shape
-    size = max(width - 1, 1)
-    blocks = -(-n // size)
-    pad = blocks * size
-    diag = np.zeros((blocks, size, size))
-    sub = np.zeros((blocks, size, size))                  # sub[k]: rows of block k + 1, columns of block k
-    j, d = np.nonzero(np.ones((n, width), dtype=bool))
-    keep = j + d < n
-    j, d = j[keep], d[keep]
-    r = j + d
-    value = band[j, d]
-    same = r // size == j // size
-    diag[j[same] // size, r[same] % size, j[same] % size] = value[same]
-    diag[j[same] // size, j[same] % size, r[same] % size] = value[same]
-    sub[j[~same] // size, r[~same] % size, j[~same] % size] = value[~same]
-    idx = np.arange(n, pad)
-    diag[idx // size, idx % size, idx % size] = 1.0       # padding unknowns: uncoupled
-    y = np.zeros((pad, rhs.shape[1]))
-    y[:n] = rhs
-    y = y.reshape(blocks, size, -1)
-    chol = np.empty_like(diag)
-    low = np.zeros_like(sub)                              # L's sub-diagonal blocks
-    for k in range(blocks):
-        m = diag[k] - (low[k - 1] @ low[k - 1].T if k else 0.0)
-        chol[k] = np.linalg.cholesky(m)
-        if k:
-            y[k] -= low[k - 1] @ y[k - 1]
-        y[k] = np.linalg.solve(chol[k], y[k])
-        if k + 1 < blocks:
-            low[k] = np.linalg.solve(chol[k], sub[k].T).T
-    for k in range(blocks - 1, -1, -1):
-        if k + 1 < blocks:
-            y[k] -= low[k].T @ y[k + 1]
-        y[k] = np.linalg.solve(chol[k].T, y[k])
-    return y.reshape(pad, -1)[:n]
+    return cho_solve_banded(cholesky_banded(np.ascontiguousarray(band.T)), rhs)
 
 
 def fit_path(bands: Sequence[BandMotions | None], readout: float, *, samples_per_frame: int = SAMPLES_PER_FRAME,
