@@ -22,7 +22,7 @@ Planes are the video I/O's (:class:`pipeline.core.video_io.PlaneLayout`): I420
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Iterator
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -114,7 +114,14 @@ def edge_weight(matrix: np.ndarray, width: int, height: int, box: tuple[int, int
     distance inside the source's pixel rectangle, over ``feather``, clipped. Exact for an
     affine map (the distance to each edge is affine in the output coordinates).
     """
-    return _weight_map(_inverse(matrix), box, width, height, feather, step=1)
+    m = np.vstack([np.asarray(matrix, dtype=np.float64).reshape(2, 3), [0.0, 0.0, 1.0]])
+    inv = np.linalg.inv(m)
+    x0, y0, x1, y1 = box
+    xs = np.arange(x0, x1, dtype=np.float64)
+    ys = np.arange(y0, y1, dtype=np.float64)[:, None]
+    qx = inv[0, 0] * xs + inv[0, 1] * ys + inv[0, 2]
+    qy = inv[1, 0] * xs + inv[1, 1] * ys + inv[1, 2]
+    return _inside(qx, qy, width, height, feather).astype(np.float32)
 
 
 def border_strips(matrix: np.ndarray, width: int, height: int, feather: float) -> list[tuple[int, int, int, int]]:
@@ -191,150 +198,228 @@ def fill_frame(planes: np.ndarray, matrix: np.ndarray, sources: list[Source] = (
     feather = default_feather(width, height) if feather is None else float(feather)
     out = warp.warp_planes(arr, matrix)
     filled = np.zeros((height, width), dtype=np.float32)
-    chain = [Source(arr, matrix), *sources]
-    inverses = [_inverse(src.matrix) for src in chain]
-    step = _weight_step(feather)
+    boxes = border_strips(matrix, width, height, feather)
+    if not boxes:  # the frame reaches past every output edge by more than a seam: nothing to fill
+        return out, filled, FillStats(filled=0.0, interpolated=0.0, sources=1)
+    frame = _Frame(out, [Source(arr, matrix), *sources], width, height, feather, filled)
     used: set[int] = set()
-    interpolated = 0.0
-    for box in border_strips(matrix, width, height, feather):
-        box_used, box_interpolated = _fill_box(out, chain, inverses, box, width, height, feather, step, filled)
+    interpolated = filled_sum = 0.0
+    for box in boxes:  # disjoint, so each is composited in place independently
+        box_used, box_filled, box_interpolated = _composite(frame, box, _select(frame, box))
         used |= box_used
+        filled_sum += box_filled
         interpolated += box_interpolated
-    stats = FillStats(filled=float(filled.mean()), interpolated=interpolated / (width * height),
+    stats = FillStats(filled=filled_sum / (width * height), interpolated=interpolated / (width * height),
                       sources=max(len(used), 1))
     return out, filled, stats
 
 
-def _weight_step(feather: float) -> int:
-    """Grid step (px) of the weight maps: they are piecewise linear over ``feather`` px, so a
-    grid of a quarter of it, upsampled bilinearly, is exact but at the two kinks."""
-    return int(np.clip(feather // 4, 1, 8))
+class _Frame:
+    """What the border boxes of one output frame share: the output (written in place), the
+    chain of sources (the current frame first), their inverse maps, and per-source plane maps
+    and views, made only for the sources a box uses."""
+
+    def __init__(self, out: np.ndarray, chain: list[Source], width: int, height: int, feather: float,
+                 filled: np.ndarray):
+        self.out, self.chain, self.filled = out, chain, filled
+        self.width, self.height, self.feather = width, height, feather
+        self.views = _plane_views(out)
+        self.chroma_sub = max(sub for _, sub in self.views)  # 2 for I420, 1 for 4:4:4
+        mats = np.zeros((len(chain), 3, 3))
+        mats[:, :2] = [np.asarray(src.matrix, dtype=np.float64).reshape(2, 3) for src in chain]
+        mats[:, 2, 2] = 1.0
+        self.maps = mats[:, :2]                                    # (K, 2, 3) source -> output, luma
+        self.inverses = np.linalg.inv(mats)[:, :2].astype(np.float32)  # (K, 2, 3) output -> source
+        self.grid = _decision_grid(feather)
+        self.weight = _source_weight(width, height, feather)
+        self.scale = 1.0 if out.dtype == np.uint8 else 1023 / 255  # 16-bit planes carry 10-bit video
+        self._planes: dict[int, list[np.ndarray]] = {}
+
+    def planes(self, k: int) -> list[np.ndarray]:
+        """The 2-D planes of ``chain[k]`` (luma first)."""
+        if k not in self._planes:
+            self._planes[k] = [np.ascontiguousarray(v) for v, _ in _plane_views(np.asarray(self.chain[k].planes))]
+        return self._planes[k]
+
+    def plane_map(self, k: int, sub: int, dx: int, dy: int) -> np.ndarray:
+        """``chain[k]``'s (2, 3) map on a plane subsampled by ``sub``, into a box whose top-left
+        is (dx, dy) in luma pixels. 4:2:0 chroma sample ``c`` sits at luma ``2 c + 0.5``
+        (:func:`warp.chroma_matrix`), so its map is ``A c + (A (0.5, 0.5) + t - 0.5) / 2``."""
+        m = self.maps[k].copy()
+        if sub == 2:
+            m[:, 2] = (m[:, 0] * 0.5 + m[:, 1] * 0.5 + m[:, 2] - 0.5) / 2
+        m[0, 2] -= dx / sub
+        m[1, 2] -= dy / sub
+        return m
+
+    def own_weight(self, k: int, x0: int, y0: int, w: int, h: int) -> np.ndarray:
+        """(h, w) float32 :func:`edge_weight` of ``chain[k]`` over the box at (x0, y0): the
+        cached weight image of a source warped like its pixels (bilinear: exact for this
+        piecewise linear function but within a pixel of its kinks)."""
+        return cv2.warpAffine(self.weight, self.plane_map(k, 1, x0, y0), (w, h), flags=cv2.INTER_LINEAR,
+                              borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
 
 
-def _fill_box(out: np.ndarray, chain: list[Source], inverses: list[np.ndarray], box: tuple[int, int, int, int],
-              width: int, height: int, feather: float, step: int, filled: np.ndarray) -> tuple[set[int], float]:
-    """Composite one border box of ``out`` in place from ``chain`` (the current frame first;
-    ``inverses``: their output -> source maps)."""
+def _decision_grid(feather: float) -> int:
+    """Node spacing (px) of the coarse grid on which sources are chosen and checked: about a
+    quarter of the seam width, at least 4 px (4 at 360p, 5 at 1080p)."""
+    return int(np.clip(feather // 4, 4, 8))
+
+
+@lru_cache(maxsize=4)
+def _source_weight(width: int, height: int, feather: float) -> np.ndarray:
+    """(H, W) float32 weight of a source at each of its own pixels (its distance inside, over
+    ``feather``, clipped), computed once per geometry and warped for every use. Read-only."""
+    xs = np.arange(width, dtype=np.float32)
+    ys = np.arange(height, dtype=np.float32)[:, None]
+    weight = _inside(xs + 0 * ys, ys + 0 * xs, width, height, feather).astype(np.float32)
+    weight.setflags(write=False)
+    return weight
+
+
+def _select(frame: _Frame, box: tuple[int, int, int, int]) -> list[tuple[int, tuple[int, int, int, int]]]:
+    """The neighbours that fill ``box``, in compositing order, each with the part of the box
+    (x0, y0, x1, y1, box-relative, even) where it gets weight.
+
+    Judged on a coarse grid of nodes, every candidate at once: after the current frame, the
+    nearest in time among those left whose cover of the still open nodes is at least half the
+    best one's (a neighbour that barely moved against this frame covers nothing new and is
+    never warped; fewer sources mean fewer seams), unless it disagrees with the current frame
+    in its seam band (:func:`_disagrees`). Stops when what is left is a few pixels: push-pull
+    does them.
+    """
     x0, y0, x1, y1 = box
-    bw, bh = x1 - x0, y1 - y0
-    views = _plane_views(out)
-    remaining = np.ones((bh, bw), dtype=np.float32)
-    acc = [np.zeros((bh // sub, bw // sub), dtype=np.float32) for _, sub in views]
-    used: set[int] = set()
-    for k in _picks(inverses, remaining, box, width, height, feather, step):
-        open_box = _open_box(remaining)
-        if open_box is None:
-            break
-        ox0, oy0, ox1, oy1 = open_box
-        part = (x0 + ox0, y0 + oy0, x0 + ox1, y0 + oy1)
-        left = remaining[oy0:oy1, ox0:ox1]
-        own = _weight_map(inverses[k], part, width, height, feather, step)
-        w = own * left
-        if k == 0:
-            filled[y0:y1, x0:x1] = 1.0
-            filled[part[1]:part[3], part[0]:part[2]] = 1.0 - w
-            current = np.ones((bh, bw), dtype=np.float32)
-            current[oy0:oy1, ox0:ox1] = own
-        if not w.any():
-            continue
-        planes_k = _plane_views(np.asarray(chain[k].planes))
-        warps = []
-        for (view, sub), src_view in zip(views, planes_k):
-            ph, pw = (oy1 - oy0) // sub, (ox1 - ox0) // sub
-            if k == 0:  # the current frame is warped already: the output holds it
-                warped = view[part[1] // sub:part[1] // sub + ph, part[0] // sub:part[0] // sub + pw]
-            else:
-                m = _plane_matrix(chain[k].matrix, part[0], part[1], sub)
-                warped = cv2.warpAffine(np.ascontiguousarray(src_view[0]), m, (pw, ph), flags=cv2.INTER_LINEAR,
-                                        borderMode=cv2.BORDER_REPLICATE)
-            warps.append(warped)
-            if k and len(warps) == 1:  # the luma plane decides
-                luma = views[0][0][part[1]:part[3], part[0]:part[2]]
-                if _disagrees(warped, luma, own, current[oy0:oy1, ox0:ox1], out.dtype):
-                    warps = None  # parallax or a moving object the global motion does not explain
-                    break
-        if warps is None:
-            continue
-        used.add(k)
-        w_chroma = None
-        for a, (view, sub), warped in zip(acc, views, warps):
-            ph, pw = warped.shape
-            warped = warped.astype(np.float32)
-            if sub == 1:
-                weight = w
-            else:
-                if w_chroma is None:
-                    w_chroma = cv2.resize(w, (pw, ph), interpolation=cv2.INTER_AREA)
-                weight = w_chroma
-            a_part = a[oy0 // sub:oy0 // sub + ph, ox0 // sub:ox0 // sub + pw]
-            cv2.accumulateProduct(warped, weight, a_part)
-        left -= w
-    cover = 1.0 - remaining
-    holes = _open_box(_TRUSTED - cover + _COVERED)  # where cover < _TRUSTED: interpolated
-    interpolated = 0.0
-    if holes is not None:
-        interpolated = float(np.clip(1.0 - cover / _TRUSTED, 0.0, 1.0).sum())
-    depth = {np.dtype(np.uint8): cv2.CV_8U, np.dtype(np.uint16): cv2.CV_16U}.get(out.dtype, cv2.CV_32F)
-    for a, (view, sub) in zip(acc, views):
-        c = cover if sub == 1 else cv2.resize(cover, (a.shape[1], a.shape[0]), interpolation=cv2.INTER_AREA)
-        c = np.maximum(c, 1e-6)
-        target = view[y0 // sub:y1 // sub, x0 // sub:x1 // sub]
-        if holes is None:  # rounded and saturated to the plane's type in one step
-            target[...] = cv2.divide(a, c, dtype=depth)
-            continue
-        values = a / c
-        hx0, hy0, hx1, hy1 = (v // sub for v in holes)
-        pad = 16 // sub  # push-pull over the holes and a margin of known pixels around them
-        ry0, ry1 = max(hy0 - pad, 0), min(hy1 + pad, values.shape[0])
-        rx0, rx1 = max(hx0 - pad, 0), min(hx1 + pad, values.shape[1])
-        trust = np.clip(c[ry0:ry1, rx0:rx1] / _TRUSTED, 0.0, 1.0).astype(np.float32)
-        values[ry0:ry1, rx0:rx1] = push_pull(values[ry0:ry1, rx0:rx1], trust)
-        target[...] = cv2.convertScaleAbs(values) if depth == cv2.CV_8U else \
-            np.clip(np.rint(values), 0, np.iinfo(view.dtype).max if depth == cv2.CV_16U else np.inf).astype(view.dtype)
-    return used, interpolated
-
-
-def _picks(inverses: list[np.ndarray], remaining: np.ndarray, box: tuple[int, int, int, int], width: int,
-           height: int, feather: float, step: int) -> Iterator[int]:
-    """The sources to use, one at a time: the current frame, then, among the neighbours left,
-    the nearest in time whose cover of the still open pixels (judged on a coarse grid) is at
-    least half the best one's. A neighbour that barely moved against this frame covers
-    nothing new and is never warped; fewer sources mean fewer seams."""
-    yield 0
-    x0, y0, x1, y1 = box
-    grid = max(step, 4)
-    gy, gx = np.mgrid[0:y1 - y0:grid, 0:x1 - x0:grid]
-    px, py = (gx + x0).astype(np.float32), (gy + y0).astype(np.float32)
-    left = list(range(1, len(inverses)))
+    g, width, height = frame.grid, frame.width, frame.height
+    xs = np.arange(x0, x1, g, dtype=np.float32)
+    ys = np.arange(y0, y1, g, dtype=np.float32)[:, None]
+    inv = frame.inverses[:, :, :, None, None]
+    qx = inv[:, 0, 0] * xs + inv[:, 0, 1] * ys + inv[:, 0, 2]  # (K, gh, gw) source positions of the nodes
+    qy = inv[:, 1, 0] * xs + inv[:, 1, 1] * ys + inv[:, 1, 2]
+    own = _inside(qx, qy, width, height, frame.feather)
+    flat = own.reshape(len(own), -1)
+    rem = 1.0 - own[0]
+    seam = (own[0] > 0.2) & (own[0] < 0.99)  # where the current frame shows content, fading out
+    luma = frame.views[0][0][y0:y1:g, x0:x1:g]
+    least = _MIN_GAIN_AREA * width * height / (g * g)
+    left = list(range(1, len(own)))
+    picks = []
     while left:
-        rem = remaining[gy, gx]
         open_ = rem > _COVERED
-        if not open_.any():
-            return
-        sx, sy, sr = px[open_], py[open_], rem[open_]
-        inv = np.stack([inverses[k] for k in left])  # (K, 2, 3): every candidate at once
-        qx = inv[:, 0, 0, None] * sx + inv[:, 0, 1, None] * sy + inv[:, 0, 2, None]
-        qy = inv[:, 1, 0, None] * sx + inv[:, 1, 1, None] * sy + inv[:, 1, 2, None]
-        gains = (_inside(qx, qy, width, height, feather) * sr).mean(axis=1).tolist()
-        best = max(gains)
-        if best < _MIN_GAIN or best * open_.sum() * grid * grid < _MIN_GAIN_AREA * width * height:
-            return  # what is left is a few pixels: push-pull does them
-        pick = next(k for k, g in zip(left, gains) if g >= 0.5 * best)
-        left.remove(pick)
-        yield pick
+        n_open = np.count_nonzero(open_)
+        if not n_open:
+            break
+        gains = (flat @ np.where(open_, rem, 0).reshape(-1))[left] / n_open
+        best = float(gains.max())
+        if best < _MIN_GAIN or best * n_open < least:
+            break
+        k = left.pop(int(np.argmax(gains >= 0.5 * best)))
+        hit = (own[k] > 0) & open_
+        if not hit.any():
+            continue
+        band = seam & (own[k] > 0.5)
+        rows, cols = np.flatnonzero(open_.any(axis=1)), np.flatnonzero(open_.any(axis=0))
+        band[:rows[0]], band[rows[-1] + 1:], band[:, :cols[0]], band[:, cols[-1] + 1:] = False, False, False, False
+        if _disagrees(frame, k, qx[k][band], qy[k][band], luma[band]):
+            continue  # parallax or a moving object the global motion does not explain
+        picks.append((k, _node_box(hit, g, x1 - x0, y1 - y0)))
+        rem -= own[k] * rem
+    return picks
 
 
-def _disagrees(warped: np.ndarray, luma: np.ndarray, own: np.ndarray, current: np.ndarray, dtype) -> bool:
-    """Whether a neighbour, warped into the output, differs from the current frame where both
-    show content (the current frame's seam band) by more than :data:`REJECT_GREY` on average:
-    the global motion does not explain it there (parallax, a moving object), so its fill
-    would be misplaced."""
-    band = (current > 0.2) & (current < 0.99) & (own > 0.5)
-    if band.sum() < 50:
+def _node_box(hit: np.ndarray, g: int, w: int, h: int) -> tuple[int, int, int, int]:
+    """Even-aligned box (x0, y0, x1, y1) of the pixels around the nodes ``hit`` ((gh, gw) bool,
+    node j at pixel j * g): one node spacing beyond the outermost, so that it holds every pixel
+    between a hit node and a missed one."""
+    rows, cols = np.flatnonzero(hit.any(axis=1)), np.flatnonzero(hit.any(axis=0))
+    bx0, by0 = max(0, (cols[0] - 1) * g) // 2 * 2, max(0, (rows[0] - 1) * g) // 2 * 2
+    bx1 = min(w, -(-((cols[-1] + 1) * g + 1) // 2) * 2)
+    by1 = min(h, -(-((rows[-1] + 1) * g + 1) // 2) * 2)
+    return bx0, by0, bx1, by1
+
+
+def _disagrees(frame: _Frame, k: int, qx: np.ndarray, qy: np.ndarray, luma: np.ndarray) -> bool:
+    """Whether neighbour ``k`` differs from the current frame where both show content (the
+    current frame's seam band; nodes at source positions ``qx, qy`` with output luma ``luma``)
+    by more than :data:`REJECT_GREY` on average: the global motion does not explain it there,
+    so its fill would be misplaced. Sampled bilinearly at the nodes, as its warp would be."""
+    if len(luma) * frame.grid ** 2 < 50:
         return False
-    scale = 1.0 if np.dtype(dtype) == np.uint8 else 1023 / 255  # 16-bit planes carry 10-bit video
-    diff = np.abs(warped[band].astype(np.float32) - luma[band].astype(np.float32))
-    return float(diff.mean()) > REJECT_GREY * scale
+    sampled = cv2.remap(frame.planes(k)[0], qx.reshape(1, -1), qy.reshape(1, -1), cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_REPLICATE)
+    diff = np.abs(sampled.reshape(-1).astype(np.float32) - luma.astype(np.float32))
+    return float(diff.mean()) > REJECT_GREY * frame.scale
+
+
+def _composite(frame: _Frame, box: tuple[int, int, int, int],
+               picks: list[tuple[int, tuple[int, int, int, int]]]) -> tuple[set[int], float, float]:
+    """Composite one border box of the output in place: the current frame (already there)
+    weighted by its own weight, then each pick over its part, each getting the weight the
+    earlier ones left, as a running normalised blend (``cv2.blendLinear``: the output stays
+    in its own type, no float planes for 8-bit video); push-pull where the total is low.
+
+    Returns
+    -------
+    used : chain indices that contributed.
+    filled : sum of the box's filled weight.
+    interpolated : sum of the box's interpolated weight.
+    """
+    x0, y0, x1, y1 = box
+    cover = frame.own_weight(0, x0, y0, x1 - x0, y1 - y0)  # (bh, bw) total weight so far
+    part = frame.filled[y0:y1, x0:x1]
+    np.subtract(1.0, cover, out=part)
+    used = {0} if cover.any() else set()
+    targets = [view[y0 // sub:y1 // sub, x0 // sub:x1 // sub] for view, sub in frame.views]
+    eight_bit = frame.out.dtype == np.uint8
+    work = targets if eight_bit else [t.astype(np.float32) for t in targets]
+    subs = [sub for _, sub in frame.views]
+    cover_c = _halve(cover) if frame.chroma_sub == 2 else cover
+    for k, (bx0, by0, bx1, by1) in picks:
+        w = frame.own_weight(k, x0 + bx0, y0 + by0, bx1 - bx0, by1 - by0)
+        c = cover[by0:by1, bx0:bx1]
+        w *= 1.0 - c
+        wc, cc = (_halve(w), cover_c[by0 // 2:by1 // 2, bx0 // 2:bx1 // 2]) if frame.chroma_sub == 2 else (w, c)
+        for src, sub, tgt in zip(frame.planes(k), subs, work):
+            region = tgt[by0 // sub:by1 // sub, bx0 // sub:bx1 // sub]
+            m = frame.plane_map(k, sub, x0 + bx0, y0 + by0)
+            warped = cv2.warpAffine(src, m, (region.shape[1], region.shape[0]), flags=cv2.INTER_LINEAR,
+                                    borderMode=cv2.BORDER_REPLICATE)
+            cv2.blendLinear(region, warped, c if sub == 1 else cc, w if sub == 1 else wc, dst=region)
+        c += w
+        if frame.chroma_sub == 2:
+            cc += wc
+        used.add(k)
+    interpolated = _interpolate(cover, cover_c, work, subs)
+    if not eight_bit:
+        top = np.iinfo(frame.out.dtype).max if frame.out.dtype.kind == "u" else np.inf
+        for tgt, w_ in zip(targets, work):
+            tgt[...] = np.clip(np.rint(w_), 0, top)
+    return used, float(part.sum(dtype=np.float64)), interpolated
+
+
+def _halve(weight: np.ndarray) -> np.ndarray:
+    """A luma-resolution weight at 4:2:0 chroma resolution (the mean of each 2x2)."""
+    h, w = weight.shape
+    return cv2.resize(weight, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+
+
+def _interpolate(cover: np.ndarray, cover_c: np.ndarray, work: list[np.ndarray], subs: list[int]) -> float:
+    """Push-pull over the box's pixels whose total weight is below :data:`_TRUSTED` (and a
+    margin of known pixels around them), in place; returns the sum of their interpolated
+    weight (0 where nothing is)."""
+    if cover.min() >= _TRUSTED:
+        return 0.0
+    holes = _open_box(_TRUSTED - cover + _COVERED)
+    hx0, hy0, hx1, hy1 = holes
+    interpolated = float(np.clip(1.0 - cover[hy0:hy1, hx0:hx1] / _TRUSTED, 0.0, 1.0).sum())
+    for tgt, sub in zip(work, subs):
+        c = cover if sub == 1 else cover_c
+        pad = 16 // sub
+        ry0, ry1 = max(hy0 // sub - pad, 0), min(hy1 // sub + pad, tgt.shape[0])
+        rx0, rx1 = max(hx0 // sub - pad, 0), min(hx1 // sub + pad, tgt.shape[1])
+        trust = np.clip(c[ry0:ry1, rx0:rx1] / _TRUSTED, 0.0, 1.0).astype(np.float32)
+        values = push_pull(tgt[ry0:ry1, rx0:rx1].astype(np.float32), trust)
+        tgt[ry0:ry1, rx0:rx1] = cv2.convertScaleAbs(values) if tgt.dtype == np.uint8 else values
+    return interpolated
 
 
 def _open_box(remaining: np.ndarray) -> tuple[int, int, int, int] | None:
@@ -345,41 +430,6 @@ def _open_box(remaining: np.ndarray) -> tuple[int, int, int, int] | None:
         return None
     h, w = remaining.shape
     return (cols[0] // 2 * 2, rows[0] // 2 * 2, min(w, (cols[-1] + 2) // 2 * 2), min(h, (rows[-1] + 2) // 2 * 2))
-
-
-def _weight_map(inv: np.ndarray, box: tuple[int, int, int, int], width: int, height: int, feather: float,
-                step: int) -> np.ndarray:
-    """A source's :func:`edge_weight` over ``box``, computed on a grid of ``step`` px and
-    upsampled bilinearly (exactly aligned: grid node j sits on pixel j * step)."""
-    x0, y0, x1, y1 = box
-    bw, bh = x1 - x0, y1 - y0
-    if step == 1:
-        xs = np.arange(x0, x1, dtype=np.float32)
-        ys = np.arange(y0, y1, dtype=np.float32)[:, None]
-    else:
-        xs = (x0 + step * np.arange(-(-bw // step) + 1)).astype(np.float32)
-        ys = (y0 + step * np.arange(-(-bh // step) + 1)).astype(np.float32)[:, None]
-    qx = inv[0, 0] * xs + inv[0, 1] * ys + inv[0, 2]
-    qy = inv[1, 0] * xs + inv[1, 1] * ys + inv[1, 2]
-    w = _inside(qx, qy, width, height, feather).astype(np.float32)
-    if step == 1:
-        return w
-    up = np.array([[step, 0.0, 0.0], [0.0, step, 0.0]])
-    return cv2.warpAffine(w, up, (bw, bh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-
-
-def _plane_matrix(matrix: np.ndarray, dx: float, dy: float, sub: int) -> np.ndarray:
-    """A luma map on one plane (4:2:0 chroma: :func:`warp.chroma_matrix`), into a box whose
-    top-left is (dx, dy) in luma pixels."""
-    m = warp.chroma_matrix(matrix) if sub == 2 else np.asarray(matrix, dtype=np.float64).reshape(2, 3).copy()
-    m[0, 2] -= dx / sub
-    m[1, 2] -= dy / sub
-    return m
-
-
-def _inverse(matrix: np.ndarray) -> np.ndarray:
-    m = np.vstack([np.asarray(matrix, dtype=np.float64).reshape(2, 3), [0.0, 0.0, 1.0]])
-    return np.linalg.inv(m)[:2].astype(np.float32)
 
 
 def _inside(qx: np.ndarray, qy: np.ndarray, width: int, height: int, feather: float) -> np.ndarray:
