@@ -22,7 +22,6 @@ Planes are the video I/O's (:class:`pipeline.core.video_io.PlaneLayout`): I420
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -39,6 +38,8 @@ REJECT_GREY = 10.0
 FEATHER_FRACTION = 0.02
 #: Weight left below which a pixel counts as covered.
 _COVERED = 1e-3
+#: The distance given to an edge that does not count (in feathers).
+_FAR = 1e9
 #: Total weight from which a pixel's sources are trusted alone (a frame's own edge pixel has
 #: 0.5 / feather); below it push-pull interpolation takes over, smoothly.
 _TRUSTED = 0.05
@@ -106,6 +107,35 @@ def _frame_size(arr: np.ndarray) -> tuple[int, int]:
     return y.shape[1], y.shape[0]
 
 
+def _edges(inverses: np.ndarray, width: int, height: int, feather: float) -> np.ndarray:
+    """(K, 4, 3) rows (a, b, c) per source: its distance inside its left, right, top and
+    bottom edge (from ``inverses``, (K, 2, 3) output -> source maps), over ``feather``, is
+    ``a x + b y + c`` at output pixel (x, y): affine, since the map is."""
+    qx, qy = inverses[:, 0], inverses[:, 1]
+    rows = np.stack([qx, -qx, qy, -qy], axis=1)
+    rows[:, :, 2] += np.array([0.5, width - 0.5, 0.5, height - 0.5])
+    return rows / feather
+
+
+def _inverses(matrices: np.ndarray) -> np.ndarray:
+    """(K, 2, 3) output -> source maps of (K, 2, 3) source -> output maps."""
+    m = np.zeros((len(matrices), 3, 3))
+    m[:, :2] = matrices
+    m[:, 2, 2] = 1.0
+    return np.linalg.inv(m)[:, :2]
+
+
+def _current_edges(matrix: np.ndarray, width: int, height: int, feather: float) -> np.ndarray:
+    """(4, 3) :func:`_edges` of the current frame, those it has beyond every output pixel
+    dropped (distance made far): no output pixel lies past such an edge, so there is no seam
+    to hide along it and the frame keeps its full weight there."""
+    edges = _edges(_inverses(np.asarray(matrix, dtype=np.float64).reshape(1, 2, 3)), width, height, feather)[0]
+    corners = np.array([[0.0, width - 1.0, 0.0, width - 1.0], [0.0, 0.0, height - 1.0, height - 1.0], [1.0] * 4])
+    beyond = (edges @ corners).min(axis=1) >= 0
+    edges[beyond] = (0.0, 0.0, _FAR)
+    return edges
+
+
 def edge_weight(matrix: np.ndarray, width: int, height: int, box: tuple[int, int, int, int],
                 feather: float) -> np.ndarray:
     """Weight in [0, 1] of a source at each output pixel of ``box`` = (x0, y0, x1, y1).
@@ -114,39 +144,50 @@ def edge_weight(matrix: np.ndarray, width: int, height: int, box: tuple[int, int
     distance inside the source's pixel rectangle, over ``feather``, clipped. Exact for an
     affine map (the distance to each edge is affine in the output coordinates).
     """
-    m = np.vstack([np.asarray(matrix, dtype=np.float64).reshape(2, 3), [0.0, 0.0, 1.0]])
-    inv = np.linalg.inv(m)
+    edges = _edges(_inverses(np.asarray(matrix, dtype=np.float64).reshape(1, 2, 3)), width, height, feather)[0]
     x0, y0, x1, y1 = box
-    xs = np.arange(x0, x1, dtype=np.float64)
-    ys = np.arange(y0, y1, dtype=np.float64)[:, None]
-    qx = inv[0, 0] * xs + inv[0, 1] * ys + inv[0, 2]
-    qy = inv[1, 0] * xs + inv[1, 1] * ys + inv[1, 2]
-    return _inside(qx, qy, width, height, feather).astype(np.float32)
+    return _ramp(edges, x0, y0, x1 - x0, y1 - y0)
+
+
+def _ramp(edges: np.ndarray, x0: int, y0: int, w: int, h: int) -> np.ndarray:
+    """(h, w) float32 weight ``clip(min_e (a x + b y + c), 0, 1)`` over the box at (x0, y0),
+    ``edges`` (n, 3) rows (a, b, c). Only the edges whose ramp reaches into the box are
+    evaluated (an affine function's minimum over a box is at a corner), one array op each."""
+    a, b, c = edges[:, 0], edges[:, 1], edges[:, 2]
+    low = c + np.minimum(a * x0, a * (x0 + w - 1)) + np.minimum(b * y0, b * (y0 + h - 1))
+    binding = edges[low < 1.0].tolist()
+    if not binding:
+        return np.ones((h, w), dtype=np.float32)
+    xs = np.arange(x0, x0 + w, dtype=np.float32)
+    ys = np.arange(y0, y0 + h, dtype=np.float32)[:, None]
+    out = None
+    for ea, eb, ec in binding:
+        d = np.add(ea * xs + ec, eb * ys)
+        out = d if out is None else np.minimum(out, d, out=out)
+    return np.clip(out, 0.0, 1.0, out=out)
 
 
 def border_strips(matrix: np.ndarray, width: int, height: int, feather: float) -> list[tuple[int, int, int, int]]:
     """Boxes (x0, y0, x1, y1) covering every output pixel where the current frame's weight is
-    below 1: the output minus the largest axis-aligned rectangle inside its warped, shrunk
-    frame; top and bottom span the width, left and right the rows between. Even-aligned (so
-    that 4:2:0 chroma boxes are whole)."""
-    inset = feather + 1.0
-    corners = np.array([[inset, inset], [width - 1 - inset, inset], [width - 1 - inset, height - 1 - inset],
-                        [inset, height - 1 - inset]])
-    m = np.asarray(matrix, dtype=np.float64).reshape(2, 3)
-    q = corners @ m[:, :2].T + m[:, 2]
-    left = max(q[0, 0], q[3, 0])
-    right = min(q[1, 0], q[2, 0])
-    top = max(q[0, 1], q[1, 1])
-    bottom = min(q[2, 1], q[3, 1])
-
-    def down(v: float, hi: int) -> int:
-        return int(np.clip(np.floor(v / 2) * 2, 0, hi))
+    below 1 (within ``feather`` of one of its edges that some output pixel lies beyond, see
+    :func:`_current_edges`): top and bottom span the width, left and right the rows between;
+    none where the frame covers everything. Even-aligned (so that 4:2:0 chroma boxes are whole)."""
+    lin = _inverses(np.asarray(matrix, dtype=np.float64).reshape(1, 2, 3))[0, :, :2]
+    if lin[0, 0] <= abs(lin[0, 1]) or lin[1, 1] <= abs(lin[1, 0]):
+        return [(0, 0, width, height)]  # turned by 45 degrees or more: no side is a strip
+    (la, lb, lc), (ra, rb, rc), (ta, tb, tc), (ba, bb, bc) = _current_edges(matrix, width, height, feather).tolist()
 
     def up(v: float, hi: int) -> int:
-        return int(np.clip(np.ceil(v / 2) * 2, 0, hi))
+        return int(np.clip(np.ceil((np.floor(v) + 1) / 2) * 2, 0, hi))
 
-    x0, x1 = up(left, width), down(right + 1, width)
-    y0, y1 = up(top, height), down(bottom + 1, height)
+    def down(v: float, hi: int) -> int:
+        return int(np.clip(np.floor(np.floor(v) / 2) * 2, 0, hi))
+
+    # each side's band: where that edge's distance is below one feather, at its widest
+    x0 = 0 if lc >= _FAR else up(max((1 - lc) / la, (1 - lc - lb * (height - 1)) / la), width)
+    x1 = width if rc >= _FAR else down(min((1 - rc) / ra, (1 - rc - rb * (height - 1)) / ra), width)
+    y0 = 0 if tc >= _FAR else up(max((1 - tc) / tb, (1 - tc - ta * (width - 1)) / tb), height)
+    y1 = height if bc >= _FAR else down(min((1 - bc) / bb, (1 - bc - ba * (width - 1)) / bb), height)
     if x0 >= x1 or y0 >= y1:  # nothing inside is certain: composite everything
         return [(0, 0, width, height)]
     boxes = [(0, 0, width, y0), (0, y1, width, height), (0, y0, x0, y1), (x1, y0, width, y1)]
@@ -199,13 +240,13 @@ def fill_frame(planes: np.ndarray, matrix: np.ndarray, sources: list[Source] = (
     out = warp.warp_planes(arr, matrix)
     filled = np.zeros((height, width), dtype=np.float32)
     boxes = border_strips(matrix, width, height, feather)
-    if not boxes:  # the frame reaches past every output edge by more than a seam: nothing to fill
+    if not boxes:  # the frame covers the output: nothing to fill, no seam to hide
         return out, filled, FillStats(filled=0.0, interpolated=0.0, sources=1)
     frame = _Frame(out, [Source(arr, matrix), *sources], width, height, feather, filled)
     used: set[int] = set()
     interpolated = filled_sum = 0.0
-    for box in boxes:  # disjoint, so each is composited in place independently
-        box_used, box_filled, box_interpolated = _composite(frame, box, _select(frame, box))
+    for box, picks in zip(boxes, _select(frame, boxes)):  # disjoint boxes, each composited in place
+        box_used, box_filled, box_interpolated = _composite(frame, box, picks)
         used |= box_used
         filled_sum += box_filled
         interpolated += box_interpolated
@@ -216,8 +257,8 @@ def fill_frame(planes: np.ndarray, matrix: np.ndarray, sources: list[Source] = (
 
 class _Frame:
     """What the border boxes of one output frame share: the output (written in place), the
-    chain of sources (the current frame first), their inverse maps, and per-source plane maps
-    and views, made only for the sources a box uses."""
+    chain of sources (the current frame first), their maps and edge distances, and per-source
+    plane maps and views, made only for the sources a box uses."""
 
     def __init__(self, out: np.ndarray, chain: list[Source], width: int, height: int, feather: float,
                  filled: np.ndarray):
@@ -225,15 +266,14 @@ class _Frame:
         self.width, self.height, self.feather = width, height, feather
         self.views = _plane_views(out)
         self.chroma_sub = max(sub for _, sub in self.views)  # 2 for I420, 1 for 4:4:4
-        mats = np.zeros((len(chain), 3, 3))
-        mats[:, :2] = [np.asarray(src.matrix, dtype=np.float64).reshape(2, 3) for src in chain]
-        mats[:, 2, 2] = 1.0
-        self.maps = mats[:, :2]                                    # (K, 2, 3) source -> output, luma
-        self.inverses = np.linalg.inv(mats)[:, :2].astype(np.float32)  # (K, 2, 3) output -> source
+        self.maps = np.array([np.asarray(src.matrix, dtype=np.float64).reshape(2, 3) for src in chain])
+        self.inverses = _inverses(self.maps)                        # (K, 2, 3) output -> source
+        self.edges = _edges(self.inverses, width, height, feather)  # (K, 4, 3)
+        self.edges[0] = _current_edges(chain[0].matrix, width, height, feather)
         self.grid = _decision_grid(feather)
-        self.weight = _source_weight(width, height, feather)
         self.scale = 1.0 if out.dtype == np.uint8 else 1023 / 255  # 16-bit planes carry 10-bit video
         self._planes: dict[int, list[np.ndarray]] = {}
+        self._plane_maps: dict[int, list[np.ndarray]] = {}
 
     def planes(self, k: int) -> list[np.ndarray]:
         """The 2-D planes of ``chain[k]`` (luma first)."""
@@ -241,23 +281,22 @@ class _Frame:
             self._planes[k] = [np.ascontiguousarray(v) for v, _ in _plane_views(np.asarray(self.chain[k].planes))]
         return self._planes[k]
 
-    def plane_map(self, k: int, sub: int, dx: int, dy: int) -> np.ndarray:
-        """``chain[k]``'s (2, 3) map on a plane subsampled by ``sub``, into a box whose top-left
-        is (dx, dy) in luma pixels. 4:2:0 chroma sample ``c`` sits at luma ``2 c + 0.5``
-        (:func:`warp.chroma_matrix`), so its map is ``A c + (A (0.5, 0.5) + t - 0.5) / 2``."""
-        m = self.maps[k].copy()
-        if sub == 2:
-            m[:, 2] = (m[:, 0] * 0.5 + m[:, 1] * 0.5 + m[:, 2] - 0.5) / 2
-        m[0, 2] -= dx / sub
-        m[1, 2] -= dy / sub
-        return m
-
-    def own_weight(self, k: int, x0: int, y0: int, w: int, h: int) -> np.ndarray:
-        """(h, w) float32 :func:`edge_weight` of ``chain[k]`` over the box at (x0, y0): the
-        cached weight image of a source warped like its pixels (bilinear: exact for this
-        piecewise linear function but within a pixel of its kinks)."""
-        return cv2.warpAffine(self.weight, self.plane_map(k, 1, x0, y0), (w, h), flags=cv2.INTER_LINEAR,
-                              borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+    def plane_maps(self, k: int, dx: int, dy: int) -> list[np.ndarray]:
+        """``chain[k]``'s (2, 3) map on each plane, into a box whose top-left is (dx, dy) in luma
+        pixels. 4:2:0 chroma sample ``c`` sits at luma ``2 c + 0.5`` (:func:`warp.chroma_matrix`),
+        so its map is ``A c + (A (0.5, 0.5) + t - 0.5) / 2``."""
+        if k not in self._plane_maps:
+            m = self.maps[k]
+            mc = m.copy()
+            mc[:, 2] = (m[:, 0] * 0.5 + m[:, 1] * 0.5 + m[:, 2] - 0.5) / 2
+            self._plane_maps[k] = [m if sub == 1 else mc for _, sub in self.views]
+        maps = []
+        for base, (_, sub) in zip(self._plane_maps[k], self.views):
+            m = base.copy()
+            m[0, 2] -= dx / sub
+            m[1, 2] -= dy / sub
+            maps.append(m)
+        return maps
 
 
 def _decision_grid(feather: float) -> int:
@@ -266,96 +305,134 @@ def _decision_grid(feather: float) -> int:
     return int(np.clip(feather // 4, 4, 8))
 
 
-@lru_cache(maxsize=4)
-def _source_weight(width: int, height: int, feather: float) -> np.ndarray:
-    """(H, W) float32 weight of a source at each of its own pixels (its distance inside, over
-    ``feather``, clipped), computed once per geometry and warped for every use. Read-only."""
-    xs = np.arange(width, dtype=np.float32)
-    ys = np.arange(height, dtype=np.float32)[:, None]
-    weight = _inside(xs + 0 * ys, ys + 0 * xs, width, height, feather).astype(np.float32)
-    weight.setflags(write=False)
-    return weight
+def _select(frame: _Frame, boxes: list[tuple[int, int, int, int]]) -> list[list[tuple[int, tuple]]]:
+    """For each box, the neighbours that fill it in compositing order, each with the part of
+    the box (x0, y0, x1, y1, box-relative, even) where it gets weight.
 
-
-def _select(frame: _Frame, box: tuple[int, int, int, int]) -> list[tuple[int, tuple[int, int, int, int]]]:
-    """The neighbours that fill ``box``, in compositing order, each with the part of the box
-    (x0, y0, x1, y1, box-relative, even) where it gets weight.
-
-    Judged on a coarse grid of nodes, every candidate at once: after the current frame, the
-    nearest in time among those left whose cover of the still open nodes is at least half the
-    best one's (a neighbour that barely moved against this frame covers nothing new and is
-    never warped; fewer sources mean fewer seams), unless it disagrees with the current frame
-    in its seam band (:func:`_disagrees`). Stops when what is left is a few pixels: push-pull
-    does them.
+    Judged on a coarse grid of nodes (those the current frame leaves open), every candidate
+    at once: after the current frame, the nearest in time among those left whose cover of the
+    still open nodes is at least half the best one's (a neighbour that barely moved against
+    this frame covers nothing new and is never warped; fewer sources mean fewer seams),
+    unless it disagrees with the current frame in the box's seam band (:class:`_SeamCheck`).
+    Stops when what is left is a few pixels: push-pull does them.
     """
-    x0, y0, x1, y1 = box
-    g, width, height = frame.grid, frame.width, frame.height
-    xs = np.arange(x0, x1, g, dtype=np.float32)
-    ys = np.arange(y0, y1, g, dtype=np.float32)[:, None]
-    inv = frame.inverses[:, :, :, None, None]
-    qx = inv[:, 0, 0] * xs + inv[:, 0, 1] * ys + inv[:, 0, 2]  # (K, gh, gw) source positions of the nodes
-    qy = inv[:, 1, 0] * xs + inv[:, 1, 1] * ys + inv[:, 1, 2]
-    own = _inside(qx, qy, width, height, frame.feather)
-    flat = own.reshape(len(own), -1)
-    rem = 1.0 - own[0]
-    seam = (own[0] > 0.2) & (own[0] < 0.99)  # where the current frame shows content, fading out
-    luma = frame.views[0][0][y0:y1:g, x0:x1:g]
-    least = _MIN_GAIN_AREA * width * height / (g * g)
-    left = list(range(1, len(own)))
+    g = frame.grid
+    grids = [np.meshgrid(np.arange(x0, x1, g), np.arange(y0, y1, g)) for x0, y0, x1, y1 in boxes]
+    nodes = np.ones((3, sum(gx.size for gx, _ in grids)))
+    nodes[0] = np.concatenate([gx.ravel() for gx, _ in grids])
+    nodes[1] = np.concatenate([gy.ravel() for _, gy in grids])
+    box_of = np.repeat(np.arange(len(boxes)), [gx.size for gx, _ in grids])
+    k_all = len(frame.chain)
+    own = (frame.edges.reshape(-1, 3) @ nodes).reshape(k_all, 4, -1).min(axis=1)
+    np.clip(own, 0.0, 1.0, out=own)  # (K, N) every source's weight at every node
+    keep = own[0] < 1.0 - _COVERED  # only the nodes the current frame leaves open matter
+    nodes, own, box_of = nodes[:, keep], own[:, keep], box_of[keep]
+    seam = _SeamCheck(frame, nodes, own, box_of, len(boxes))
+    bounds = np.searchsorted(box_of, np.arange(len(boxes) + 1))
+    least = _MIN_GAIN_AREA * frame.width * frame.height / (g * g)
     picks = []
-    while left:
+    for b, box in enumerate(boxes):
+        s, e = bounds[b], bounds[b + 1]
+        picks.append(_greedy(own[:, s:e], nodes[0, s:e], nodes[1, s:e], box, g, least, lambda k: seam(k)[b]))
+    return picks
+
+
+def _greedy(own: np.ndarray, nx: np.ndarray, ny: np.ndarray, box: tuple[int, int, int, int], g: int,
+            least: float, disagrees) -> list[tuple[int, tuple[int, int, int, int]]]:
+    """:func:`_select` for one box: ``own`` (K, n) the sources' weights at its open nodes
+    (pixel positions ``nx``, ``ny``); ``least``: the smallest useful cover, in nodes."""
+    rem = 1.0 - own[0]
+    avail = [False] + [True] * (len(own) - 1)
+    picks = []
+    while True:
         open_ = rem > _COVERED
-        n_open = np.count_nonzero(open_)
+        n_open = int(np.count_nonzero(open_))
         if not n_open:
             break
-        gains = (flat @ np.where(open_, rem, 0).reshape(-1))[left] / n_open
-        best = float(gains.max())
-        if best < _MIN_GAIN or best * n_open < least:
+        gains = (own @ np.where(open_, rem, 0.0)).tolist()  # each candidate's cover of what is open
+        k = _pick(gains, avail, n_open, least)
+        while k is not None and disagrees(k):
+            avail[k] = False  # parallax or a moving object the global motion does not explain
+            k = _pick(gains, avail, n_open, least)
+        if k is None:
             break
-        k = left.pop(int(np.argmax(gains >= 0.5 * best)))
+        avail[k] = False
         hit = (own[k] > 0) & open_
-        if not hit.any():
-            continue
-        band = seam & (own[k] > 0.5)
-        rows, cols = np.flatnonzero(open_.any(axis=1)), np.flatnonzero(open_.any(axis=0))
-        band[:rows[0]], band[rows[-1] + 1:], band[:, :cols[0]], band[:, cols[-1] + 1:] = False, False, False, False
-        if _disagrees(frame, k, qx[k][band], qy[k][band], luma[band]):
-            continue  # parallax or a moving object the global motion does not explain
-        picks.append((k, _node_box(hit, g, x1 - x0, y1 - y0)))
+        picks.append((k, _node_region(nx[hit], ny[hit], box, g)))
         rem -= own[k] * rem
     return picks
 
 
-def _node_box(hit: np.ndarray, g: int, w: int, h: int) -> tuple[int, int, int, int]:
-    """Even-aligned box (x0, y0, x1, y1) of the pixels around the nodes ``hit`` ((gh, gw) bool,
-    node j at pixel j * g): one node spacing beyond the outermost, so that it holds every pixel
+def _pick(gains: list[float], avail: list[bool], n_open: int, least: float) -> int | None:
+    """The nearest available candidate whose gain is at least half the best, or None when the
+    best covers under :data:`_MIN_GAIN` of the open nodes or under ``least`` nodes."""
+    cand = [(k, gk) for k, gk in enumerate(gains) if avail[k]]
+    if not cand:
+        return None
+    best = max(gk for _, gk in cand)
+    if best < _MIN_GAIN * n_open or best < least:
+        return None
+    return next(k for k, gk in cand if gk >= 0.5 * best)
+
+
+def _node_region(xs: np.ndarray, ys: np.ndarray, box: tuple[int, int, int, int], g: int) -> tuple[int, int, int, int]:
+    """Even-aligned part (x0, y0, x1, y1) of ``box``, box-relative, holding the pixels around
+    the nodes at (xs, ys): one node spacing beyond the outermost, so that it holds every pixel
     between a hit node and a missed one."""
-    rows, cols = np.flatnonzero(hit.any(axis=1)), np.flatnonzero(hit.any(axis=0))
-    bx0, by0 = max(0, (cols[0] - 1) * g) // 2 * 2, max(0, (rows[0] - 1) * g) // 2 * 2
-    bx1 = min(w, -(-((cols[-1] + 1) * g + 1) // 2) * 2)
-    by1 = min(h, -(-((rows[-1] + 1) * g + 1) // 2) * 2)
+    x0, y0, x1, y1 = box
+    bx0 = int(max(xs.min() - g - x0, 0)) // 2 * 2
+    by0 = int(max(ys.min() - g - y0, 0)) // 2 * 2
+    bx1 = min(x1 - x0, -(-int(xs.max() + g + 1 - x0) // 2) * 2)
+    by1 = min(y1 - y0, -(-int(ys.max() + g + 1 - y0) // 2) * 2)
     return bx0, by0, bx1, by1
 
 
-def _disagrees(frame: _Frame, k: int, qx: np.ndarray, qy: np.ndarray, luma: np.ndarray) -> bool:
-    """Whether neighbour ``k`` differs from the current frame where both show content (the
-    current frame's seam band; nodes at source positions ``qx, qy`` with output luma ``luma``)
-    by more than :data:`REJECT_GREY` on average: the global motion does not explain it there,
-    so its fill would be misplaced. Sampled bilinearly at the nodes, as its warp would be."""
-    if len(luma) * frame.grid ** 2 < 50:
-        return False
-    sampled = cv2.remap(frame.planes(k)[0], qx.reshape(1, -1), qy.reshape(1, -1), cv2.INTER_LINEAR,
-                        borderMode=cv2.BORDER_REPLICATE)
-    diff = np.abs(sampled.reshape(-1).astype(np.float32) - luma.astype(np.float32))
-    return float(diff.mean()) > REJECT_GREY * frame.scale
+class _SeamCheck:
+    """Whether a neighbour differs from the current frame where both show content (the
+    current frame's seam band, on the nodes) by more than :data:`REJECT_GREY` on average,
+    per box: the global motion does not explain it there (parallax, a moving object), so its
+    fill would be misplaced. Sampled bilinearly at the nodes, as its warp would be; judged
+    once per neighbour, for every box at once, when first asked."""
+
+    def __init__(self, frame: _Frame, nodes: np.ndarray, own: np.ndarray, box_of: np.ndarray, n_boxes: int):
+        self.frame, self.nodes, self.own, self.box_of, self.n_boxes = frame, nodes, own, box_of, n_boxes
+        self.band = (own[0] > 0.2) & (own[0] < 0.99)
+        self.luma = frame.views[0][0][nodes[1].astype(np.intp), nodes[0].astype(np.intp)].astype(np.float32)
+        self.cache: dict[int, np.ndarray] = {}
+
+    def __call__(self, k: int) -> np.ndarray:
+        if k not in self.cache:
+            idx = np.flatnonzero(self.band & (self.own[k] > 0.5))
+            bad = np.zeros(self.n_boxes, dtype=bool)
+            if len(idx) * self.frame.grid ** 2 >= 50:
+                q = (self.frame.inverses[k] @ self.nodes[:, idx]).astype(np.float32)
+                sampled = _sample(self.frame.planes(k)[0], q[0], q[1])
+                diff = np.abs(sampled - self.luma[idx])
+                boxes = self.box_of[idx]
+                count = np.bincount(boxes, minlength=self.n_boxes)
+                total = np.bincount(boxes, weights=diff, minlength=self.n_boxes)
+                bad = (count * self.frame.grid ** 2 >= 50) & (total > REJECT_GREY * self.frame.scale * count)
+            self.cache[k] = bad
+        return self.cache[k]
+
+
+def _sample(plane: np.ndarray, qx: np.ndarray, qy: np.ndarray) -> np.ndarray:
+    """(n,) float32 bilinear samples of ``plane`` at (qx, qy) (edge replicated)."""
+    n = len(qx)
+    rows = -(-n // 4096)  # remap's maps stay under its 32767 limit on each side
+    maps = np.zeros((2, rows * 4096 if rows > 1 else n), dtype=np.float32)
+    maps[0, :n], maps[1, :n] = qx, qy
+    out = cv2.remap(plane, maps[0].reshape(rows, -1), maps[1].reshape(rows, -1), cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_REPLICATE)
+    return out.reshape(-1)[:n].astype(np.float32)
 
 
 def _composite(frame: _Frame, box: tuple[int, int, int, int],
                picks: list[tuple[int, tuple[int, int, int, int]]]) -> tuple[set[int], float, float]:
     """Composite one border box of the output in place: the current frame (already there)
     weighted by its own weight, then each pick over its part, each getting the weight the
-    earlier ones left, as a running normalised blend (``cv2.blendLinear``: the output stays
-    in its own type, no float planes for 8-bit video); push-pull where the total is low.
+    earlier ones left, as a running normalised blend (``cv2.blendLinear``: 8-bit planes stay
+    8-bit, no float copies); push-pull where the total is low.
 
     Returns
     -------
@@ -364,7 +441,7 @@ def _composite(frame: _Frame, box: tuple[int, int, int, int],
     interpolated : sum of the box's interpolated weight.
     """
     x0, y0, x1, y1 = box
-    cover = frame.own_weight(0, x0, y0, x1 - x0, y1 - y0)  # (bh, bw) total weight so far
+    cover = _ramp(frame.edges[0], x0, y0, x1 - x0, y1 - y0)  # (bh, bw) total weight so far
     part = frame.filled[y0:y1, x0:x1]
     np.subtract(1.0, cover, out=part)
     used = {0} if cover.any() else set()
@@ -372,27 +449,27 @@ def _composite(frame: _Frame, box: tuple[int, int, int, int],
     eight_bit = frame.out.dtype == np.uint8
     work = targets if eight_bit else [t.astype(np.float32) for t in targets]
     subs = [sub for _, sub in frame.views]
-    cover_c = _halve(cover) if frame.chroma_sub == 2 else cover
+    halved = frame.chroma_sub == 2
+    cover_c = _halve(cover) if halved else cover
     for k, (bx0, by0, bx1, by1) in picks:
-        w = frame.own_weight(k, x0 + bx0, y0 + by0, bx1 - bx0, by1 - by0)
+        w = _ramp(frame.edges[k], x0 + bx0, y0 + by0, bx1 - bx0, by1 - by0)
         c = cover[by0:by1, bx0:bx1]
         w *= 1.0 - c
-        wc, cc = (_halve(w), cover_c[by0 // 2:by1 // 2, bx0 // 2:bx1 // 2]) if frame.chroma_sub == 2 else (w, c)
-        for src, sub, tgt in zip(frame.planes(k), subs, work):
+        wc, cc = (_halve(w), cover_c[by0 // 2:by1 // 2, bx0 // 2:bx1 // 2]) if halved else (w, c)
+        for src, sub, tgt, m in zip(frame.planes(k), subs, work, frame.plane_maps(k, x0 + bx0, y0 + by0)):
             region = tgt[by0 // sub:by1 // sub, bx0 // sub:bx1 // sub]
-            m = frame.plane_map(k, sub, x0 + bx0, y0 + by0)
             warped = cv2.warpAffine(src, m, (region.shape[1], region.shape[0]), flags=cv2.INTER_LINEAR,
                                     borderMode=cv2.BORDER_REPLICATE)
             cv2.blendLinear(region, warped, c if sub == 1 else cc, w if sub == 1 else wc, dst=region)
         c += w
-        if frame.chroma_sub == 2:
+        if halved:
             cc += wc
         used.add(k)
     interpolated = _interpolate(cover, cover_c, work, subs)
     if not eight_bit:
         top = np.iinfo(frame.out.dtype).max if frame.out.dtype.kind == "u" else np.inf
-        for tgt, w_ in zip(targets, work):
-            tgt[...] = np.clip(np.rint(w_), 0, top)
+        for tgt, values in zip(targets, work):
+            tgt[...] = np.clip(np.rint(values), 0, top)
     return used, float(part.sum(dtype=np.float64)), interpolated
 
 
@@ -408,8 +485,11 @@ def _interpolate(cover: np.ndarray, cover_c: np.ndarray, work: list[np.ndarray],
     weight (0 where nothing is)."""
     if cover.min() >= _TRUSTED:
         return 0.0
-    holes = _open_box(_TRUSTED - cover + _COVERED)
-    hx0, hy0, hx1, hy1 = holes
+    hole = cover < _TRUSTED
+    rows, cols = np.flatnonzero(hole.any(axis=1)), np.flatnonzero(hole.any(axis=0))
+    h, w = cover.shape
+    hx0, hy0 = cols[0] // 2 * 2, rows[0] // 2 * 2
+    hx1, hy1 = min(w, (cols[-1] + 2) // 2 * 2), min(h, (rows[-1] + 2) // 2 * 2)
     interpolated = float(np.clip(1.0 - cover[hy0:hy1, hx0:hx1] / _TRUSTED, 0.0, 1.0).sum())
     for tgt, sub in zip(work, subs):
         c = cover if sub == 1 else cover_c
@@ -420,22 +500,6 @@ def _interpolate(cover: np.ndarray, cover_c: np.ndarray, work: list[np.ndarray],
         values = push_pull(tgt[ry0:ry1, rx0:rx1].astype(np.float32), trust)
         tgt[ry0:ry1, rx0:rx1] = cv2.convertScaleAbs(values) if tgt.dtype == np.uint8 else values
     return interpolated
-
-
-def _open_box(remaining: np.ndarray) -> tuple[int, int, int, int] | None:
-    """Even-aligned bounding box (x0, y0, x1, y1) of the pixels still open, or None."""
-    open_ = remaining > _COVERED
-    rows, cols = np.flatnonzero(open_.any(axis=1)), np.flatnonzero(open_.any(axis=0))
-    if not len(rows):
-        return None
-    h, w = remaining.shape
-    return (cols[0] // 2 * 2, rows[0] // 2 * 2, min(w, (cols[-1] + 2) // 2 * 2), min(h, (rows[-1] + 2) // 2 * 2))
-
-
-def _inside(qx: np.ndarray, qy: np.ndarray, width: int, height: int, feather: float) -> np.ndarray:
-    """A source's weight at source positions (qx, qy): its distance inside, over ``feather``."""
-    d = np.minimum(np.minimum(qx, (width - 1) - qx), np.minimum(qy, (height - 1) - qy)) + 0.5
-    return np.clip(d / np.float32(feather), 0.0, 1.0)
 
 
 def neighbour_order(offsets: tuple[int, ...] = NEIGHBOUR_OFFSETS) -> list[int]:
