@@ -211,7 +211,9 @@ def push_pull(values: np.ndarray, weight: np.ndarray, *, min_size: int = 4) -> n
     small_v = cv2.resize(values * weight, size, interpolation=cv2.INTER_AREA)
     with np.errstate(divide="ignore", invalid="ignore"):
         small = np.where(small_w > 0, small_v / np.maximum(small_w, 1e-12), 0).astype(np.float32)
-    coarse = push_pull(small, np.minimum(small_w * 4, 1.0).astype(np.float32), min_size=min_size)
+    small_w = np.minimum(small_w * 4, 1.0).astype(np.float32)
+    # a level with weight everywhere is its own fill: the coarser ones would not show
+    coarse = small if small_w.min() >= 1.0 else push_pull(small, small_w, min_size=min_size)
     upsampled = cv2.resize(coarse, (w, h), interpolation=cv2.INTER_LINEAR)
     return values * weight + upsampled * (1 - weight)
 
