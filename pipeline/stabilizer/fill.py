@@ -21,6 +21,7 @@ Planes are the video I/O's (:class:`pipeline.core.video_io.PlaneLayout`): I420
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -172,16 +173,21 @@ def border_strips(matrix: np.ndarray, width: int, height: int, feather: float) -
     below 1 (within ``feather`` of one of its edges that some output pixel lies beyond, see
     :func:`_current_edges`): top and bottom span the width, left and right the rows between;
     none where the frame covers everything. Even-aligned (so that 4:2:0 chroma boxes are whole)."""
-    lin = _inverses(np.asarray(matrix, dtype=np.float64).reshape(1, 2, 3))[0, :, :2]
-    if lin[0, 0] <= abs(lin[0, 1]) or lin[1, 1] <= abs(lin[1, 0]):
+    return _strips(_current_edges(matrix, width, height, feather), width, height)
+
+
+def _strips(edges: np.ndarray, width: int, height: int) -> list[tuple[int, int, int, int]]:
+    """:func:`border_strips` from the current frame's (4, 3) :func:`_current_edges`."""
+    (la, lb, lc), (ra, rb, rc), (ta, tb, tc), (ba, bb, bc) = edges.tolist()
+    steep = [(lc, la, lb), (rc, -ra, rb), (tc, tb, ta), (bc, -bb, ba)]
+    if any(c < _FAR and along <= abs(across) for c, along, across in steep):
         return [(0, 0, width, height)]  # turned by 45 degrees or more: no side is a strip
-    (la, lb, lc), (ra, rb, rc), (ta, tb, tc), (ba, bb, bc) = _current_edges(matrix, width, height, feather).tolist()
 
-    def up(v: float, hi: int) -> int:
-        return int(np.clip(np.ceil((np.floor(v) + 1) / 2) * 2, 0, hi))
+    def up(v: float, hi: int) -> int:  # even end (exclusive) past the last pixel below v
+        return min(max(-(-(math.floor(v) + 1) // 2) * 2, 0), hi)
 
-    def down(v: float, hi: int) -> int:
-        return int(np.clip(np.floor(np.floor(v) / 2) * 2, 0, hi))
+    def down(v: float, hi: int) -> int:  # even start at or before the first pixel above v
+        return min(max(math.floor(v) // 2 * 2, 0), hi)
 
     # each side's band: where that edge's distance is below one feather, at its widest
     x0 = 0 if lc >= _FAR else up(max((1 - lc) / la, (1 - lc - lb * (height - 1)) / la), width)
@@ -241,10 +247,11 @@ def fill_frame(planes: np.ndarray, matrix: np.ndarray, sources: list[Source] = (
     feather = default_feather(width, height) if feather is None else float(feather)
     out = warp.warp_planes(arr, matrix)
     filled = np.zeros((height, width), dtype=np.float32)
-    boxes = border_strips(matrix, width, height, feather)
+    edges = _current_edges(matrix, width, height, feather)
+    boxes = _strips(edges, width, height)
     if not boxes:  # the frame covers the output: nothing to fill, no seam to hide
         return out, filled, FillStats(filled=0.0, interpolated=0.0, sources=1)
-    frame = _Frame(out, [Source(arr, matrix), *sources], width, height, feather, filled)
+    frame = _Frame(out, [Source(arr, matrix), *sources], edges, width, height, feather, filled)
     used: set[int] = set()
     interpolated = filled_sum = 0.0
     for box, picks in zip(boxes, _select(frame, boxes)):  # disjoint boxes, each composited in place
@@ -262,8 +269,8 @@ class _Frame:
     chain of sources (the current frame first), their maps and edge distances, and per-source
     plane maps and views, made only for the sources a box uses."""
 
-    def __init__(self, out: np.ndarray, chain: list[Source], width: int, height: int, feather: float,
-                 filled: np.ndarray):
+    def __init__(self, out: np.ndarray, chain: list[Source], current_edges: np.ndarray, width: int, height: int,
+                 feather: float, filled: np.ndarray):
         self.out, self.chain, self.filled = out, chain, filled
         self.width, self.height, self.feather = width, height, feather
         self.views = _plane_views(out)
@@ -271,7 +278,7 @@ class _Frame:
         self.maps = np.array([np.asarray(src.matrix, dtype=np.float64).reshape(2, 3) for src in chain])
         self.inverses = _inverses(self.maps)                        # (K, 2, 3) output -> source
         self.edges = _edges(self.inverses, width, height, feather)  # (K, 4, 3)
-        self.edges[0] = _current_edges(chain[0].matrix, width, height, feather)
+        self.edges[0] = current_edges
         self.grid = _decision_grid(feather)
         self.scale = 1.0 if out.dtype == np.uint8 else 1023 / 255  # 16-bit planes carry 10-bit video
         self._planes: dict[int, list[np.ndarray]] = {}
@@ -315,7 +322,7 @@ def _select(frame: _Frame, boxes: list[tuple[int, int, int, int]]) -> list[list[
     at once: after the current frame, the nearest in time among those left whose cover of the
     still open nodes is at least half the best one's (a neighbour that barely moved against
     this frame covers nothing new and is never warped; fewer sources mean fewer seams),
-    unless it disagrees with the current frame in the box's seam band (:class:`_SeamCheck`).
+    unless it disagrees with the current frame in the box's seam band (:func:`_disagreeing`).
     Stops when what is left is a few pixels: push-pull does them.
     """
     g = frame.grid
@@ -329,22 +336,24 @@ def _select(frame: _Frame, boxes: list[tuple[int, int, int, int]]) -> list[list[
     np.clip(own, 0.0, 1.0, out=own)  # (K, N) every source's weight at every node
     keep = own[0] < 1.0 - _COVERED  # only the nodes the current frame leaves open matter
     nodes, own, box_of = nodes[:, keep], own[:, keep], box_of[keep]
-    seam = _SeamCheck(frame, nodes, own, box_of, len(boxes))
+    bad = _disagreeing(frame, nodes, own, box_of, len(boxes))
     bounds = np.searchsorted(box_of, np.arange(len(boxes) + 1))
     least = _MIN_GAIN_AREA * frame.width * frame.height / (g * g)
     picks = []
     for b, box in enumerate(boxes):
         s, e = bounds[b], bounds[b + 1]
-        picks.append(_greedy(own[:, s:e], nodes[0, s:e], nodes[1, s:e], box, g, least, lambda k: seam(k)[b]))
+        picks.append(_greedy(own[:, s:e], nodes[0, s:e], nodes[1, s:e], box, g, least, ~bad[:, b]))
     return picks
 
 
 def _greedy(own: np.ndarray, nx: np.ndarray, ny: np.ndarray, box: tuple[int, int, int, int], g: int,
-            least: float, disagrees) -> list[tuple[int, tuple[int, int, int, int]]]:
+            least: float, agree: np.ndarray) -> list[tuple[int, tuple[int, int, int, int]]]:
     """:func:`_select` for one box: ``own`` (K, n) the sources' weights at its open nodes
-    (pixel positions ``nx``, ``ny``); ``least``: the smallest useful cover, in nodes."""
+    (pixel positions ``nx``, ``ny``); ``least``: the smallest useful cover, in nodes;
+    ``agree`` (K,) bool: the neighbours its seam check lets through."""
     rem = 1.0 - own[0]
-    avail = [False] + [True] * (len(own) - 1)
+    avail = agree.tolist()
+    avail[0] = False
     picks = []
     while True:
         open_ = rem > _COVERED
@@ -353,9 +362,6 @@ def _greedy(own: np.ndarray, nx: np.ndarray, ny: np.ndarray, box: tuple[int, int
             break
         gains = (own @ np.where(open_, rem, 0.0)).tolist()  # each candidate's cover of what is open
         k = _pick(gains, avail, n_open, least)
-        while k is not None and disagrees(k):
-            avail[k] = False  # parallax or a moving object the global motion does not explain
-            k = _pick(gains, avail, n_open, least)
         if k is None:
             break
         avail[k] = False
@@ -389,33 +395,27 @@ def _node_region(xs: np.ndarray, ys: np.ndarray, box: tuple[int, int, int, int],
     return bx0, by0, bx1, by1
 
 
-class _SeamCheck:
-    """Whether a neighbour differs from the current frame where both show content (the
-    current frame's seam band, on the nodes) by more than :data:`REJECT_GREY` on average,
-    per box: the global motion does not explain it there (parallax, a moving object), so its
-    fill would be misplaced. Sampled bilinearly at the nodes, as its warp would be; judged
-    once per neighbour, for every box at once, when first asked."""
-
-    def __init__(self, frame: _Frame, nodes: np.ndarray, own: np.ndarray, box_of: np.ndarray, n_boxes: int):
-        self.frame, self.nodes, self.own, self.box_of, self.n_boxes = frame, nodes, own, box_of, n_boxes
-        self.band = (own[0] > 0.2) & (own[0] < 0.99)
-        self.luma = frame.views[0][0][nodes[1].astype(np.intp), nodes[0].astype(np.intp)].astype(np.float32)
-        self.cache: dict[int, np.ndarray] = {}
-
-    def __call__(self, k: int) -> np.ndarray:
-        if k not in self.cache:
-            idx = np.flatnonzero(self.band & (self.own[k] > 0.5))
-            bad = np.zeros(self.n_boxes, dtype=bool)
-            if len(idx) * self.frame.grid ** 2 >= 50:
-                q = (self.frame.inverses[k] @ self.nodes[:, idx]).astype(np.float32)
-                sampled = _sample(self.frame.planes(k)[0], q[0], q[1])
-                diff = np.abs(sampled - self.luma[idx])
-                boxes = self.box_of[idx]
-                count = np.bincount(boxes, minlength=self.n_boxes)
-                total = np.bincount(boxes, weights=diff, minlength=self.n_boxes)
-                bad = (count * self.frame.grid ** 2 >= 50) & (total > REJECT_GREY * self.frame.scale * count)
-            self.cache[k] = bad
-        return self.cache[k]
+def _disagreeing(frame: _Frame, nodes: np.ndarray, own: np.ndarray, box_of: np.ndarray, n_boxes: int) -> np.ndarray:
+    """(K, n_boxes) bool: whether each neighbour differs from the current frame where both
+    show content (the current frame's seam band, on the nodes ``nodes`` (3, n) of the boxes
+    ``box_of``) by more than :data:`REJECT_GREY` on average: the global motion does not
+    explain it there (parallax, a moving object), so its fill would be misplaced. Sampled
+    bilinearly at the nodes, as its warp would be; every neighbour and box at once."""
+    k_all = len(own)
+    bad = np.zeros((k_all, n_boxes), dtype=bool)
+    band = np.flatnonzero((own[0] > 0.2) & (own[0] < 0.99))
+    if len(band) * frame.grid ** 2 < 50 or k_all < 2:
+        return bad
+    nodes, own, box_of = nodes[:, band], own[1:, band] > 0.5, box_of[band]
+    luma = frame.views[0][0][nodes[1].astype(np.intp), nodes[0].astype(np.intp)].astype(np.float32)
+    q = (frame.inverses[1:].reshape(-1, 3) @ nodes).astype(np.float32).reshape(k_all - 1, 2, -1)
+    diff = np.stack([_sample(frame.planes(k + 1)[0], q[k, 0], q[k, 1]) for k in range(k_all - 1)])
+    np.abs(diff - luma, out=diff)
+    onehot = (box_of[:, None] == np.arange(n_boxes)).astype(np.float32)  # (n, n_boxes)
+    count = own.astype(np.float32) @ onehot
+    total = np.where(own, diff, 0.0) @ onehot
+    bad[1:] = (count * frame.grid ** 2 >= 50) & (total > REJECT_GREY * frame.scale * count)
+    return bad
 
 
 def _sample(plane: np.ndarray, qx: np.ndarray, qy: np.ndarray) -> np.ndarray:
