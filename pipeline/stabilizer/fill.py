@@ -39,6 +39,9 @@ REJECT_GREY = 10.0
 FEATHER_FRACTION = 0.02
 #: Weight left below which a pixel counts as covered.
 _COVERED = 1e-3
+#: A neighbour is warped only where it would get more than this weight (the normalised blend
+#: moves by less elsewhere).
+_NEGLIGIBLE = 0.02
 #: The distance given to an edge that does not count (in feathers).
 _FAR = 1e9
 #: Total weight from which a pixel's sources are trusted alone (a frame's own edge pixel has
@@ -365,9 +368,15 @@ def _greedy(own: np.ndarray, nx: np.ndarray, ny: np.ndarray, box: tuple[int, int
         if k is None:
             break
         avail[k] = False
-        hit = (own[k] > 0) & open_
-        picks.append((k, _node_region(nx[hit], ny[hit], box, g)))
-        rem -= own[k] * rem
+        w = own[k] * rem
+        hit = w > _NEGLIGIBLE  # where it adds less, the blend would barely change
+        if not hit.any():
+            continue
+        region = _node_region(nx[hit], ny[hit], box, g)
+        picks.append((k, region))
+        x0, y0 = box[0], box[1]
+        w[(nx < x0 + region[0]) | (nx >= x0 + region[2]) | (ny < y0 + region[1]) | (ny >= y0 + region[3])] = 0.0
+        rem -= w
     return picks
 
 
