@@ -41,7 +41,7 @@ FEATHER_FRACTION = 0.02
 _COVERED = 1e-3
 #: A neighbour is warped only where it would get more than this weight (the normalised blend
 #: moves by less elsewhere).
-_NEGLIGIBLE = 0.02
+_NEGLIGIBLE = 0.0
 #: The distance given to an edge that does not count (in feathers).
 _FAR = 1e9
 #: Total weight from which a pixel's sources are trusted alone (a frame's own edge pixel has
@@ -153,22 +153,23 @@ def edge_weight(matrix: np.ndarray, width: int, height: int, box: tuple[int, int
     return _ramp(edges, x0, y0, x1 - x0, y1 - y0)
 
 
-def _ramp(edges: np.ndarray, x0: int, y0: int, w: int, h: int) -> np.ndarray:
+def _ramp(edges: np.ndarray | list, x0: int, y0: int, w: int, h: int) -> np.ndarray:
     """(h, w) float32 weight ``clip(min_e (a x + b y + c), 0, 1)`` over the box at (x0, y0),
     ``edges`` (n, 3) rows (a, b, c). Only the edges whose ramp reaches into the box are
     evaluated (an affine function's minimum over a box is at a corner), one array op each."""
-    a, b, c = edges[:, 0], edges[:, 1], edges[:, 2]
-    low = c + np.minimum(a * x0, a * (x0 + w - 1)) + np.minimum(b * y0, b * (y0 + h - 1))
-    binding = edges[low < 1.0].tolist()
+    x1, y1 = x0 + w - 1, y0 + h - 1
+    rows = edges.tolist() if isinstance(edges, np.ndarray) else edges
+    binding = [(a, b, c) for a, b, c in rows if c + min(a * x0, a * x1) + min(b * y0, b * y1) < 1.0]
     if not binding:
         return np.ones((h, w), dtype=np.float32)
     xs = np.arange(x0, x0 + w, dtype=np.float32)
     ys = np.arange(y0, y0 + h, dtype=np.float32)[:, None]
     out = None
-    for ea, eb, ec in binding:
-        d = np.add(ea * xs + ec, eb * ys)
+    for a, b, c in binding:
+        d = np.add(a * xs + c, b * ys)
         out = d if out is None else np.minimum(out, d, out=out)
-    return np.clip(out, 0.0, 1.0, out=out)
+    np.maximum(out, 0.0, out=out)
+    return np.minimum(out, 1.0, out=out)
 
 
 def border_strips(matrix: np.ndarray, width: int, height: int, feather: float) -> list[tuple[int, int, int, int]]:
@@ -204,27 +205,32 @@ def _strips(edges: np.ndarray, width: int, height: int) -> list[tuple[int, int, 
 
 
 def push_pull(values: np.ndarray, weight: np.ndarray, *, min_size: int = 4) -> np.ndarray:
-    """Fill where ``weight`` < 1 from a weighted pyramid of ``values`` (both (h, w) float32).
+    """Fill where ``weight`` < 1 from a weighted pyramid of ``values`` ((h, w) or (h, w, c)
+    float32; ``weight`` (h, w) float32 in [0, 1]).
 
     Each level halves the size (weighted means); the coarsest is filled with the weighted
     mean; each level then keeps its own values where it has weight and takes the upsampled
     coarser level elsewhere. Smooth, and defined everywhere that any weight exists.
     """
-    h, w = values.shape
+    h, w = values.shape[:2]
+    wv = weight if values.ndim == 2 else weight[..., None]
     if min(h, w) <= min_size:
         total = float(weight.sum())
-        mean = float((values * weight).sum() / total) if total > 0 else float(values.mean()) if values.size else 0.0
-        return values * weight + np.float32(mean) * (1 - weight)
+        flat = values.reshape(h * w, -1)
+        mean = (flat * weight.reshape(-1, 1)).sum(axis=0) / total if total > 0 else \
+            flat.mean(axis=0) if values.size else np.zeros(flat.shape[1])
+        mean = mean.astype(np.float32).reshape(values.shape[2:])
+        return values * wv + mean * (1 - wv)
     size = (max(1, (w + 1) // 2), max(1, (h + 1) // 2))
     small_w = cv2.resize(weight, size, interpolation=cv2.INTER_AREA)
-    small_v = cv2.resize(values * weight, size, interpolation=cv2.INTER_AREA)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        small = np.where(small_w > 0, small_v / np.maximum(small_w, 1e-12), 0).astype(np.float32)
-    small_w = np.minimum(small_w * 4, 1.0).astype(np.float32)
+    small_v = cv2.resize(values * wv, size, interpolation=cv2.INTER_AREA).reshape(size[1], size[0], *values.shape[2:])
+    # no weight means no weighted sum either: 0 / tiny stays 0
+    small = small_v / np.maximum(small_w, 1e-12).reshape(small_w.shape + (1,) * (values.ndim - 2))
+    small_w = np.minimum(small_w * 4, 1.0)
     # a level with weight everywhere is its own fill: the coarser ones would not show
     coarse = small if small_w.min() >= 1.0 else push_pull(small, small_w, min_size=min_size)
-    upsampled = cv2.resize(coarse, (w, h), interpolation=cv2.INTER_LINEAR)
-    return values * weight + upsampled * (1 - weight)
+    upsampled = cv2.resize(coarse, (w, h), interpolation=cv2.INTER_LINEAR).reshape(values.shape)
+    return upsampled + wv * (values - upsampled)
 
 
 def fill_frame(planes: np.ndarray, matrix: np.ndarray, sources: list[Source] = (), *,
@@ -282,10 +288,18 @@ class _Frame:
         self.inverses = _inverses(self.maps)                        # (K, 2, 3) output -> source
         self.edges = _edges(self.inverses, width, height, feather)  # (K, 4, 3)
         self.edges[0] = current_edges
+        self.edge_rows = self.edges.tolist()
         self.grid = _decision_grid(feather)
         self.scale = 1.0 if out.dtype == np.uint8 else 1023 / 255  # 16-bit planes carry 10-bit video
         self._planes: dict[int, list[np.ndarray]] = {}
         self._plane_maps: dict[int, list[np.ndarray]] = {}
+
+    def luma(self, k: int) -> np.ndarray:
+        """The (H, W) luma plane of ``chain[k]``."""
+        arr = np.asarray(self.chain[k].planes)
+        if arr.ndim == 3:
+            return arr[0]
+        return arr.reshape(-1)[:self.width * self.height].reshape(self.height, self.width)
 
     def planes(self, k: int) -> list[np.ndarray]:
         """The 2-D planes of ``chain[k]`` (luma first)."""
@@ -325,38 +339,42 @@ def _select(frame: _Frame, boxes: list[tuple[int, int, int, int]]) -> list[list[
     at once: after the current frame, the nearest in time among those left whose cover of the
     still open nodes is at least half the best one's (a neighbour that barely moved against
     this frame covers nothing new and is never warped; fewer sources mean fewer seams),
-    unless it disagrees with the current frame in the box's seam band (:func:`_disagreeing`).
+    unless it disagrees with the current frame in the box's seam band (:class:`_SeamCheck`).
     Stops when what is left is a few pixels: push-pull does them.
     """
     g = frame.grid
-    grids = [np.meshgrid(np.arange(x0, x1, g), np.arange(y0, y1, g)) for x0, y0, x1, y1 in boxes]
-    nodes = np.ones((3, sum(gx.size for gx, _ in grids)))
-    nodes[0] = np.concatenate([gx.ravel() for gx, _ in grids])
-    nodes[1] = np.concatenate([gy.ravel() for _, gy in grids])
-    box_of = np.repeat(np.arange(len(boxes)), [gx.size for gx, _ in grids])
+    xs = [np.arange(x0, x1, g, dtype=np.float32) for x0, _, x1, _ in boxes]
+    ys = [np.arange(y0, y1, g, dtype=np.float32) for _, y0, _, y1 in boxes]
+    sizes = [len(x) * len(y) for x, y in zip(xs, ys)]
+    nodes = np.ones((3, sum(sizes)), dtype=np.float32)
+    nodes[0] = np.concatenate([np.tile(x, len(y)) for x, y in zip(xs, ys)])
+    nodes[1] = np.concatenate([np.repeat(y, len(x)) for x, y in zip(xs, ys)])
+    box_of = np.repeat(np.arange(len(boxes)), sizes)
+    current = (frame.edges[0].astype(np.float32) @ nodes).min(axis=0)
+    keep = current < 1.0 - _COVERED  # only the nodes the current frame leaves open matter
+    nodes, box_of = nodes[:, keep], box_of[keep]
     k_all = len(frame.chain)
-    own = (frame.edges.reshape(-1, 3) @ nodes).reshape(k_all, 4, -1).min(axis=1)
-    np.clip(own, 0.0, 1.0, out=own)  # (K, N) every source's weight at every node
-    keep = own[0] < 1.0 - _COVERED  # only the nodes the current frame leaves open matter
-    nodes, own, box_of = nodes[:, keep], own[:, keep], box_of[keep]
-    bad = _disagreeing(frame, nodes, own, box_of, len(boxes))
+    own = (frame.edges.reshape(-1, 3).astype(np.float32) @ nodes).reshape(k_all, 4, -1).min(axis=1)
+    np.clip(own, 0.0, 1.0, out=own)  # (K, n) every source's weight at every open node
+    seam = _SeamCheck(frame, nodes, own, box_of)
     bounds = np.searchsorted(box_of, np.arange(len(boxes) + 1))
     least = _MIN_GAIN_AREA * frame.width * frame.height / (g * g)
     picks = []
     for b, box in enumerate(boxes):
         s, e = bounds[b], bounds[b + 1]
-        picks.append(_greedy(own[:, s:e], nodes[0, s:e], nodes[1, s:e], box, g, least, ~bad[:, b]))
+        picks.append(_greedy(own[:, s:e], nodes[0, s:e], nodes[1, s:e], box, g, least,
+                             lambda k, open_box, b=b: seam(k, b, open_box)))
     return picks
 
 
 def _greedy(own: np.ndarray, nx: np.ndarray, ny: np.ndarray, box: tuple[int, int, int, int], g: int,
-            least: float, agree: np.ndarray) -> list[tuple[int, tuple[int, int, int, int]]]:
+            least: float, disagrees) -> list[tuple[int, tuple[int, int, int, int]]]:
     """:func:`_select` for one box: ``own`` (K, n) the sources' weights at its open nodes
     (pixel positions ``nx``, ``ny``); ``least``: the smallest useful cover, in nodes;
-    ``agree`` (K,) bool: the neighbours its seam check lets through."""
+    ``disagrees(k, open_box)``: whether the seam check turns neighbour ``k`` away, judged
+    within the bounds of the open nodes."""
     rem = 1.0 - own[0]
-    avail = agree.tolist()
-    avail[0] = False
+    avail = [False] + [True] * (len(own) - 1)
     picks = []
     while True:
         open_ = rem > _COVERED
@@ -364,7 +382,12 @@ def _greedy(own: np.ndarray, nx: np.ndarray, ny: np.ndarray, box: tuple[int, int
         if not n_open:
             break
         gains = (own @ np.where(open_, rem, 0.0)).tolist()  # each candidate's cover of what is open
+        ox, oy = nx[open_], ny[open_]
+        open_box = (float(ox.min()), float(oy.min()), float(ox.max()), float(oy.max()))
         k = _pick(gains, avail, n_open, least)
+        while k is not None and disagrees(k, open_box):
+            avail[k] = False  # parallax or a moving object the global motion does not explain
+            k = _pick(gains, avail, n_open, least)
         if k is None:
             break
         avail[k] = False
@@ -383,13 +406,11 @@ def _greedy(own: np.ndarray, nx: np.ndarray, ny: np.ndarray, box: tuple[int, int
 def _pick(gains: list[float], avail: list[bool], n_open: int, least: float) -> int | None:
     """The nearest available candidate whose gain is at least half the best, or None when the
     best covers under :data:`_MIN_GAIN` of the open nodes or under ``least`` nodes."""
-    cand = [(k, gk) for k, gk in enumerate(gains) if avail[k]]
-    if not cand:
+    best = max((gk for gk, ok in zip(gains, avail) if ok), default=0.0)
+    if best < _MIN_GAIN * n_open or best < least or best <= 0:
         return None
-    best = max(gk for _, gk in cand)
-    if best < _MIN_GAIN * n_open or best < least:
-        return None
-    return next(k for k, gk in cand if gk >= 0.5 * best)
+    half = 0.5 * best
+    return next(k for k, (gk, ok) in enumerate(zip(gains, avail)) if ok and gk >= half)
 
 
 def _node_region(xs: np.ndarray, ys: np.ndarray, box: tuple[int, int, int, int], g: int) -> tuple[int, int, int, int]:
@@ -404,27 +425,35 @@ def _node_region(xs: np.ndarray, ys: np.ndarray, box: tuple[int, int, int, int],
     return bx0, by0, bx1, by1
 
 
-def _disagreeing(frame: _Frame, nodes: np.ndarray, own: np.ndarray, box_of: np.ndarray, n_boxes: int) -> np.ndarray:
-    """(K, n_boxes) bool: whether each neighbour differs from the current frame where both
-    show content (the current frame's seam band, on the nodes ``nodes`` (3, n) of the boxes
-    ``box_of``) by more than :data:`REJECT_GREY` on average: the global motion does not
-    explain it there (parallax, a moving object), so its fill would be misplaced. Sampled
-    bilinearly at the nodes, as its warp would be; every neighbour and box at once."""
-    k_all = len(own)
-    bad = np.zeros((k_all, n_boxes), dtype=bool)
-    band = np.flatnonzero((own[0] > 0.2) & (own[0] < 0.99))
-    if len(band) * frame.grid ** 2 < 50 or k_all < 2:
-        return bad
-    nodes, own, box_of = nodes[:, band], own[1:, band] > 0.5, box_of[band]
-    luma = frame.views[0][0][nodes[1].astype(np.intp), nodes[0].astype(np.intp)].astype(np.float32)
-    q = (frame.inverses[1:].reshape(-1, 3) @ nodes).astype(np.float32).reshape(k_all - 1, 2, -1)
-    diff = np.stack([_sample(frame.planes(k + 1)[0], q[k, 0], q[k, 1]) for k in range(k_all - 1)])
-    np.abs(diff - luma, out=diff)
-    onehot = (box_of[:, None] == np.arange(n_boxes)).astype(np.float32)  # (n, n_boxes)
-    count = own.astype(np.float32) @ onehot
-    total = np.where(own, diff, 0.0) @ onehot
-    bad[1:] = (count * frame.grid ** 2 >= 50) & (total > REJECT_GREY * frame.scale * count)
-    return bad
+class _SeamCheck:
+    """Whether a neighbour differs from the current frame where both show content (the
+    current frame's seam band, on the nodes, within the part of the box still open) by more
+    than :data:`REJECT_GREY` on average: the global motion does not explain it there
+    (parallax, a moving object), so its fill would be misplaced. Sampled bilinearly at the
+    nodes, as its warp would be; each neighbour sampled once, on every box's band, when first
+    asked."""
+
+    def __init__(self, frame: _Frame, nodes: np.ndarray, own: np.ndarray, box_of: np.ndarray):
+        self.frame, self.own = frame, own
+        band = np.flatnonzero((own[0] > 0.2) & (own[0] < 0.99))
+        self.nodes, self.band, self.box_of = nodes[:, band], band, box_of[band]
+        self.luma = frame.views[0][0][self.nodes[1].astype(np.intp), self.nodes[0].astype(np.intp)]
+        self.luma = self.luma.astype(np.float32)
+        self.diffs: dict[int, np.ndarray] = {}
+
+    def __call__(self, k: int, b: int, open_box: tuple[float, float, float, float]) -> bool:
+        """Whether neighbour ``k`` disagrees in box ``b`` within ``open_box`` (x0, y0, x1, y1,
+        node positions, inclusive)."""
+        x0, y0, x1, y1 = open_box
+        nx, ny = self.nodes[0], self.nodes[1]
+        mine = (self.own[k, self.band] > 0.5) & (self.box_of == b) & (nx >= x0) & (nx <= x1) & (ny >= y0) & (ny <= y1)
+        n = int(np.count_nonzero(mine))
+        if n * self.frame.grid ** 2 < 50:
+            return False
+        if k not in self.diffs:
+            q = self.frame.inverses[k].astype(np.float32) @ self.nodes
+            self.diffs[k] = np.abs(_sample(self.frame.luma(k), q[0], q[1]) - self.luma)
+        return float(self.diffs[k][mine].sum()) > REJECT_GREY * self.frame.scale * n
 
 
 def _sample(plane: np.ndarray, qx: np.ndarray, qy: np.ndarray) -> np.ndarray:
@@ -452,10 +481,10 @@ def _composite(frame: _Frame, box: tuple[int, int, int, int],
     interpolated : sum of the box's interpolated weight.
     """
     x0, y0, x1, y1 = box
-    cover = _ramp(frame.edges[0], x0, y0, x1 - x0, y1 - y0)  # (bh, bw) total weight so far
+    cover = _ramp(frame.edge_rows[0], x0, y0, x1 - x0, y1 - y0)  # (bh, bw) total weight so far
     part = frame.filled[y0:y1, x0:x1]
     np.subtract(1.0, cover, out=part)
-    used = {0} if cover.any() else set()
+    used = {0} if cover.max() > 0 else set()
     targets = [view[y0 // sub:y1 // sub, x0 // sub:x1 // sub] for view, sub in frame.views]
     eight_bit = frame.out.dtype == np.uint8
     work = targets if eight_bit else [t.astype(np.float32) for t in targets]
@@ -463,7 +492,7 @@ def _composite(frame: _Frame, box: tuple[int, int, int, int],
     halved = frame.chroma_sub == 2
     cover_c = _halve(cover) if halved else cover
     for k, (bx0, by0, bx1, by1) in picks:
-        w = _ramp(frame.edges[k], x0 + bx0, y0 + by0, bx1 - bx0, by1 - by0)
+        w = _ramp(frame.edge_rows[k], x0 + bx0, y0 + by0, bx1 - bx0, by1 - by0)
         c = cover[by0:by1, bx0:bx1]
         w *= 1.0 - c
         wc, cc = (_halve(w), cover_c[by0 // 2:by1 // 2, bx0 // 2:bx1 // 2]) if halved else (w, c)
@@ -502,14 +531,20 @@ def _interpolate(cover: np.ndarray, cover_c: np.ndarray, work: list[np.ndarray],
     hx0, hy0 = cols[0] // 2 * 2, rows[0] // 2 * 2
     hx1, hy1 = min(w, (cols[-1] + 2) // 2 * 2), min(h, (rows[-1] + 2) // 2 * 2)
     interpolated = float(np.clip(1.0 - cover[hy0:hy1, hx0:hx1] / _TRUSTED, 0.0, 1.0).sum())
-    for tgt, sub in zip(work, subs):
+    for sub in sorted(set(subs)):  # the planes of one size in one pyramid, as channels
+        group = [tgt for tgt, s in zip(work, subs) if s == sub]
         c = cover if sub == 1 else cover_c
         pad = 16 // sub
-        ry0, ry1 = max(hy0 // sub - pad, 0), min(hy1 // sub + pad, tgt.shape[0])
-        rx0, rx1 = max(hx0 // sub - pad, 0), min(hx1 // sub + pad, tgt.shape[1])
-        trust = np.clip(c[ry0:ry1, rx0:rx1] / _TRUSTED, 0.0, 1.0).astype(np.float32)
-        values = push_pull(tgt[ry0:ry1, rx0:rx1].astype(np.float32), trust)
-        tgt[ry0:ry1, rx0:rx1] = cv2.convertScaleAbs(values) if tgt.dtype == np.uint8 else values
+        ry0, ry1 = max(hy0 // sub - pad, 0), min(hy1 // sub + pad, c.shape[0])
+        rx0, rx1 = max(hx0 // sub - pad, 0), min(hx1 // sub + pad, c.shape[1])
+        trust = np.minimum(c[ry0:ry1, rx0:rx1] * np.float32(1 / _TRUSTED), 1.0)
+        parts = [tgt[ry0:ry1, rx0:rx1] for tgt in group]
+        values = (parts[0] if len(parts) == 1 else np.dstack(parts)).astype(np.float32)
+        values = push_pull(values, trust)
+        if group[0].dtype == np.uint8:  # rounded and saturated in one step
+            values = cv2.convertScaleAbs(values)
+        for i, part in enumerate(parts):
+            part[...] = values if values.ndim == 2 else values[..., i]
     return interpolated
 
 
