@@ -39,9 +39,6 @@ REJECT_GREY = 10.0
 FEATHER_FRACTION = 0.02
 #: Weight left below which a pixel counts as covered.
 _COVERED = 1e-3
-#: A neighbour is warped only where it would get more than this weight (the normalised blend
-#: moves by less elsewhere).
-_NEGLIGIBLE = 0.0
 #: The distance given to an edge that does not count (in feathers).
 _FAR = 1e9
 #: Total weight from which a pixel's sources are trusted alone (a frame's own edge pixel has
@@ -153,6 +150,11 @@ def edge_weight(matrix: np.ndarray, width: int, height: int, box: tuple[int, int
     return _ramp(edges, x0, y0, x1 - x0, y1 - y0)
 
 
+#: Pixel coordinates 0, 1, 2, ... (float32, read-only), sliced by :func:`_ramp`.
+_AXIS = np.arange(8192, dtype=np.float32)
+_AXIS.setflags(write=False)
+
+
 def _ramp(edges: np.ndarray | list, x0: int, y0: int, w: int, h: int) -> np.ndarray:
     """(h, w) float32 weight ``clip(min_e (a x + b y + c), 0, 1)`` over the box at (x0, y0),
     ``edges`` (n, 3) rows (a, b, c). Only the edges whose ramp reaches into the box are
@@ -162,8 +164,8 @@ def _ramp(edges: np.ndarray | list, x0: int, y0: int, w: int, h: int) -> np.ndar
     binding = [(a, b, c) for a, b, c in rows if c + min(a * x0, a * x1) + min(b * y0, b * y1) < 1.0]
     if not binding:
         return np.ones((h, w), dtype=np.float32)
-    xs = np.arange(x0, x0 + w, dtype=np.float32)
-    ys = np.arange(y0, y0 + h, dtype=np.float32)[:, None]
+    xs = _AXIS[x0:x0 + w] if x0 + w <= len(_AXIS) else np.arange(x0, x0 + w, dtype=np.float32)
+    ys = (_AXIS[y0:y0 + h] if y0 + h <= len(_AXIS) else np.arange(y0, y0 + h, dtype=np.float32))[:, None]
     out = None
     for a, b, c in binding:
         d = np.add(a * xs + c, b * ys)
@@ -312,17 +314,11 @@ class _Frame:
         pixels. 4:2:0 chroma sample ``c`` sits at luma ``2 c + 0.5`` (:func:`warp.chroma_matrix`),
         so its map is ``A c + (A (0.5, 0.5) + t - 0.5) / 2``."""
         if k not in self._plane_maps:
-            m = self.maps[k]
-            mc = m.copy()
-            mc[:, 2] = (m[:, 0] * 0.5 + m[:, 1] * 0.5 + m[:, 2] - 0.5) / 2
-            self._plane_maps[k] = [m if sub == 1 else mc for _, sub in self.views]
-        maps = []
-        for base, (_, sub) in zip(self._plane_maps[k], self.views):
-            m = base.copy()
-            m[0, 2] -= dx / sub
-            m[1, 2] -= dy / sub
-            maps.append(m)
-        return maps
+            (a, b, c), (d, e, f) = self.maps[k].tolist()
+            luma = (a, b, c, d, e, f, 1)
+            chroma = (a, b, (a * 0.5 + b * 0.5 + c - 0.5) / 2, d, e, (d * 0.5 + e * 0.5 + f - 0.5) / 2, 2)
+            self._plane_maps[k] = [luma if sub == 1 else chroma for _, sub in self.views]
+        return [np.array([[a, b, c - dx / sub], [d, e, f - dy / sub]]) for a, b, c, d, e, f, sub in self._plane_maps[k]]
 
 
 def _decision_grid(feather: float) -> int:
@@ -382,25 +378,27 @@ def _greedy(own: np.ndarray, nx: np.ndarray, ny: np.ndarray, box: tuple[int, int
         if not n_open:
             break
         gains = (own @ np.where(open_, rem, 0.0)).tolist()  # each candidate's cover of what is open
-        ox, oy = nx[open_], ny[open_]
-        open_box = (float(ox.min()), float(oy.min()), float(ox.max()), float(oy.max()))
+        open_box = None
         k = _pick(gains, avail, n_open, least)
-        while k is not None and disagrees(k, open_box):
+        while k is not None:
+            open_box = open_box or _bounds(nx[open_], ny[open_])
+            if not disagrees(k, open_box):
+                break
             avail[k] = False  # parallax or a moving object the global motion does not explain
             k = _pick(gains, avail, n_open, least)
         if k is None:
             break
         avail[k] = False
         w = own[k] * rem
-        hit = w > _NEGLIGIBLE  # where it adds less, the blend would barely change
-        if not hit.any():
-            continue
-        region = _node_region(nx[hit], ny[hit], box, g)
-        picks.append((k, region))
-        x0, y0 = box[0], box[1]
-        w[(nx < x0 + region[0]) | (nx >= x0 + region[2]) | (ny < y0 + region[1]) | (ny >= y0 + region[3])] = 0.0
+        hit = w > 0
+        picks.append((k, _node_region(*_bounds(nx[hit], ny[hit]), box, g)))
         rem -= w
     return picks
+
+
+def _bounds(xs: np.ndarray, ys: np.ndarray) -> tuple[float, float, float, float]:
+    """(x0, y0, x1, y1), inclusive, of points (xs, ys)."""
+    return float(xs.min()), float(ys.min()), float(xs.max()), float(ys.max())
 
 
 def _pick(gains: list[float], avail: list[bool], n_open: int, least: float) -> int | None:
@@ -413,15 +411,16 @@ def _pick(gains: list[float], avail: list[bool], n_open: int, least: float) -> i
     return next(k for k, (gk, ok) in enumerate(zip(gains, avail)) if ok and gk >= half)
 
 
-def _node_region(xs: np.ndarray, ys: np.ndarray, box: tuple[int, int, int, int], g: int) -> tuple[int, int, int, int]:
+def _node_region(nx0: float, ny0: float, nx1: float, ny1: float, box: tuple[int, int, int, int],
+                 g: int) -> tuple[int, int, int, int]:
     """Even-aligned part (x0, y0, x1, y1) of ``box``, box-relative, holding the pixels around
-    the nodes at (xs, ys): one node spacing beyond the outermost, so that it holds every pixel
-    between a hit node and a missed one."""
+    the nodes within (nx0, ny0)-(nx1, ny1): one node spacing beyond the outermost, so that it
+    holds every pixel between a hit node and a missed one."""
     x0, y0, x1, y1 = box
-    bx0 = int(max(xs.min() - g - x0, 0)) // 2 * 2
-    by0 = int(max(ys.min() - g - y0, 0)) // 2 * 2
-    bx1 = min(x1 - x0, -(-int(xs.max() + g + 1 - x0) // 2) * 2)
-    by1 = min(y1 - y0, -(-int(ys.max() + g + 1 - y0) // 2) * 2)
+    bx0 = int(max(nx0 - g - x0, 0)) // 2 * 2
+    by0 = int(max(ny0 - g - y0, 0)) // 2 * 2
+    bx1 = min(x1 - x0, -(-int(nx1 + g + 1 - x0) // 2) * 2)
+    by1 = min(y1 - y0, -(-int(ny1 + g + 1 - y0) // 2) * 2)
     return bx0, by0, bx1, by1
 
 
