@@ -68,7 +68,7 @@ class FillStats:
     filled: float       # not from the current frame (neighbours + interpolated)
     interpolated: float  # from no frame at all (push-pull)
     sources: int         # frames that contributed (the current one included)
-    mask: np.ndarray | None = None  # a small uint8 picture of the filled weight (255: filled)
+    mask: np.ndarray | None = None  # a small uint8 picture of the filled weight (255: filled): small_mask(filled)
 
 
 #: Width of :attr:`FillStats.mask` (for recordings and previews).
@@ -81,6 +81,21 @@ def small_mask(filled: np.ndarray, width: int = MASK_WIDTH) -> np.ndarray:
     if w > width:
         filled = cv2.resize(filled, (width, max(1, round(h * width / w))), interpolation=cv2.INTER_AREA)
     return np.clip(np.rint(filled * 255), 0, 255).astype(np.uint8)
+
+
+def _box_mask(filled: np.ndarray, boxes: list[tuple[int, int, int, int]], width: int = MASK_WIDTH) -> np.ndarray:
+    """:func:`small_mask` of ``filled``, which is 0 outside ``boxes``: where the picture's
+    scale is a whole number, only the cells over the boxes are computed (the same block means)."""
+    h, w = filled.shape
+    s = w // width
+    if w <= width or w % width or h % s or h // s != max(1, round(h * width / w)):
+        return small_mask(filled, width)
+    mask = np.zeros((h // s, w // s), dtype=np.uint8)
+    for x0, y0, x1, y1 in boxes:
+        cx0, cy0, cx1, cy1 = x0 // s, y0 // s, -(-x1 // s), -(-y1 // s)
+        part = cv2.resize(filled[cy0 * s:cy1 * s, cx0 * s:cx1 * s], (cx1 - cx0, cy1 - cy0), interpolation=cv2.INTER_AREA)
+        mask[cy0:cy1, cx0:cx1] = np.clip(np.rint(part * 255), 0, 255)
+    return mask
 
 
 def default_feather(width: int, height: int) -> float:
@@ -261,7 +276,7 @@ def fill_frame(planes: np.ndarray, matrix: np.ndarray, sources: list[Source] = (
     edges = _current_edges(matrix, width, height, feather)
     boxes = _strips(edges, width, height)
     if not boxes:  # the frame covers the output: nothing to fill, no seam to hide
-        return out, filled, FillStats(filled=0.0, interpolated=0.0, sources=1)
+        return out, filled, FillStats(filled=0.0, interpolated=0.0, sources=1, mask=_box_mask(filled, []))
     frame = _Frame(out, [Source(arr, matrix), *sources], edges, width, height, feather, filled)
     used: set[int] = set()
     interpolated = filled_sum = 0.0
@@ -271,7 +286,7 @@ def fill_frame(planes: np.ndarray, matrix: np.ndarray, sources: list[Source] = (
         filled_sum += box_filled
         interpolated += box_interpolated
     stats = FillStats(filled=filled_sum / (width * height), interpolated=interpolated / (width * height),
-                      sources=max(len(used), 1))
+                      sources=max(len(used), 1), mask=_box_mask(filled, boxes))
     return out, filled, stats
 
 
