@@ -162,7 +162,7 @@ def edge_weight(matrix: np.ndarray, width: int, height: int, box: tuple[int, int
     """
     edges = _edges(_inverses(np.asarray(matrix, dtype=np.float64).reshape(1, 2, 3)), width, height, feather)[0]
     x0, y0, x1, y1 = box
-    return _ramp(edges, x0, y0, x1 - x0, y1 - y0)
+    return _ramp(edges, x0, y0, x1 - x0, y1 - y0, 0.25 / feather)
 
 
 #: Pixel coordinates 0, 1, 2, ... (float32, read-only), sliced by :func:`_ramp`.
@@ -170,10 +170,10 @@ _AXIS = np.arange(8192, dtype=np.float32)
 _AXIS.setflags(write=False)
 
 
-def _ramp(edges: np.ndarray | list, x0: int, y0: int, w: int, h: int) -> np.ndarray:
-    """(h, w) float32 weight ``clip(min_e (a x + b y + c), 0, 1)`` over the box at (x0, y0),
-    ``edges`` (n, 3) rows (a, b, c). Only the edges whose ramp reaches into the box are
-    evaluated (an affine function's minimum over a box is at a corner), one array op each."""
+def _ramp(edges: np.ndarray | list, x0: int, y0: int, w: int, h: int, toe: float) -> np.ndarray:
+    """(h, w) float32 weight :func:`_soften` ``(min_e (a x + b y + c), toe)`` over the box at
+    (x0, y0), ``edges`` (n, 3) rows (a, b, c). Only the edges whose ramp reaches into the box
+    are evaluated (an affine function's minimum over a box is at a corner), one array op each."""
     x1, y1 = x0 + w - 1, y0 + h - 1
     rows = edges.tolist() if isinstance(edges, np.ndarray) else edges
     binding = [(a, b, c) for a, b, c in rows if c + min(a * x0, a * x1) + min(b * y0, b * y1) < 1.0]
@@ -185,8 +185,19 @@ def _ramp(edges: np.ndarray | list, x0: int, y0: int, w: int, h: int) -> np.ndar
     for a, b, c in binding:
         d = np.add(a * xs + c, b * ys)
         out = d if out is None else np.minimum(out, d, out=out)
-    np.maximum(out, 0.0, out=out)
-    return np.minimum(out, 1.0, out=out)
+    return _soften(out, toe)
+
+
+def _soften(dist: np.ndarray, toe: float) -> np.ndarray:
+    """A source's weight from its distance inside (over the feather; ``toe``: a quarter pixel
+    over the feather), in place: ``clip(max(d, d / 2 + toe), 0, 1)``. Linear over the feather,
+    but over the last pixel it falls at half the slope, to 0 a whole pixel beyond the last
+    pixel centre: what bilinear sampling of per-pixel weights (and of the edge-replicated
+    warp) gives. On the fill benchmark the exact ramp (0 half a pixel beyond) interpolated a
+    tenth more of the border, 0.5 dB worse in rain and snow."""
+    np.maximum(dist, dist * np.float32(0.5) + np.float32(toe), out=dist)
+    np.maximum(dist, 0.0, out=dist)
+    return np.minimum(dist, 1.0, out=dist)
 
 
 def border_strips(matrix: np.ndarray, width: int, height: int, feather: float) -> list[tuple[int, int, int, int]]:
@@ -307,6 +318,7 @@ class _Frame:
         self.edges[0] = current_edges
         self.edge_rows = self.edges.tolist()
         self.grid = _decision_grid(feather)
+        self.toe = 0.25 / feather
         self.scale = 1.0 if out.dtype == np.uint8 else 1023 / 255  # 16-bit planes carry 10-bit video
         self._planes: dict[int, list[np.ndarray]] = {}
         self._plane_maps: dict[int, list[np.ndarray]] = {}
@@ -366,7 +378,7 @@ def _select(frame: _Frame, boxes: list[tuple[int, int, int, int]]) -> list[list[
     nodes, box_of = nodes[:, keep], box_of[keep]
     k_all = len(frame.chain)
     own = (frame.edges.reshape(-1, 3).astype(np.float32) @ nodes).reshape(k_all, 4, -1).min(axis=1)
-    np.clip(own, 0.0, 1.0, out=own)  # (K, n) every source's weight at every open node
+    _soften(own, frame.toe)  # (K, n) every source's weight at every open node
     seam = _SeamCheck(frame, nodes, own, box_of)
     bounds = np.searchsorted(box_of, np.arange(len(boxes) + 1))
     least = _MIN_GAIN_AREA * frame.width * frame.height / (g * g)
@@ -495,7 +507,7 @@ def _composite(frame: _Frame, box: tuple[int, int, int, int],
     interpolated : sum of the box's interpolated weight.
     """
     x0, y0, x1, y1 = box
-    cover = _ramp(frame.edge_rows[0], x0, y0, x1 - x0, y1 - y0)  # (bh, bw) total weight so far
+    cover = _ramp(frame.edge_rows[0], x0, y0, x1 - x0, y1 - y0, frame.toe)  # (bh, bw) total weight so far
     part = frame.filled[y0:y1, x0:x1]
     np.subtract(1.0, cover, out=part)
     used = {0} if cover.max() > 0 else set()
@@ -506,7 +518,7 @@ def _composite(frame: _Frame, box: tuple[int, int, int, int],
     halved = frame.chroma_sub == 2
     cover_c = _halve(cover) if halved else cover
     for k, (bx0, by0, bx1, by1) in picks:
-        w = _ramp(frame.edge_rows[k], x0 + bx0, y0 + by0, bx1 - bx0, by1 - by0)
+        w = _ramp(frame.edge_rows[k], x0 + bx0, y0 + by0, bx1 - bx0, by1 - by0, frame.toe)
         c = cover[by0:by1, bx0:bx1]
         w *= 1.0 - c
         wc, cc = (_halve(w), cover_c[by0 // 2:by1 // 2, bx0 // 2:bx1 // 2]) if halved else (w, c)
