@@ -526,6 +526,8 @@ def _composite(frame: _Frame, box: tuple[int, int, int, int],
             region = tgt[by0 // sub:by1 // sub, bx0 // sub:bx1 // sub]
             warped = cv2.warpAffine(src, m, (region.shape[1], region.shape[0]), flags=cv2.INTER_LINEAR,
                                     borderMode=cv2.BORDER_REPLICATE)
+            if not eight_bit:  # blended in float: cv2.blendLinear takes 8-bit or float only
+                warped = warped.astype(np.float32)
             cv2.blendLinear(region, warped, c if sub == 1 else cc, w if sub == 1 else wc, dst=region)
         c += w
         if halved:

@@ -137,3 +137,17 @@ def test_the_catalogue_method_ours_full_runs_full_frame(shaky_video, tmp_path):
 
     run = runner.run_method("ours-full", catalogue.METHODS["ours-full"], shaky_video[0], tmp_path)
     assert not run.error and run.result.fill == "neighbours" and run.result.summary()["crop"] == 1.0
+
+
+def test_ten_bit_planes_are_filled_like_eight_bit(world):
+    # 10-bit video rides in uint16 planes: the same fill, at four times the scale
+    cams = {0: (40, 30), -1: (60, 44), 1: (58, 30)}
+    target = (52, 38)
+    frames = {k: _i420(_view(world, *c)) for k, c in cams.items()}
+    maps = {k: _shift(c[0] - target[0], c[1] - target[1]) for k, c in cams.items()}
+    out8, filled8, stats8 = fill.fill_frame(frames[0], maps[0], [fill.Source(frames[k], maps[k]) for k in (-1, 1)])
+    deep = {k: f.astype(np.uint16) * 4 for k, f in frames.items()}
+    out16, filled16, stats16 = fill.fill_frame(deep[0], maps[0], [fill.Source(deep[k], maps[k]) for k in (-1, 1)])
+    assert out16.dtype == np.uint16 and np.array_equal(filled16, filled8)
+    assert np.abs(out16.astype(int) - out8.astype(int) * 4).max() <= 4  # 8-bit rounding, scaled
+    assert stats16.sources == stats8.sources and stats16.filled == stats8.filled
