@@ -134,11 +134,16 @@ def _edges(inverses: np.ndarray, width: int, height: int, feather: float) -> np.
 
 
 def _inverses(matrices: np.ndarray) -> np.ndarray:
-    """(K, 2, 3) output -> source maps of (K, 2, 3) source -> output maps."""
-    m = np.zeros((len(matrices), 3, 3))
-    m[:, :2] = matrices
-    m[:, 2, 2] = 1.0
-    return np.linalg.inv(m)[:, :2]
+    """(K, 2, 3) output -> source maps of (K, 2, 3) source -> output maps (affine: the 2x2
+    inverse by its adjugate, no LAPACK call per frame)."""
+    a, b, c = matrices[:, 0, 0], matrices[:, 0, 1], matrices[:, 0, 2]
+    d, e, f = matrices[:, 1, 0], matrices[:, 1, 1], matrices[:, 1, 2]
+    det = a * e - b * d
+    inv = np.empty_like(matrices, dtype=np.float64)
+    inv[:, 0, 0], inv[:, 0, 1], inv[:, 1, 0], inv[:, 1, 1] = e / det, -b / det, -d / det, a / det
+    inv[:, 0, 2] = -(inv[:, 0, 0] * c + inv[:, 0, 1] * f)
+    inv[:, 1, 2] = -(inv[:, 1, 0] * c + inv[:, 1, 1] * f)
+    return inv
 
 
 def _current_edges(matrix: np.ndarray, width: int, height: int, feather: float) -> np.ndarray:
