@@ -21,8 +21,8 @@ Planes are the video I/O's (:class:`pipeline.core.video_io.PlaneLayout`): I420
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from typing import Iterator
 
 import cv2
 import numpy as np
@@ -39,6 +39,8 @@ REJECT_GREY = 10.0
 FEATHER_FRACTION = 0.02
 #: Weight left below which a pixel counts as covered.
 _COVERED = 1e-3
+#: The distance given to an edge that does not count (in feathers).
+_FAR = 1e9
 #: Total weight from which a pixel's sources are trusted alone (a frame's own edge pixel has
 #: 0.5 / feather); below it push-pull interpolation takes over, smoothly.
 _TRUSTED = 0.05
@@ -66,7 +68,7 @@ class FillStats:
     filled: float       # not from the current frame (neighbours + interpolated)
     interpolated: float  # from no frame at all (push-pull)
     sources: int         # frames that contributed (the current one included)
-    mask: np.ndarray | None = None  # a small uint8 picture of the filled weight (255: filled)
+    mask: np.ndarray | None = None  # a small uint8 picture of the filled weight (255: filled): small_mask(filled)
 
 
 #: Width of :attr:`FillStats.mask` (for recordings and previews).
@@ -79,6 +81,21 @@ def small_mask(filled: np.ndarray, width: int = MASK_WIDTH) -> np.ndarray:
     if w > width:
         filled = cv2.resize(filled, (width, max(1, round(h * width / w))), interpolation=cv2.INTER_AREA)
     return np.clip(np.rint(filled * 255), 0, 255).astype(np.uint8)
+
+
+def _box_mask(filled: np.ndarray, boxes: list[tuple[int, int, int, int]], width: int = MASK_WIDTH) -> np.ndarray:
+    """:func:`small_mask` of ``filled``, which is 0 outside ``boxes``: where the picture's
+    scale is a whole number, only the cells over the boxes are computed (the same block means)."""
+    h, w = filled.shape
+    s = w // width
+    if w <= width or w % width or h % s or h // s != max(1, round(h * width / w)):
+        return small_mask(filled, width)
+    mask = np.zeros((h // s, w // s), dtype=np.uint8)
+    for x0, y0, x1, y1 in boxes:
+        cx0, cy0, cx1, cy1 = x0 // s, y0 // s, -(-x1 // s), -(-y1 // s)
+        part = cv2.resize(filled[cy0 * s:cy1 * s, cx0 * s:cx1 * s], (cx1 - cx0, cy1 - cy0), interpolation=cv2.INTER_AREA)
+        mask[cy0:cy1, cx0:cx1] = np.clip(np.rint(part * 255), 0, 255)
+    return mask
 
 
 def default_feather(width: int, height: int) -> float:
@@ -106,6 +123,40 @@ def _frame_size(arr: np.ndarray) -> tuple[int, int]:
     return y.shape[1], y.shape[0]
 
 
+def _edges(inverses: np.ndarray, width: int, height: int, feather: float) -> np.ndarray:
+    """(K, 4, 3) rows (a, b, c) per source: its distance inside its left, right, top and
+    bottom edge (from ``inverses``, (K, 2, 3) output -> source maps), over ``feather``, is
+    ``a x + b y + c`` at output pixel (x, y): affine, since the map is."""
+    qx, qy = inverses[:, 0], inverses[:, 1]
+    rows = np.stack([qx, -qx, qy, -qy], axis=1)
+    rows[:, :, 2] += np.array([0.5, width - 0.5, 0.5, height - 0.5])
+    return rows / feather
+
+
+def _inverses(matrices: np.ndarray) -> np.ndarray:
+    """(K, 2, 3) output -> source maps of (K, 2, 3) source -> output maps (affine: the 2x2
+    inverse by its adjugate, no LAPACK call per frame)."""
+    a, b, c = matrices[:, 0, 0], matrices[:, 0, 1], matrices[:, 0, 2]
+    d, e, f = matrices[:, 1, 0], matrices[:, 1, 1], matrices[:, 1, 2]
+    det = a * e - b * d
+    inv = np.empty_like(matrices, dtype=np.float64)
+    inv[:, 0, 0], inv[:, 0, 1], inv[:, 1, 0], inv[:, 1, 1] = e / det, -b / det, -d / det, a / det
+    inv[:, 0, 2] = -(inv[:, 0, 0] * c + inv[:, 0, 1] * f)
+    inv[:, 1, 2] = -(inv[:, 1, 0] * c + inv[:, 1, 1] * f)
+    return inv
+
+
+def _current_edges(matrix: np.ndarray, width: int, height: int, feather: float) -> np.ndarray:
+    """(4, 3) :func:`_edges` of the current frame, those it has beyond every output pixel
+    dropped (distance made far): no output pixel lies past such an edge, so there is no seam
+    to hide along it and the frame keeps its full weight there."""
+    edges = _edges(_inverses(np.asarray(matrix, dtype=np.float64).reshape(1, 2, 3)), width, height, feather)[0]
+    corners = np.array([[0.0, width - 1.0, 0.0, width - 1.0], [0.0, 0.0, height - 1.0, height - 1.0], [1.0] * 4])
+    beyond = (edges @ corners).min(axis=1) >= 0
+    edges[beyond] = (0.0, 0.0, _FAR)
+    return edges
+
+
 def edge_weight(matrix: np.ndarray, width: int, height: int, box: tuple[int, int, int, int],
                 feather: float) -> np.ndarray:
     """Weight in [0, 1] of a source at each output pixel of ``box`` = (x0, y0, x1, y1).
@@ -114,32 +165,72 @@ def edge_weight(matrix: np.ndarray, width: int, height: int, box: tuple[int, int
     distance inside the source's pixel rectangle, over ``feather``, clipped. Exact for an
     affine map (the distance to each edge is affine in the output coordinates).
     """
-    return _weight_map(_inverse(matrix), box, width, height, feather, step=1)
+    edges = _edges(_inverses(np.asarray(matrix, dtype=np.float64).reshape(1, 2, 3)), width, height, feather)[0]
+    x0, y0, x1, y1 = box
+    return _ramp(edges, x0, y0, x1 - x0, y1 - y0, 0.25 / feather)
+
+
+#: Pixel coordinates 0, 1, 2, ... (float32, read-only), sliced by :func:`_ramp`.
+_AXIS = np.arange(8192, dtype=np.float32)
+_AXIS.setflags(write=False)
+
+
+def _ramp(edges: np.ndarray | list, x0: int, y0: int, w: int, h: int, toe: float) -> np.ndarray:
+    """(h, w) float32 weight :func:`_soften` ``(min_e (a x + b y + c), toe)`` over the box at
+    (x0, y0), ``edges`` (n, 3) rows (a, b, c). Only the edges whose ramp reaches into the box
+    are evaluated (an affine function's minimum over a box is at a corner), one array op each."""
+    x1, y1 = x0 + w - 1, y0 + h - 1
+    rows = edges.tolist() if isinstance(edges, np.ndarray) else edges
+    binding = [(a, b, c) for a, b, c in rows if c + min(a * x0, a * x1) + min(b * y0, b * y1) < 1.0]
+    if not binding:
+        return np.ones((h, w), dtype=np.float32)
+    xs = _AXIS[x0:x0 + w] if x0 + w <= len(_AXIS) else np.arange(x0, x0 + w, dtype=np.float32)
+    ys = (_AXIS[y0:y0 + h] if y0 + h <= len(_AXIS) else np.arange(y0, y0 + h, dtype=np.float32))[:, None]
+    out = None
+    for a, b, c in binding:
+        d = np.add(a * xs + c, b * ys)
+        out = d if out is None else np.minimum(out, d, out=out)
+    return _soften(out, toe)
+
+
+def _soften(dist: np.ndarray, toe: float) -> np.ndarray:
+    """A source's weight from its distance inside (over the feather; ``toe``: a quarter pixel
+    over the feather), in place: ``clip(max(d, d / 2 + toe), 0, 1)``. Linear over the feather,
+    but over the last pixel it falls at half the slope, to 0 a whole pixel beyond the last
+    pixel centre: what bilinear sampling of per-pixel weights (and of the edge-replicated
+    warp) gives. On the fill benchmark the exact ramp (0 half a pixel beyond) interpolated a
+    tenth more of the border, 0.5 dB worse in rain and snow."""
+    np.maximum(dist, dist * np.float32(0.5) + np.float32(toe), out=dist)
+    np.maximum(dist, 0.0, out=dist)
+    return np.minimum(dist, 1.0, out=dist)
 
 
 def border_strips(matrix: np.ndarray, width: int, height: int, feather: float) -> list[tuple[int, int, int, int]]:
     """Boxes (x0, y0, x1, y1) covering every output pixel where the current frame's weight is
-    below 1: the output minus the largest axis-aligned rectangle inside its warped, shrunk
-    frame; top and bottom span the width, left and right the rows between. Even-aligned (so
-    that 4:2:0 chroma boxes are whole)."""
-    inset = feather + 1.0
-    corners = np.array([[inset, inset], [width - 1 - inset, inset], [width - 1 - inset, height - 1 - inset],
-                        [inset, height - 1 - inset]])
-    m = np.asarray(matrix, dtype=np.float64).reshape(2, 3)
-    q = corners @ m[:, :2].T + m[:, 2]
-    left = max(q[0, 0], q[3, 0])
-    right = min(q[1, 0], q[2, 0])
-    top = max(q[0, 1], q[1, 1])
-    bottom = min(q[2, 1], q[3, 1])
+    below 1 (within ``feather`` of one of its edges that some output pixel lies beyond, see
+    :func:`_current_edges`): top and bottom span the width, left and right the rows between;
+    none where the frame covers everything. Even-aligned (so that 4:2:0 chroma boxes are whole)."""
+    return _strips(_current_edges(matrix, width, height, feather), width, height)
 
-    def down(v: float, hi: int) -> int:
-        return int(np.clip(np.floor(v / 2) * 2, 0, hi))
 
-    def up(v: float, hi: int) -> int:
-        return int(np.clip(np.ceil(v / 2) * 2, 0, hi))
+def _strips(edges: np.ndarray, width: int, height: int) -> list[tuple[int, int, int, int]]:
+    """:func:`border_strips` from the current frame's (4, 3) :func:`_current_edges`."""
+    (la, lb, lc), (ra, rb, rc), (ta, tb, tc), (ba, bb, bc) = edges.tolist()
+    steep = [(lc, la, lb), (rc, -ra, rb), (tc, tb, ta), (bc, -bb, ba)]
+    if any(c < _FAR and along <= abs(across) for c, along, across in steep):
+        return [(0, 0, width, height)]  # turned by 45 degrees or more: no side is a strip
 
-    x0, x1 = up(left, width), down(right + 1, width)
-    y0, y1 = up(top, height), down(bottom + 1, height)
+    def up(v: float, hi: int) -> int:  # even end (exclusive) past the last pixel below v
+        return min(max(-(-(math.floor(v) + 1) // 2) * 2, 0), hi)
+
+    def down(v: float, hi: int) -> int:  # even start at or before the first pixel above v
+        return min(max(math.floor(v) // 2 * 2, 0), hi)
+
+    # each side's band: where that edge's distance is below one feather, at its widest
+    x0 = 0 if lc >= _FAR else up(max((1 - lc) / la, (1 - lc - lb * (height - 1)) / la), width)
+    x1 = width if rc >= _FAR else down(min((1 - rc) / ra, (1 - rc - rb * (height - 1)) / ra), width)
+    y0 = 0 if tc >= _FAR else up(max((1 - tc) / tb, (1 - tc - ta * (width - 1)) / tb), height)
+    y1 = height if bc >= _FAR else down(min((1 - bc) / bb, (1 - bc - ba * (width - 1)) / bb), height)
     if x0 >= x1 or y0 >= y1:  # nothing inside is certain: composite everything
         return [(0, 0, width, height)]
     boxes = [(0, 0, width, y0), (0, y1, width, height), (0, y0, x0, y1), (x1, y0, width, y1)]
@@ -147,25 +238,32 @@ def border_strips(matrix: np.ndarray, width: int, height: int, feather: float) -
 
 
 def push_pull(values: np.ndarray, weight: np.ndarray, *, min_size: int = 4) -> np.ndarray:
-    """Fill where ``weight`` < 1 from a weighted pyramid of ``values`` (both (h, w) float32).
+    """Fill where ``weight`` < 1 from a weighted pyramid of ``values`` ((h, w) or (h, w, c)
+    float32; ``weight`` (h, w) float32 in [0, 1]).
 
     Each level halves the size (weighted means); the coarsest is filled with the weighted
     mean; each level then keeps its own values where it has weight and takes the upsampled
     coarser level elsewhere. Smooth, and defined everywhere that any weight exists.
     """
-    h, w = values.shape
+    h, w = values.shape[:2]
+    wv = weight if values.ndim == 2 else weight[..., None]
     if min(h, w) <= min_size:
         total = float(weight.sum())
-        mean = float((values * weight).sum() / total) if total > 0 else float(values.mean()) if values.size else 0.0
-        return values * weight + np.float32(mean) * (1 - weight)
+        flat = values.reshape(h * w, -1)
+        mean = (flat * weight.reshape(-1, 1)).sum(axis=0) / total if total > 0 else \
+            flat.mean(axis=0) if values.size else np.zeros(flat.shape[1])
+        mean = mean.astype(np.float32).reshape(values.shape[2:])
+        return values * wv + mean * (1 - wv)
     size = (max(1, (w + 1) // 2), max(1, (h + 1) // 2))
     small_w = cv2.resize(weight, size, interpolation=cv2.INTER_AREA)
-    small_v = cv2.resize(values * weight, size, interpolation=cv2.INTER_AREA)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        small = np.where(small_w > 0, small_v / np.maximum(small_w, 1e-12), 0).astype(np.float32)
-    coarse = push_pull(small, np.minimum(small_w * 4, 1.0).astype(np.float32), min_size=min_size)
-    upsampled = cv2.resize(coarse, (w, h), interpolation=cv2.INTER_LINEAR)
-    return values * weight + upsampled * (1 - weight)
+    small_v = cv2.resize(values * wv, size, interpolation=cv2.INTER_AREA).reshape(size[1], size[0], *values.shape[2:])
+    # no weight means no weighted sum either: 0 / tiny stays 0
+    small = small_v / np.maximum(small_w, 1e-12).reshape(small_w.shape + (1,) * (values.ndim - 2))
+    small_w = np.minimum(small_w * 4, 1.0)
+    # a level with weight everywhere is its own fill: the coarser ones would not show
+    coarse = small if small_w.min() >= 1.0 else push_pull(small, small_w, min_size=min_size)
+    upsampled = cv2.resize(coarse, (w, h), interpolation=cv2.INTER_LINEAR).reshape(values.shape)
+    return upsampled + wv * (values - upsampled)
 
 
 def fill_frame(planes: np.ndarray, matrix: np.ndarray, sources: list[Source] = (), *,
@@ -191,201 +289,296 @@ def fill_frame(planes: np.ndarray, matrix: np.ndarray, sources: list[Source] = (
     feather = default_feather(width, height) if feather is None else float(feather)
     out = warp.warp_planes(arr, matrix)
     filled = np.zeros((height, width), dtype=np.float32)
-    chain = [Source(arr, matrix), *sources]
-    inverses = [_inverse(src.matrix) for src in chain]
-    step = _weight_step(feather)
+    edges = _current_edges(matrix, width, height, feather)
+    boxes = _strips(edges, width, height)
+    if not boxes:  # the frame covers the output: nothing to fill, no seam to hide
+        return out, filled, FillStats(filled=0.0, interpolated=0.0, sources=1, mask=_box_mask(filled, []))
+    frame = _Frame(out, [Source(arr, matrix), *sources], edges, width, height, feather, filled)
     used: set[int] = set()
-    interpolated = 0.0
-    for box in border_strips(matrix, width, height, feather):
-        box_used, box_interpolated = _fill_box(out, chain, inverses, box, width, height, feather, step, filled)
+    interpolated = filled_sum = 0.0
+    for box, picks in zip(boxes, _select(frame, boxes)):  # disjoint boxes, each composited in place
+        box_used, box_filled, box_interpolated = _composite(frame, box, picks)
         used |= box_used
+        filled_sum += box_filled
         interpolated += box_interpolated
-    stats = FillStats(filled=float(filled.mean()), interpolated=interpolated / (width * height),
-                      sources=max(len(used), 1))
+    stats = FillStats(filled=filled_sum / (width * height), interpolated=interpolated / (width * height),
+                      sources=max(len(used), 1), mask=_box_mask(filled, boxes))
     return out, filled, stats
 
 
-def _weight_step(feather: float) -> int:
-    """Grid step (px) of the weight maps: they are piecewise linear over ``feather`` px, so a
-    grid of a quarter of it, upsampled bilinearly, is exact but at the two kinks."""
-    return int(np.clip(feather // 4, 1, 8))
+class _Frame:
+    """What the border boxes of one output frame share: the output (written in place), the
+    chain of sources (the current frame first), their maps and edge distances, and per-source
+    plane maps and views, made only for the sources a box uses."""
+
+    def __init__(self, out: np.ndarray, chain: list[Source], current_edges: np.ndarray, width: int, height: int,
+                 feather: float, filled: np.ndarray):
+        self.out, self.chain, self.filled = out, chain, filled
+        self.width, self.height, self.feather = width, height, feather
+        self.views = _plane_views(out)
+        self.chroma_sub = max(sub for _, sub in self.views)  # 2 for I420, 1 for 4:4:4
+        self.maps = np.array([np.asarray(src.matrix, dtype=np.float64).reshape(2, 3) for src in chain])
+        self.inverses = _inverses(self.maps)                        # (K, 2, 3) output -> source
+        self.edges = _edges(self.inverses, width, height, feather)  # (K, 4, 3)
+        self.edges[0] = current_edges
+        self.edge_rows = self.edges.tolist()
+        self.grid = _decision_grid(feather)
+        self.toe = 0.25 / feather
+        self.scale = 1.0 if out.dtype == np.uint8 else 1023 / 255  # 16-bit planes carry 10-bit video
+        self._planes: dict[int, list[np.ndarray]] = {}
+        self._plane_maps: dict[int, list[np.ndarray]] = {}
+
+    def luma(self, k: int) -> np.ndarray:
+        """The (H, W) luma plane of ``chain[k]``."""
+        arr = np.asarray(self.chain[k].planes)
+        if arr.ndim == 3:
+            return arr[0]
+        return arr.reshape(-1)[:self.width * self.height].reshape(self.height, self.width)
+
+    def planes(self, k: int) -> list[np.ndarray]:
+        """The 2-D planes of ``chain[k]`` (luma first)."""
+        if k not in self._planes:
+            self._planes[k] = [np.ascontiguousarray(v) for v, _ in _plane_views(np.asarray(self.chain[k].planes))]
+        return self._planes[k]
+
+    def plane_maps(self, k: int, dx: int, dy: int) -> list[np.ndarray]:
+        """``chain[k]``'s (2, 3) map on each plane, into a box whose top-left is (dx, dy) in luma
+        pixels. 4:2:0 chroma sample ``c`` sits at luma ``2 c + 0.5`` (:func:`warp.chroma_matrix`),
+        so its map is ``A c + (A (0.5, 0.5) + t - 0.5) / 2``."""
+        if k not in self._plane_maps:
+            (a, b, c), (d, e, f) = self.maps[k].tolist()
+            luma = (a, b, c, d, e, f, 1)
+            chroma = (a, b, (a * 0.5 + b * 0.5 + c - 0.5) / 2, d, e, (d * 0.5 + e * 0.5 + f - 0.5) / 2, 2)
+            self._plane_maps[k] = [luma if sub == 1 else chroma for _, sub in self.views]
+        return [np.array([[a, b, c - dx / sub], [d, e, f - dy / sub]]) for a, b, c, d, e, f, sub in self._plane_maps[k]]
 
 
-def _fill_box(out: np.ndarray, chain: list[Source], inverses: list[np.ndarray], box: tuple[int, int, int, int],
-              width: int, height: int, feather: float, step: int, filled: np.ndarray) -> tuple[set[int], float]:
-    """Composite one border box of ``out`` in place from ``chain`` (the current frame first;
-    ``inverses``: their output -> source maps)."""
-    x0, y0, x1, y1 = box
-    bw, bh = x1 - x0, y1 - y0
-    views = _plane_views(out)
-    remaining = np.ones((bh, bw), dtype=np.float32)
-    acc = [np.zeros((bh // sub, bw // sub), dtype=np.float32) for _, sub in views]
-    used: set[int] = set()
-    for k in _picks(inverses, remaining, box, width, height, feather, step):
-        open_box = _open_box(remaining)
-        if open_box is None:
-            break
-        ox0, oy0, ox1, oy1 = open_box
-        part = (x0 + ox0, y0 + oy0, x0 + ox1, y0 + oy1)
-        left = remaining[oy0:oy1, ox0:ox1]
-        own = _weight_map(inverses[k], part, width, height, feather, step)
-        w = own * left
-        if k == 0:
-            filled[y0:y1, x0:x1] = 1.0
-            filled[part[1]:part[3], part[0]:part[2]] = 1.0 - w
-            current = np.ones((bh, bw), dtype=np.float32)
-            current[oy0:oy1, ox0:ox1] = own
-        if not w.any():
-            continue
-        planes_k = _plane_views(np.asarray(chain[k].planes))
-        warps = []
-        for (view, sub), src_view in zip(views, planes_k):
-            ph, pw = (oy1 - oy0) // sub, (ox1 - ox0) // sub
-            if k == 0:  # the current frame is warped already: the output holds it
-                warped = view[part[1] // sub:part[1] // sub + ph, part[0] // sub:part[0] // sub + pw]
-            else:
-                m = _plane_matrix(chain[k].matrix, part[0], part[1], sub)
-                warped = cv2.warpAffine(np.ascontiguousarray(src_view[0]), m, (pw, ph), flags=cv2.INTER_LINEAR,
-                                        borderMode=cv2.BORDER_REPLICATE)
-            warps.append(warped)
-            if k and len(warps) == 1:  # the luma plane decides
-                luma = views[0][0][part[1]:part[3], part[0]:part[2]]
-                if _disagrees(warped, luma, own, current[oy0:oy1, ox0:ox1], out.dtype):
-                    warps = None  # parallax or a moving object the global motion does not explain
-                    break
-        if warps is None:
-            continue
-        used.add(k)
-        w_chroma = None
-        for a, (view, sub), warped in zip(acc, views, warps):
-            ph, pw = warped.shape
-            warped = warped.astype(np.float32)
-            if sub == 1:
-                weight = w
-            else:
-                if w_chroma is None:
-                    w_chroma = cv2.resize(w, (pw, ph), interpolation=cv2.INTER_AREA)
-                weight = w_chroma
-            a_part = a[oy0 // sub:oy0 // sub + ph, ox0 // sub:ox0 // sub + pw]
-            cv2.accumulateProduct(warped, weight, a_part)
-        left -= w
-    cover = 1.0 - remaining
-    holes = _open_box(_TRUSTED - cover + _COVERED)  # where cover < _TRUSTED: interpolated
-    interpolated = 0.0
-    if holes is not None:
-        interpolated = float(np.clip(1.0 - cover / _TRUSTED, 0.0, 1.0).sum())
-    depth = {np.dtype(np.uint8): cv2.CV_8U, np.dtype(np.uint16): cv2.CV_16U}.get(out.dtype, cv2.CV_32F)
-    for a, (view, sub) in zip(acc, views):
-        c = cover if sub == 1 else cv2.resize(cover, (a.shape[1], a.shape[0]), interpolation=cv2.INTER_AREA)
-        c = np.maximum(c, 1e-6)
-        target = view[y0 // sub:y1 // sub, x0 // sub:x1 // sub]
-        if holes is None:  # rounded and saturated to the plane's type in one step
-            target[...] = cv2.divide(a, c, dtype=depth)
-            continue
-        values = a / c
-        hx0, hy0, hx1, hy1 = (v // sub for v in holes)
-        pad = 16 // sub  # push-pull over the holes and a margin of known pixels around them
-        ry0, ry1 = max(hy0 - pad, 0), min(hy1 + pad, values.shape[0])
-        rx0, rx1 = max(hx0 - pad, 0), min(hx1 + pad, values.shape[1])
-        trust = np.clip(c[ry0:ry1, rx0:rx1] / _TRUSTED, 0.0, 1.0).astype(np.float32)
-        values[ry0:ry1, rx0:rx1] = push_pull(values[ry0:ry1, rx0:rx1], trust)
-        target[...] = cv2.convertScaleAbs(values) if depth == cv2.CV_8U else \
-            np.clip(np.rint(values), 0, np.iinfo(view.dtype).max if depth == cv2.CV_16U else np.inf).astype(view.dtype)
-    return used, interpolated
+def _decision_grid(feather: float) -> int:
+    """Node spacing (px) of the coarse grid on which sources are chosen and checked: about a
+    quarter of the seam width, at least 4 px (4 at 360p, 5 at 1080p)."""
+    return int(np.clip(feather // 4, 4, 8))
 
 
-def _picks(inverses: list[np.ndarray], remaining: np.ndarray, box: tuple[int, int, int, int], width: int,
-           height: int, feather: float, step: int) -> Iterator[int]:
-    """The sources to use, one at a time: the current frame, then, among the neighbours left,
-    the nearest in time whose cover of the still open pixels (judged on a coarse grid) is at
-    least half the best one's. A neighbour that barely moved against this frame covers
-    nothing new and is never warped; fewer sources mean fewer seams."""
-    yield 0
-    x0, y0, x1, y1 = box
-    grid = max(step, 4)
-    gy, gx = np.mgrid[0:y1 - y0:grid, 0:x1 - x0:grid]
-    px, py = (gx + x0).astype(np.float32), (gy + y0).astype(np.float32)
-    left = list(range(1, len(inverses)))
-    while left:
-        rem = remaining[gy, gx]
+def _select(frame: _Frame, boxes: list[tuple[int, int, int, int]]) -> list[list[tuple[int, tuple]]]:
+    """For each box, the neighbours that fill it in compositing order, each with the part of
+    the box (x0, y0, x1, y1, box-relative, even) where it gets weight.
+
+    Judged on a coarse grid of nodes (those the current frame leaves open), every candidate
+    at once: after the current frame, the nearest in time among those left whose cover of the
+    still open nodes is at least half the best one's (a neighbour that barely moved against
+    this frame covers nothing new and is never warped; fewer sources mean fewer seams),
+    unless it disagrees with the current frame in the box's seam band (:class:`_SeamCheck`).
+    Stops when what is left is a few pixels: push-pull does them.
+    """
+    g = frame.grid
+    xs = [np.arange(x0, x1, g, dtype=np.float32) for x0, _, x1, _ in boxes]
+    ys = [np.arange(y0, y1, g, dtype=np.float32) for _, y0, _, y1 in boxes]
+    sizes = [len(x) * len(y) for x, y in zip(xs, ys)]
+    nodes = np.ones((3, sum(sizes)), dtype=np.float32)
+    nodes[0] = np.concatenate([np.tile(x, len(y)) for x, y in zip(xs, ys)])
+    nodes[1] = np.concatenate([np.repeat(y, len(x)) for x, y in zip(xs, ys)])
+    box_of = np.repeat(np.arange(len(boxes)), sizes)
+    current = (frame.edges[0].astype(np.float32) @ nodes).min(axis=0)
+    keep = current < 1.0 - _COVERED  # only the nodes the current frame leaves open matter
+    nodes, box_of = nodes[:, keep], box_of[keep]
+    k_all = len(frame.chain)
+    own = (frame.edges.reshape(-1, 3).astype(np.float32) @ nodes).reshape(k_all, 4, -1).min(axis=1)
+    _soften(own, frame.toe)  # (K, n) every source's weight at every open node
+    seam = _SeamCheck(frame, nodes, own, box_of)
+    bounds = np.searchsorted(box_of, np.arange(len(boxes) + 1))
+    least = _MIN_GAIN_AREA * frame.width * frame.height / (g * g)
+    picks = []
+    for b, box in enumerate(boxes):
+        s, e = bounds[b], bounds[b + 1]
+        picks.append(_greedy(own[:, s:e], nodes[0, s:e], nodes[1, s:e], box, g, least,
+                             lambda k, open_box, b=b: seam(k, b, open_box)))
+    return picks
+
+
+def _greedy(own: np.ndarray, nx: np.ndarray, ny: np.ndarray, box: tuple[int, int, int, int], g: int,
+            least: float, disagrees) -> list[tuple[int, tuple[int, int, int, int]]]:
+    """:func:`_select` for one box: ``own`` (K, n) the sources' weights at its open nodes
+    (pixel positions ``nx``, ``ny``); ``least``: the smallest useful cover, in nodes;
+    ``disagrees(k, open_box)``: whether the seam check turns neighbour ``k`` away, judged
+    within the bounds of the open nodes."""
+    rem = 1.0 - own[0]
+    avail = [False] + [True] * (len(own) - 1)
+    picks = []
+    while True:
         open_ = rem > _COVERED
-        if not open_.any():
-            return
-        sx, sy, sr = px[open_], py[open_], rem[open_]
-        inv = np.stack([inverses[k] for k in left])  # (K, 2, 3): every candidate at once
-        qx = inv[:, 0, 0, None] * sx + inv[:, 0, 1, None] * sy + inv[:, 0, 2, None]
-        qy = inv[:, 1, 0, None] * sx + inv[:, 1, 1, None] * sy + inv[:, 1, 2, None]
-        gains = (_inside(qx, qy, width, height, feather) * sr).mean(axis=1).tolist()
-        best = max(gains)
-        if best < _MIN_GAIN or best * open_.sum() * grid * grid < _MIN_GAIN_AREA * width * height:
-            return  # what is left is a few pixels: push-pull does them
-        pick = next(k for k, g in zip(left, gains) if g >= 0.5 * best)
-        left.remove(pick)
-        yield pick
+        n_open = int(np.count_nonzero(open_))
+        if not n_open:
+            break
+        gains = (own @ np.where(open_, rem, 0.0)).tolist()  # each candidate's cover of what is open
+        open_box = None
+        k = _pick(gains, avail, n_open, least)
+        while k is not None:
+            open_box = open_box or _bounds(nx[open_], ny[open_])
+            if not disagrees(k, open_box):
+                break
+            avail[k] = False  # parallax or a moving object the global motion does not explain
+            k = _pick(gains, avail, n_open, least)
+        if k is None:
+            break
+        avail[k] = False
+        w = own[k] * rem
+        hit = w > 0
+        picks.append((k, _node_region(*_bounds(nx[hit], ny[hit]), box, g)))
+        rem -= w
+    return picks
 
 
-def _disagrees(warped: np.ndarray, luma: np.ndarray, own: np.ndarray, current: np.ndarray, dtype) -> bool:
-    """Whether a neighbour, warped into the output, differs from the current frame where both
-    show content (the current frame's seam band) by more than :data:`REJECT_GREY` on average:
-    the global motion does not explain it there (parallax, a moving object), so its fill
-    would be misplaced."""
-    band = (current > 0.2) & (current < 0.99) & (own > 0.5)
-    if band.sum() < 50:
-        return False
-    scale = 1.0 if np.dtype(dtype) == np.uint8 else 1023 / 255  # 16-bit planes carry 10-bit video
-    diff = np.abs(warped[band].astype(np.float32) - luma[band].astype(np.float32))
-    return float(diff.mean()) > REJECT_GREY * scale
+def _bounds(xs: np.ndarray, ys: np.ndarray) -> tuple[float, float, float, float]:
+    """(x0, y0, x1, y1), inclusive, of points (xs, ys)."""
+    return float(xs.min()), float(ys.min()), float(xs.max()), float(ys.max())
 
 
-def _open_box(remaining: np.ndarray) -> tuple[int, int, int, int] | None:
-    """Even-aligned bounding box (x0, y0, x1, y1) of the pixels still open, or None."""
-    open_ = remaining > _COVERED
-    rows, cols = np.flatnonzero(open_.any(axis=1)), np.flatnonzero(open_.any(axis=0))
-    if not len(rows):
+def _pick(gains: list[float], avail: list[bool], n_open: int, least: float) -> int | None:
+    """The nearest available candidate whose gain is at least half the best, or None when the
+    best covers under :data:`_MIN_GAIN` of the open nodes or under ``least`` nodes."""
+    best = max((gk for gk, ok in zip(gains, avail) if ok), default=0.0)
+    if best < _MIN_GAIN * n_open or best < least or best <= 0:
         return None
-    h, w = remaining.shape
-    return (cols[0] // 2 * 2, rows[0] // 2 * 2, min(w, (cols[-1] + 2) // 2 * 2), min(h, (rows[-1] + 2) // 2 * 2))
+    half = 0.5 * best
+    return next(k for k, (gk, ok) in enumerate(zip(gains, avail)) if ok and gk >= half)
 
 
-def _weight_map(inv: np.ndarray, box: tuple[int, int, int, int], width: int, height: int, feather: float,
-                step: int) -> np.ndarray:
-    """A source's :func:`edge_weight` over ``box``, computed on a grid of ``step`` px and
-    upsampled bilinearly (exactly aligned: grid node j sits on pixel j * step)."""
+def _node_region(nx0: float, ny0: float, nx1: float, ny1: float, box: tuple[int, int, int, int],
+                 g: int) -> tuple[int, int, int, int]:
+    """Even-aligned part (x0, y0, x1, y1) of ``box``, box-relative, holding the pixels around
+    the nodes within (nx0, ny0)-(nx1, ny1): one node spacing beyond the outermost, so that it
+    holds every pixel between a hit node and a missed one."""
     x0, y0, x1, y1 = box
-    bw, bh = x1 - x0, y1 - y0
-    if step == 1:
-        xs = np.arange(x0, x1, dtype=np.float32)
-        ys = np.arange(y0, y1, dtype=np.float32)[:, None]
-    else:
-        xs = (x0 + step * np.arange(-(-bw // step) + 1)).astype(np.float32)
-        ys = (y0 + step * np.arange(-(-bh // step) + 1)).astype(np.float32)[:, None]
-    qx = inv[0, 0] * xs + inv[0, 1] * ys + inv[0, 2]
-    qy = inv[1, 0] * xs + inv[1, 1] * ys + inv[1, 2]
-    w = _inside(qx, qy, width, height, feather).astype(np.float32)
-    if step == 1:
-        return w
-    up = np.array([[step, 0.0, 0.0], [0.0, step, 0.0]])
-    return cv2.warpAffine(w, up, (bw, bh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    bx0 = int(max(nx0 - g - x0, 0)) // 2 * 2
+    by0 = int(max(ny0 - g - y0, 0)) // 2 * 2
+    bx1 = min(x1 - x0, -(-int(nx1 + g + 1 - x0) // 2) * 2)
+    by1 = min(y1 - y0, -(-int(ny1 + g + 1 - y0) // 2) * 2)
+    return bx0, by0, bx1, by1
 
 
-def _plane_matrix(matrix: np.ndarray, dx: float, dy: float, sub: int) -> np.ndarray:
-    """A luma map on one plane (4:2:0 chroma: :func:`warp.chroma_matrix`), into a box whose
-    top-left is (dx, dy) in luma pixels."""
-    m = warp.chroma_matrix(matrix) if sub == 2 else np.asarray(matrix, dtype=np.float64).reshape(2, 3).copy()
-    m[0, 2] -= dx / sub
-    m[1, 2] -= dy / sub
-    return m
+class _SeamCheck:
+    """Whether a neighbour differs from the current frame where both show content (the
+    current frame's seam band, on the nodes, within the part of the box still open) by more
+    than :data:`REJECT_GREY` on average: the global motion does not explain it there
+    (parallax, a moving object), so its fill would be misplaced. Sampled bilinearly at the
+    nodes, as its warp would be; each neighbour sampled once, on every box's band, when first
+    asked."""
+
+    def __init__(self, frame: _Frame, nodes: np.ndarray, own: np.ndarray, box_of: np.ndarray):
+        self.frame, self.own = frame, own
+        band = np.flatnonzero((own[0] > 0.2) & (own[0] < 0.99))
+        self.nodes, self.band, self.box_of = nodes[:, band], band, box_of[band]
+        self.luma = frame.views[0][0][self.nodes[1].astype(np.intp), self.nodes[0].astype(np.intp)]
+        self.luma = self.luma.astype(np.float32)
+        self.diffs: dict[int, np.ndarray] = {}
+
+    def __call__(self, k: int, b: int, open_box: tuple[float, float, float, float]) -> bool:
+        """Whether neighbour ``k`` disagrees in box ``b`` within ``open_box`` (x0, y0, x1, y1,
+        node positions, inclusive)."""
+        x0, y0, x1, y1 = open_box
+        nx, ny = self.nodes[0], self.nodes[1]
+        mine = (self.own[k, self.band] > 0.5) & (self.box_of == b) & (nx >= x0) & (nx <= x1) & (ny >= y0) & (ny <= y1)
+        n = int(np.count_nonzero(mine))
+        if n * self.frame.grid ** 2 < 50:
+            return False
+        if k not in self.diffs:
+            q = self.frame.inverses[k].astype(np.float32) @ self.nodes
+            self.diffs[k] = np.abs(_sample(self.frame.luma(k), q[0], q[1]) - self.luma)
+        return float(self.diffs[k][mine].sum()) > REJECT_GREY * self.frame.scale * n
 
 
-def _inverse(matrix: np.ndarray) -> np.ndarray:
-    m = np.vstack([np.asarray(matrix, dtype=np.float64).reshape(2, 3), [0.0, 0.0, 1.0]])
-    return np.linalg.inv(m)[:2].astype(np.float32)
+def _sample(plane: np.ndarray, qx: np.ndarray, qy: np.ndarray) -> np.ndarray:
+    """(n,) float32 bilinear samples of ``plane`` at (qx, qy) (edge replicated)."""
+    n = len(qx)
+    rows = -(-n // 4096)  # remap's maps stay under its 32767 limit on each side
+    maps = np.zeros((2, rows * 4096 if rows > 1 else n), dtype=np.float32)
+    maps[0, :n], maps[1, :n] = qx, qy
+    out = cv2.remap(plane, maps[0].reshape(rows, -1), maps[1].reshape(rows, -1), cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_REPLICATE)
+    return out.reshape(-1)[:n].astype(np.float32)
 
 
-def _inside(qx: np.ndarray, qy: np.ndarray, width: int, height: int, feather: float) -> np.ndarray:
-    """A source's weight at source positions (qx, qy): its distance inside, over ``feather``."""
-    d = np.minimum(np.minimum(qx, (width - 1) - qx), np.minimum(qy, (height - 1) - qy)) + 0.5
-    return np.clip(d / np.float32(feather), 0.0, 1.0)
+def _composite(frame: _Frame, box: tuple[int, int, int, int],
+               picks: list[tuple[int, tuple[int, int, int, int]]]) -> tuple[set[int], float, float]:
+    """Composite one border box of the output in place: the current frame (already there)
+    weighted by its own weight, then each pick over its part, each getting the weight the
+    earlier ones left, as a running normalised blend (``cv2.blendLinear``: 8-bit planes stay
+    8-bit, no float copies); push-pull where the total is low.
+
+    Returns
+    -------
+    used : chain indices that contributed.
+    filled : sum of the box's filled weight.
+    interpolated : sum of the box's interpolated weight.
+    """
+    x0, y0, x1, y1 = box
+    cover = _ramp(frame.edge_rows[0], x0, y0, x1 - x0, y1 - y0, frame.toe)  # (bh, bw) total weight so far
+    part = frame.filled[y0:y1, x0:x1]
+    np.subtract(1.0, cover, out=part)
+    used = {0} if cover.max() > 0 else set()
+    targets = [view[y0 // sub:y1 // sub, x0 // sub:x1 // sub] for view, sub in frame.views]
+    eight_bit = frame.out.dtype == np.uint8
+    work = targets if eight_bit else [t.astype(np.float32) for t in targets]
+    subs = [sub for _, sub in frame.views]
+    halved = frame.chroma_sub == 2
+    cover_c = _halve(cover) if halved else cover
+    for k, (bx0, by0, bx1, by1) in picks:
+        w = _ramp(frame.edge_rows[k], x0 + bx0, y0 + by0, bx1 - bx0, by1 - by0, frame.toe)
+        c = cover[by0:by1, bx0:bx1]
+        w *= 1.0 - c
+        wc, cc = (_halve(w), cover_c[by0 // 2:by1 // 2, bx0 // 2:bx1 // 2]) if halved else (w, c)
+        for src, sub, tgt, m in zip(frame.planes(k), subs, work, frame.plane_maps(k, x0 + bx0, y0 + by0)):
+            region = tgt[by0 // sub:by1 // sub, bx0 // sub:bx1 // sub]
+            warped = cv2.warpAffine(src, m, (region.shape[1], region.shape[0]), flags=cv2.INTER_LINEAR,
+                                    borderMode=cv2.BORDER_REPLICATE)
+            if not eight_bit:  # blended in float: cv2.blendLinear takes 8-bit or float only
+                warped = warped.astype(np.float32)
+            cv2.blendLinear(region, warped, c if sub == 1 else cc, w if sub == 1 else wc, dst=region)
+        c += w
+        if halved:
+            cc += wc
+        used.add(k)
+    interpolated = _interpolate(cover, cover_c, work, subs)
+    if not eight_bit:
+        top = np.iinfo(frame.out.dtype).max if frame.out.dtype.kind == "u" else np.inf
+        for tgt, values in zip(targets, work):
+            tgt[...] = np.clip(np.rint(values), 0, top)
+    return used, float(part.sum(dtype=np.float64)), interpolated
+
+
+def _halve(weight: np.ndarray) -> np.ndarray:
+    """A luma-resolution weight at 4:2:0 chroma resolution (the mean of each 2x2)."""
+    h, w = weight.shape
+    return cv2.resize(weight, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+
+
+def _interpolate(cover: np.ndarray, cover_c: np.ndarray, work: list[np.ndarray], subs: list[int]) -> float:
+    """Push-pull over the box's pixels whose total weight is below :data:`_TRUSTED` (and a
+    margin of known pixels around them), in place; returns the sum of their interpolated
+    weight (0 where nothing is)."""
+    if cover.min() >= _TRUSTED:
+        return 0.0
+    hole = cover < _TRUSTED
+    rows, cols = np.flatnonzero(hole.any(axis=1)), np.flatnonzero(hole.any(axis=0))
+    h, w = cover.shape
+    hx0, hy0 = cols[0] // 2 * 2, rows[0] // 2 * 2
+    hx1, hy1 = min(w, (cols[-1] + 2) // 2 * 2), min(h, (rows[-1] + 2) // 2 * 2)
+    interpolated = float(np.clip(1.0 - cover[hy0:hy1, hx0:hx1] / _TRUSTED, 0.0, 1.0).sum())
+    for sub in sorted(set(subs)):  # the planes of one size in one pyramid, as channels
+        group = [tgt for tgt, s in zip(work, subs) if s == sub]
+        c = cover if sub == 1 else cover_c
+        pad = 16 // sub
+        ry0, ry1 = max(hy0 // sub - pad, 0), min(hy1 // sub + pad, c.shape[0])
+        rx0, rx1 = max(hx0 // sub - pad, 0), min(hx1 // sub + pad, c.shape[1])
+        trust = np.minimum(c[ry0:ry1, rx0:rx1] * np.float32(1 / _TRUSTED), 1.0)
+        parts = [tgt[ry0:ry1, rx0:rx1] for tgt in group]
+        values = (parts[0] if len(parts) == 1 else np.dstack(parts)).astype(np.float32)
+        values = push_pull(values, trust)
+        if group[0].dtype == np.uint8:  # rounded and saturated in one step
+            values = cv2.convertScaleAbs(values)
+        for i, part in enumerate(parts):
+            part[...] = values if values.ndim == 2 else values[..., i]
+    return interpolated
 
 
 def neighbour_order(offsets: tuple[int, ...] = NEIGHBOUR_OFFSETS) -> list[int]:
