@@ -387,6 +387,11 @@ def _handover(held: dict, i: int, planner: RollingPlanner, fill_mode: str = "non
     correction = planner.correction(i)
     full = np.vstack([correction, [0.0, 0.0, 1.0]])
     sources = []
+    w, h = planner.width, planner.height
+    if not fill.border_strips(correction, w, h, fill.default_feather(w, h)):
+        past[i] = item.planes  # the frame covers the whole output: it needs no neighbour
+        past.pop(i - max(fill.NEIGHBOUR_OFFSETS), None)
+        return item, correction, sources
     for j, to_i in planner.neighbour_maps(i, fill.neighbour_order()):
         planes = past.get(j) if j < i else getattr(held.get(j), "planes", None)
         if planes is not None:
@@ -403,8 +408,7 @@ def _warp_stage(decided, fill_stats: list | None = None, shutter: ShutterCorrect
             if frame is None:
                 frame = warp.warp_planes(item.planes, matrix)
         else:
-            frame, filled, stats = fill.fill_frame(item.planes, matrix, sources)
-            stats.mask = fill.small_mask(filled)
+            frame, _, stats = fill.fill_frame(item.planes, matrix, sources)  # stats.mask: the filled boxes
             fill_stats.append(stats)
         yield item, frame
         item.planes = None
