@@ -101,10 +101,24 @@ def backward_points(points: np.ndarray, matrices: np.ndarray, rows: np.ndarray, 
     """
     m, r = _check_bands(matrices, rows)
     q = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    mid = matrices_at_rows(m, r, [0.5 * (r[0] + r[-1])])[0]
-    p = _apply_inverse(np.broadcast_to(mid, (len(q), 2, 3)), q)
+    coef = m.reshape(len(m), 6)
+    if len(r) > 1:  # per segment: the coefficients at its start row and their slope per row
+        slope = np.diff(coef, axis=0) / np.diff(r)[:, None]
+    qx, qy = q[:, 0], q[:, 1]
+
+    def solve(c: np.ndarray) -> np.ndarray:  # (n, 6) maps [a b tx; c d ty] inverted at q
+        a, b, tx, cc, d, ty = c.T
+        det = a * d - b * cc
+        x, y = qx - tx, qy - ty
+        return np.column_stack([(d * x - b * y) / det, (-cc * x + a * y) / det])
+
+    mid = matrices_at_rows(m, r, [0.5 * (r[0] + r[-1])])[0].reshape(1, 6)
+    p = solve(np.broadcast_to(mid, (len(q), 6)))
+    if len(r) == 1:
+        return p
     for _ in range(steps):  # the row an output pixel comes from fixes its correction
-        p = _apply_inverse(matrices_at_rows(m, r, p[:, 1]), q)
+        k = np.clip(np.searchsorted(r, p[:, 1]) - 1, 0, len(r) - 2)
+        p = solve(coef[k] + (p[:, 1] - r[k])[:, None] * slope[k])
     return p
 
 
@@ -151,6 +165,15 @@ def plane_maps(matrices: np.ndarray, rows: np.ndarray, width: int, height: int, 
     return dense(px), dense(py)
 
 
+def _chroma_maps(luma: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """4:2:0 chroma maps from the luma maps: chroma sample ``c`` sits at luma ``2 c + 0.5``, the
+    centre of a 2x2 luma block, where the (locally affine) map is the block's mean; in chroma
+    pixels ``(p - 0.5) / 2``."""
+    h, w = luma[0].shape
+    return tuple(((cv2.resize(m, (w // 2, h // 2), interpolation=cv2.INTER_AREA) - 0.5) * 0.5).astype(np.float32)
+                 for m in luma)
+
+
 def _remap(plane: np.ndarray, maps: tuple[np.ndarray, np.ndarray], out: np.ndarray | None = None) -> np.ndarray:
     return cv2.remap(np.ascontiguousarray(plane), maps[0], maps[1], interpolation=cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_REPLICATE, dst=out)
@@ -194,7 +217,7 @@ def warp_planes_rolling(frame: np.ndarray, matrices: np.ndarray, rows: np.ndarra
     hc, wc = h // 2, w // 2
     src, out = np.ascontiguousarray(arr).reshape(-1), np.empty(arr.size, dtype=arr.dtype)
     luma = plane_maps(matrices, rows, w, h, step=step)
-    chroma = plane_maps(matrices, rows, w, h, subsample=2, step=max(1, step // 2))
+    chroma = _chroma_maps(luma)
     offset = 0
     for (ph, pw), maps in (((h, w), luma), ((hc, wc), chroma), ((hc, wc), chroma)):
         size = ph * pw
