@@ -154,6 +154,7 @@ class StabilizationResult:
     fill_stats: list = field(default_factory=list)  # one fill.FillStats per frame, full-frame mode
     readout_ms: float | None = None  # the rolling-shutter readout found (None: not estimated)
     rolling_rows: bool = False  # whether frames were warped row by row (a rolling shutter corrected)
+    row_corrections: tuple | None = None  # then ((N, K, 2, 3) input -> output maps, (K,) their input rows)
 
     @property
     def n_frames(self) -> int:
@@ -485,7 +486,8 @@ def _run(job: StabilizationJob, progress: Progress | None) -> StabilizationResul
                                frames_written=writer.frames_written, fill=job.fill, fill_stats=fill_stats,
                                readout_ms=None if shutter is None or shutter.readout_s is None
                                else 1000.0 * shutter.readout_s,
-                               rolling_rows=shutter is not None and shutter.corrected)
+                               rolling_rows=shutter is not None and shutter.corrected,
+                               row_corrections=shutter.row_corrections if shutter is not None else None)
 
 
 def _is_closed_pipe(err: BaseException) -> bool:

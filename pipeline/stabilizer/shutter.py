@@ -135,6 +135,11 @@ class ShutterCorrection:
         """Whether frames are warped row by row (a readout found and a whole-clip plan)."""
         return self._matrices is not None
 
+    @property
+    def row_corrections(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """``((N, K, 2, 3) input -> output maps, (K,) their input rows)`` once corrected, else None."""
+        return None if self._matrices is None else (self._matrices, self._rows)
+
     def warp(self, frame: int, planes: np.ndarray) -> np.ndarray | None:
         """Frame ``frame``'s planes warped row by row, or None when its similarity warp applies."""
         if self._matrices is None or frame >= len(self._matrices):
