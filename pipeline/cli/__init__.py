@@ -248,9 +248,9 @@ def _args_stabilize(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fill", choices=("none", "neighbours"), default="none",
                    help="'neighbours': keep the full frame, filling the border a correction uncovers from "
                         "motion-compensated neighbouring frames (--crop is then the fillable margin)")
-    p.add_argument("--rolling-shutter", default="auto", metavar="auto|off|MS",
-                   help="'auto' (default): estimate the camera's readout and, when it has one, rectify each "
-                        "row (jello); 'off'; or a known readout in milliseconds")
+    p.add_argument("--rolling-shutter", default="off", metavar="off|auto|MS",
+                   help="'auto': estimate the camera's readout and, when it has one, rectify each row (jello); "
+                        "a known readout in milliseconds; 'off' (default, for now: see docs/rolling-shutter.md)")
     p.add_argument("--stabilize-zoom", default="auto", choices=("auto", "on", "off"),
                    help="smooth the zoom too: 'auto' (default) unless its jitter looks like parallax "
                    "rather than hand shake")

@@ -158,17 +158,17 @@ def _runners(source: Path, outputs: dict[str, Path], methods: Sequence[str], *, 
 
 #: A method name ending in this runs it in full-frame mode (``stabilize --fill neighbours``).
 FULL_FRAME_SUFFIX = "+full"
-GLOBAL_SHUTTER_SUFFIX = "+global"
+ROLLING_SHUTTER_SUFFIX = "+rs"
 
 
 def split_method(method: str) -> tuple[str, list[str]]:
     """A benchmark method name -> (the ``--motion`` estimator, further ``stabilize`` options):
-    ``learned+full`` is the default estimator in full-frame mode, ``learned+global`` the
-    default with its rolling-shutter correction off (every frame one similarity)."""
+    ``learned+full`` is the default estimator in full-frame mode, ``learned+rs`` with the
+    rolling-shutter correction on (``--rolling-shutter auto``)."""
     if method.endswith(FULL_FRAME_SUFFIX):
         return method[:-len(FULL_FRAME_SUFFIX)], ["--fill", "neighbours"]
-    if method.endswith(GLOBAL_SHUTTER_SUFFIX):
-        return method[:-len(GLOBAL_SHUTTER_SUFFIX)], ["--rolling-shutter", "off"]
+    if method.endswith(ROLLING_SHUTTER_SUFFIX):
+        return method[:-len(ROLLING_SHUTTER_SUFFIX)], ["--rolling-shutter", "auto"]
     return method, []
 
 

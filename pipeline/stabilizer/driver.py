@@ -102,7 +102,7 @@ class StabilizationJob:
     live: bool = False
     auto_lookahead: bool = False  # "auto" on a file: the whole clip while it fits BUFFER_MB
     fill: str = "none"  # "neighbours": full-frame output, the crop ratio is the fillable margin
-    rolling_shutter: float | None = None  # readout in seconds (0: off), None: estimated (stabilizer.shutter)
+    rolling_shutter: float | None = 0.0  # readout in seconds (0: off), None: estimated (stabilizer.shutter)
 
     @property
     def lookahead_frames(self) -> int | None:
@@ -232,7 +232,7 @@ def prepare_stabilization(input_path: str | os.PathLike | BinaryIO, output_path:
                           min_crop: float = DEFAULT_MIN_CROP, smoothing_options: dict | None = None,
                           estimator=None, crf: int = 18, stabilize_zoom: bool | str = STABILIZE_ZOOM,
                           lookahead: float | str | None = "auto", fill_mode: str = "none",
-                          rolling_shutter: str | float = "auto") -> StabilizationJob:
+                          rolling_shutter: str | float = "off") -> StabilizationJob:
     """Check a request before any work, open the input and build the estimator.
 
     Parameters
@@ -254,8 +254,9 @@ def prepare_stabilization(input_path: str | os.PathLike | BinaryIO, output_path:
     fill_mode : ``"none"`` (crop to what every frame covers) or ``"neighbours"`` (the full
         frame, its uncovered border filled from neighbouring frames, :mod:`fill`; ``crop``
         is then the planner's margin: at most ``(1 - crop) / 2`` of each side is filled).
-    rolling_shutter : ``"auto"`` (estimate the readout and correct it where the plan is the
-        whole clip's, :mod:`pipeline.stabilizer.shutter`), ``"off"``, or a known readout in ms.
+    rolling_shutter : ``"off"`` (the default: every frame one similarity), ``"auto"`` (estimate
+        the readout and correct it where the plan is the whole clip's,
+        :mod:`pipeline.stabilizer.shutter`), or a known readout in ms.
 
     Raises
     ------
@@ -500,7 +501,7 @@ def stabilize_video(input_path: str | os.PathLike, output_path: str | os.PathLik
                     smoothing: str = DEFAULT_SMOOTHING, crop: str | float = "auto", min_crop: float = DEFAULT_MIN_CROP,
                     smoothing_options: dict | None = None, estimator=None, crf: int = 18,
                     stabilize_zoom: bool | str = STABILIZE_ZOOM, lookahead: float | str | None = "auto",
-                    fill_mode: str = "none", rolling_shutter: str | float = "auto",
+                    fill_mode: str = "none", rolling_shutter: str | float = "off",
                     progress: Progress | None = None) -> StabilizationResult:
     """Stabilize a video into ``output_path`` (H.264; the input's size, timing, aspect,
     audio and subtitles).

@@ -1,4 +1,4 @@
-"""The streaming pass corrects a rolling shutter by itself, and leaves a global shutter alone."""
+"""The streaming pass corrects a rolling shutter by itself (``auto``), and leaves a global shutter alone."""
 
 import numpy as np
 
@@ -30,10 +30,10 @@ def _wobble(out, traj, scene) -> float:
     return run.registered_measures(refs[::5], decoded[::5], None, W, H)["wobble_px"]
 
 
-def test_the_default_finds_a_30ms_readout_and_removes_most_of_the_wobble(tmp_path):
+def test_auto_finds_a_30ms_readout_and_removes_most_of_the_wobble(tmp_path):
     video, traj, scene = _clip(tmp_path, 0.03)
-    auto = stabilize_video(video, tmp_path / "auto.mp4")
-    off = stabilize_video(video, tmp_path / "off.mp4", rolling_shutter="off")
+    auto = stabilize_video(video, tmp_path / "auto.mp4", rolling_shutter="auto")
+    off = stabilize_video(video, tmp_path / "off.mp4")  # the default
     assert auto.rolling_rows and not off.rolling_rows
     assert abs(auto.readout_ms - 30.0) < 6.0
     assert off.readout_ms is None
@@ -44,7 +44,7 @@ def test_the_default_finds_a_30ms_readout_and_removes_most_of_the_wobble(tmp_pat
 
 def test_a_global_shutter_clip_is_left_exactly_as_without_the_model(tmp_path):
     video, _, _ = _clip(tmp_path, 0.0)
-    auto = stabilize_video(video, tmp_path / "auto.mp4")
+    auto = stabilize_video(video, tmp_path / "auto.mp4", rolling_shutter="auto")
     off = stabilize_video(video, tmp_path / "off.mp4", rolling_shutter="off")
     assert not auto.rolling_rows
     assert auto.readout_ms is not None and auto.readout_ms <= 2.0
