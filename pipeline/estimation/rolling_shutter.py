@@ -66,12 +66,9 @@ MIN_TRACKS = 12
 #: The frame's tracks are kept unless the decluttered frame's similarity is this much closer
 #: to the global motion (tracking px at the corners).
 AGREE_PX = 0.5
-#: A mid-exposure pair motion of the path farther than this from the global estimator's
-#: (tracking px at the corners) is not trusted (dragged tracks): a 30 ms readout under a
-#: 13 Hz, 2.5 px vibration and hand shake biases a global similarity by up to ~2-3 px there
-#: (measured: 2 px let too few pairs through, 0.59 px residual shake instead of 0.36 on the
-#: clean 30 ms yardstick clip).
-STRAY_PX = 3.0
+#: Fewer decluttered corners than this fraction landing near the global motion's prediction
+#: mean the global motion lost the scene (a wide search is tried).
+LOST_FRACTION = 0.3
 #: A track farther than this from where the global motion puts it is not scene (tracking
 #: px): larger than the refinement's gate, since a rolling shutter moves rows apart.
 GATE_PX = 4.0
@@ -179,6 +176,24 @@ def band_motions(p0: np.ndarray, p1: np.ndarray, width: int, height: int, *, wei
     return BandMotions(params, rows0, rows1, support, int(width), int(height))
 
 
+def wide_search(prev_gray: np.ndarray, curr_gray: np.ndarray, corners: np.ndarray | None) -> np.ndarray | None:
+    """A pair's similarity with no prediction: pyramidal Lucas-Kanade from zero motion and a
+    RANSAC similarity (None when too few corners track)."""
+    if corners is None or len(corners) < MIN_TRACKS:
+        return None
+    h, w = prev_gray.shape
+    moved, status, _ = cv2.calcOpticalFlowPyrLK(prev_gray, curr_gray, corners.astype(np.float32), None,
+                                                winSize=(15, 15), maxLevel=3)
+    ok = status.ravel() == 1
+    if ok.sum() < MIN_TRACKS:
+        return None
+    m, inliers = cv2.estimateAffinePartial2D(corners.reshape(-1, 2)[ok], moved.reshape(-1, 2)[ok],
+                                             method=cv2.RANSAC, ransacReprojThreshold=GATE_PX)
+    if m is None or inliers is None or inliers.sum() < MIN_TRACKS:
+        return None
+    return motion.matrix_to_params(m, w, h)
+
+
 def pair_band_motions(prev_gray: np.ndarray, curr_gray: np.ndarray, corners: np.ndarray | None,
                       global_params: np.ndarray, *, n_bands: int = BAND_COUNT,
                       decluttered: tuple | None = None) -> BandMotions | None:
@@ -193,7 +208,12 @@ def pair_band_motions(prev_gray: np.ndarray, curr_gray: np.ndarray, corners: np.
         (:func:`pipeline.estimation.network_input.declutter`: rain and snow opened away) and
         its own corners. Both are then tracked and the frame's tracks kept unless the
         decluttered ones' similarity is :data:`AGREE_PX` closer to the global motion (the
-        frame is the more precise; in falling snow its tracks follow the flakes).
+        frame is the more precise; in falling snow its tracks follow the flakes). When
+        fewer than :data:`LOST_FRACTION` of the decluttered corners land near the global
+        motion's prediction, the global motion is not the scene's (under a long readout
+        the default estimator can lose it to the flakes): the decluttered pair is searched
+        without a prediction (:func:`wide_search`) and tracked from there if more of its
+        corners agree.
 
     Returns
     -------
@@ -204,6 +224,13 @@ def pair_band_motions(prev_gray: np.ndarray, curr_gray: np.ndarray, corners: np.
     candidates = [(prev_gray, curr_gray, corners)] + ([tuple(decluttered)] if decluttered is not None else [])
     for k, (a, b, c) in enumerate(candidates):
         p0, p1 = track_corners(a, b, c, global_params)
+        if k and c is not None and len(p0) < LOST_FRACTION * len(c):
+            start = wide_search(a, b, c)
+            if start is not None:
+                q0, q1 = track_corners(a, b, c, start)
+                if len(q0) > len(p0):
+                    found = []  # the frame's tracks followed the global motion, which is lost
+                    p0, p1 = q0, q1
         if len(p0) < MIN_TRACKS:
             continue
         fit, _ = weighted_similarity(p0, p1, np.ones(len(p0)), w, h)
@@ -468,15 +495,17 @@ def mid_exposure_track(path: ShutterPath, track: MotionTrack, bands: Sequence[Ba
     """The pair motions between the frames' mid-exposure instants, for the planner.
 
     A global similarity fitted to a rolling-shutter pair is biased (the skew of a sideways
-    shake is half a rotation), so the plan should follow the path's
-    ``c(i + 1 + r/2) - c(i + r/2)`` instead. Pairs without band motions, or whose path
-    motion is more than :data:`STRAY_PX` from the track's (dragged tracks: the global
-    estimator is the robust one), keep the track's motion. With a global shutter (readout 0)
-    the bands say nothing the global estimator did not, and the track is returned as is.
+    shake is half a rotation; the default estimator's refinement also drops the rows a long
+    readout moves apart, and can lose the scene), so the plan should follow the path's
+    ``c(i + 1 + r/2) - c(i + r/2)`` instead. Pairs without band motions keep the track's
+    motion. With a global shutter (readout 0) the bands say nothing the global estimator did
+    not, and the track is returned as is. (Measured: falling back to the track where the two
+    disagree by more than 3 px at the corners left 1.1 px of shake instead of 0.38 px on the
+    30 ms yardstick clip of a real still: there the track was the one that strayed.)
 
     Parameters
     ----------
-    path : the clip's :class:`ShutterPath` (its ``height``: the tracking image's).
+    path : the clip's :class:`ShutterPath`.
     track : the global pair motions (:class:`pipeline.estimation.protocol.MotionTrack`).
     bands : one :class:`BandMotions` (or None) per pair of ``track``.
     """
@@ -486,9 +515,7 @@ def mid_exposure_track(path: ShutterPath, track: MotionTrack, bands: Sequence[Ba
     mids = path.at(path.mid_exposure(np.arange(n + 1)))
     params = motion.from_additive(mids[1:] - mids[:-1])
     observed = np.array([b is not None and b.support.sum() > 0 for b in bands], dtype=bool)
-    w, h = path.height * track.width / max(track.height, 1), path.height
-    near = corner_distance_px(params, track.params, w, h) <= STRAY_PX
-    params = np.where((observed & near)[:, None], params, track.params)
+    params = np.where(observed[:, None], params, track.params)
     return MotionTrack(params=params, ok=track.ok.copy(), n_inliers=track.n_inliers.copy(), width=track.width,
                        height=track.height)
 

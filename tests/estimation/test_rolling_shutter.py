@@ -126,7 +126,7 @@ def test_a_window_of_the_clip_gives_the_same_path_at_the_same_times():
     assert np.ptp(window.at(t)[:, 0] - whole.at(t)[:, 0]) * L < 0.05
 
 
-def test_mid_exposure_track_follows_the_path_unless_it_strays():
+def test_mid_exposure_track_follows_the_path_where_it_has_bands():
     from pipeline.estimation.protocol import MotionTrack
 
     readout = 0.6
@@ -135,12 +135,13 @@ def test_mid_exposure_track_follows_the_path_unless_it_strays():
     truth = motion.from_additive(_path(np.arange(1, 41) + readout / 2) - _path(np.arange(40) + readout / 2))
     biased = truth.copy()
     biased[:, 2] += 0.002                                   # a global fit's rotation bias (~0.3 px at the corners)
-    biased[7, 0] += 10.0 / L                                # and one pair the path cannot be (10 px away)
+    biased[7, 0] += 10.0 / L                                # and one pair it lost (10 px away)
+    bands[12] = None                                        # a pair with no band motions
     track = MotionTrack(biased, np.ones(40, bool), np.zeros(40, int), W, H)
     mid = rs.mid_exposure_track(path, track, bands)
     err = np.abs(mid.params - truth)[:, :2] * L
-    assert np.delete(err, 7, axis=0).max() < 0.1
-    np.testing.assert_allclose(mid.params[7], biased[7])    # strayed: the global motion is kept
+    assert np.delete(err, 12, axis=0).max() < 0.1
+    np.testing.assert_allclose(mid.params[12], biased[12])  # unobserved: the global motion is kept
     assert rs.mid_exposure_track(rs.fit_path(bands, 0.0), track, bands) is track  # global shutter: unchanged
 
 
@@ -168,3 +169,15 @@ def test_streaming_state_estimates_the_readout_once_warm():
     window = state.path(20, 60)
     assert window.times[0] == 20 and window.readout == first
     assert rs.RollingShutterState(readout=0.3).path(0, 10).readout == 0.3  # a known readout: no estimate
+
+
+def test_a_lost_global_motion_is_searched_for_on_the_decluttered_pair():
+    from pipeline.estimation.refine import find_corners
+
+    tex = _texture(5)
+    prev, curr = tex[30:30 + H, 30:30 + W], tex[30:30 + H, 22:22 + W]   # the scene moves 8 px right
+    lost = np.array([0.0, 0.0, 0.0, 1.0])                               # the global motion says it stood still
+    b = rs.pair_band_motions(prev, curr, find_corners(prev), lost, decluttered=(prev, curr, find_corners(prev)))
+    assert b is not None and (b.support > 0).all()
+    assert np.allclose(b.params[:, 0] * L, 8.0, atol=0.1)
+    assert rs.pair_band_motions(prev, curr, find_corners(prev), lost) is None  # without the search: nothing holds
