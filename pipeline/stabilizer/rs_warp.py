@@ -246,3 +246,28 @@ def plan_corrections(path, delta: np.ndarray, crops, width: int, height: int, *,
         reference = path.at(path.mid_exposure(i))[0]
         out[i] = rectifying_corrections(d, samples, reference, width, height, crop=float(crops[i]))
     return out, rows
+
+
+def rectification_margin(path, n_frames: int, width: int, height: int, *, n_rows: int = 16) -> float:
+    """The most (px) the rectification moves any frame corner beyond the frame's own correction.
+
+    The planner keeps the crop window inside each frame's similarity-corrected input; the
+    per-row rectification (``c(mid) - c(row)``) then moves rows by up to this much more,
+    so a window this many pixels smaller on each side keeps every row covered.
+
+    Parameters
+    ----------
+    path : :class:`pipeline.estimation.rolling_shutter.ShutterPath` of the clip.
+    n_frames : frames of the clip.
+    width, height : the video's frame size (px).
+    """
+    if path.readout <= 0.0 or n_frames == 0:
+        return 0.0
+    rows = sample_rows(height, n_rows)
+    frames = np.arange(n_frames)
+    samples = path.at(path.row_times(frames[:, None], rows[None, :], height).reshape(-1)).reshape(n_frames, -1, 4)
+    offsets = path.at(path.mid_exposure(frames))[:, None, :] - samples             # (N, R, 4) additive
+    maps = motion.additive_to_matrix(offsets, width, height)                        # (N, R, 2, 3)
+    corners = np.array([[0.0, 0.0], [width - 1.0, 0.0], [0.0, height - 1.0], [width - 1.0, height - 1.0]])
+    moved = np.einsum("nrij,kj->nrki", maps[..., :2], corners) + maps[..., None, :, 2]
+    return float(np.linalg.norm(moved - corners, axis=-1).max())

@@ -105,3 +105,19 @@ def test_rejects_bad_input():
         rs_warp.warp_planes_rolling(np.zeros((5, H, W), np.uint8), _shifts(lambda y: 0 * y, rows), rows)
     with pytest.raises(ValueError):
         rs_warp.backward_points(np.zeros((1, 2)), _shifts(lambda y: 0 * y, rows), rows[::-1])
+
+
+def test_rectification_margin_bounds_the_rows_offsets():
+    from pipeline.estimation.rolling_shutter import ShutterPath
+
+    times = np.arange(0, 12, 1 / 12)
+    values = np.zeros((len(times), 4))
+    L = motion.reference_length(W, H)
+    values[:, 0] = 3.0 * np.sin(2 * np.pi * times / 3) / L          # 3 px at 10 Hz (30 fps)
+    path = ShutterPath(times, values, 0.9, H)
+    margin = rs_warp.rectification_margin(path, 10, W, H)
+    rows = rs_warp.sample_rows(H)
+    worst = max(np.abs(path.at(path.mid_exposure(i))[0, 0] - path.at(path.row_times(i, rows, H))[:, 0]).max() * L
+                for i in range(10))
+    assert margin == pytest.approx(worst, rel=1e-6)                  # pure translation: the corners move as much
+    assert rs_warp.rectification_margin(ShutterPath(times, values, 0.0, H), 10, W, H) == 0.0

@@ -40,6 +40,7 @@ from pipeline.evaluation.yardstick.rendering import fit_scene, pick_scenes, rend
 from pipeline.evaluation.yardstick.run import INPUT, VIDSTAB, _clean_json, write_input
 from pipeline.evaluation.yardstick.trajectory import DEFAULT_FPS, DEFAULT_FRAMES, DEFAULT_SIZE, MotionSpec, full_maps
 from pipeline.stabilizer import rs_warp
+from pipeline.stabilizer.options import MIN_CROP_RATIO
 from pipeline.stabilizer.plan import StabilizationPlan, plan_stabilization
 
 #: Our rolling-shutter-aware method's name in the tables.
@@ -135,8 +136,14 @@ def stabilize_rolling_shutter(video: Path, *, track: MotionTrack | None = None, 
     estimate = rs.estimate_readout(bands)
     track = rs.mid_exposure_track(estimate.path, track, bands)
     plan = plan_stabilization(track, crop=crop)
-    crops = plan.crops if plan.crops is not None else plan.crop
-    matrices, rows = rs_warp.plan_corrections(estimate.path, plan.delta, crops, width, height, n_rows=n_rows)
+    matrices, rows = rs_warp.plan_corrections(estimate.path, plan.delta, plan.crop, width, height, n_rows=n_rows)
+    if any(rs_warp.border_rows(m, rows, width, height) for m in matrices):
+        # the plan's window holds the frames' corrections, not the rows' rectification on
+        # top: plan again with a window that much smaller on each side
+        margin = rs_warp.rectification_margin(estimate.path, len(matrices), width, height, n_rows=n_rows)
+        tighter = max(MIN_CROP_RATIO, plan.crop - 2.0 * margin / min(width, height))
+        plan = plan_stabilization(track, crop=tighter)
+        matrices, rows = rs_warp.plan_corrections(estimate.path, plan.delta, plan.crop, width, height, n_rows=n_rows)
     result = RollingShutterResult(track, plan, estimate, matrices, rows, width, height)
     if output is not None:
         info = video_io.probe_video(video)
