@@ -66,69 +66,59 @@ class ShutterCorrection:
 
     def __init__(self, width: int, height: int, fps: float, *, readout_s: float | None = None):
         self.width, self.height, self.fps = int(width), int(height), float(fps) or 30.0
-        self._known = None if readout_s is None else float(readout_s) * self.fps
-        self.state = rs.RollingShutterState(warmup=WARMUP, readout=self._known)
-        self.estimate = None
+        # the state holds the readout (a fraction of the frame interval): given, or estimated
+        # once WARMUP pairs are in
+        self.state = rs.RollingShutterState(warmup=WARMUP,
+                                            readout=None if readout_s is None else float(readout_s) * self.fps)
+        self._path = None
         self._matrices: np.ndarray | None = None
         self._rows: np.ndarray | None = None
-        self._decided = self._known is not None
 
     @property
     def readout_s(self) -> float | None:
         """The clip's readout in seconds (None until it is known)."""
-        r = self._readout()
+        r = self.state.readout
         return None if r is None else r / self.fps
 
     @property
     def measuring(self) -> bool:
         """Whether the next pair's band motions are still wanted."""
-        if self._known == 0.0:
-            return False
-        r = self._readout()
-        return r is None or r / self.fps >= MIN_READOUT_S
-
-    def _readout(self) -> float | None:
-        if self._known is not None:
-            return self._known
-        if len(self.state.bands) >= WARMUP:
-            return self.state.readout
-        return None
+        r = self.readout_s
+        return r is None or r >= MIN_READOUT_S
 
     def add(self, estimator, prev_state, curr_state, pair) -> None:
         """Record pair ``(prev, curr)``'s band motions (or nothing once they no longer matter)."""
         if not self.measuring:
             return
         inputs = getattr(estimator, "band_inputs", None)
-        images = inputs(prev_state, curr_state) if inputs is not None else None
-        if images is None:  # an estimator without tracking images: no rolling-shutter model
-            self._known = 0.0
+        if inputs is None:  # an estimator without tracking images: no rolling-shutter model
+            self.state = rs.RollingShutterState(readout=0.0)
             return
+        images = inputs(prev_state, curr_state)
         self.state.add_pair(*images[:3], pair.params, ok=bool(pair.ok), decluttered=images[3])
 
     @property
     def active(self) -> bool:
-        """Whether the clip has a readout worth correcting (decided once enough pairs are known)."""
-        r = self._readout()
-        if r is None and not self._decided and len(self.state.bands) >= MIN_PAIRS:
-            self.estimate = rs.estimate_readout(self.state.bands)
-            self._known, self._decided = self.estimate.readout, True
-            r = self._known
-        return r is not None and r / self.fps >= MIN_READOUT_S
+        """Whether the clip has a readout worth correcting; a clip shorter than the warm-up
+        but of at least MIN_PAIRS pairs is decided on what it has."""
+        if self.state.readout is None and len(self.state.bands) >= MIN_PAIRS:
+            self.state.warmup = len(self.state.bands)
+        r = self.readout_s
+        return r is not None and r >= MIN_READOUT_S
 
     def plan_track(self, track: MotionTrack) -> MotionTrack:
         """The motions the whole-clip plan follows: between mid-exposure instants when active."""
         if not self.active or len(self.state.bands) != len(track.params):
             return track
-        self._path = rs.fit_path(self.state.bands, self._readout())
+        self._path = self.state.path()
         return rs.mid_exposure_track(self._path, track, self.state.bands)
 
     def plan_corrections(self, plan) -> None:
         """Per-row corrections of every frame of a whole-clip ``plan`` (after :meth:`plan_track`)."""
-        path = getattr(self, "_path", None)
-        if path is None:
+        if self._path is None:
             return
         crops = plan.crops if plan.crops is not None else plan.crop
-        self._matrices, self._rows = rs_warp.plan_corrections(path, plan.delta, crops, self.width, self.height)
+        self._matrices, self._rows = rs_warp.plan_corrections(self._path, plan.delta, crops, self.width, self.height)
 
     @property
     def corrected(self) -> bool:
