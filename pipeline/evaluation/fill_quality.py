@@ -218,15 +218,12 @@ def _night_sensor(scene: Scene, traj: Trajectory, pad: int, rng: np.random.Gener
     the lamp-lit still in linear light, motion-blurred, through the night sensor) on the
     padded sensor; the lamps are those of the unpadded frame (same scale, same draws)."""
     t = still_trajectory(scene.image, traj)
-    h, w = scene.image.shape[:2]
-    linear = degrade.to_linear(scene.image)
-    linear += weather._lamps(rng, h, w, t.height / 270.0)
-    offsets = ((np.arange(weather.NIGHT_SUBFRAMES) + 0.5) / weather.NIGHT_SUBFRAMES * weather.NIGHT_SHUTTER
-               - weather.NIGHT_SHUTTER / 2)
+    linear = weather.lit_still(scene, t, rng)
     ws, hs = t.width + 2 * pad, t.height + 2 * pad
     out = np.empty((t.n_frames, hs, ws, 3), np.uint8)
     for i in range(t.n_frames):
-        views = render_views(linear, shift(pad) @ t.frames_at(i + offsets), ws, hs, interpolation=cv2.INTER_CUBIC)
+        views = render_views(linear, shift(pad) @ t.frames_at(i + weather.NIGHT_OFFSETS), ws, hs,
+                             interpolation=cv2.INTER_CUBIC)
         out[i] = degrade.night_sensor(views.mean(axis=0), rng)
     return out
 
@@ -236,7 +233,7 @@ def render_sensor(scene: Scene, traj: Trajectory, condition: str, pad: int, *, s
     """(N, H + 2 pad, W + 2 pad, 3) uint8: the padded frames under ``condition``, seeded as the
     yardstick seeds it (``clean``: :func:`render_clean_sensor`'s output, to save rendering it)."""
     condition = weather.canonical(condition)
-    rng = weather._condition_rng(seed, condition)
+    rng = weather.condition_rng(seed, condition)
     if condition == "night":
         return _night_sensor(scene, traj, pad, rng)
     clean = render_clean_sensor(scene, traj, pad) if clean is None else clean

@@ -39,7 +39,8 @@ def canonical(condition: str) -> str:
     return name
 
 
-def _condition_rng(seed: int, condition: str) -> np.random.Generator:
+def condition_rng(seed: int, condition: str) -> np.random.Generator:
+    """The generator of ``condition``'s overlay for ``seed`` (the same draws in every test bed)."""
     return np.random.default_rng([int(seed), 11, _ALL.index(condition)])
 
 
@@ -56,17 +57,27 @@ def _lamps(rng: np.random.Generator, h: int, w: int, scale: float) -> np.ndarray
     return layer
 
 
+#: The sub-frame times (frames, about the frame's own) a night exposure averages.
+NIGHT_OFFSETS = (np.arange(NIGHT_SUBFRAMES) + 0.5) / NIGHT_SUBFRAMES * NIGHT_SHUTTER - NIGHT_SHUTTER / 2
+
+
+def lit_still(scene: Scene, still_traj: Trajectory, rng: np.random.Generator) -> np.ndarray:
+    """The still in linear light with its street lamps (drawn from ``rng``), BGR float32;
+    ``still_traj`` is :func:`~pipeline.evaluation.yardstick.rendering.still_trajectory`'s."""
+    h, w = scene.image.shape[:2]
+    linear = degrade.to_linear(scene.image)
+    linear += _lamps(rng, h, w, still_traj.height / 270.0)
+    return linear
+
+
 def render_night(scene: Scene, traj: Trajectory, rng: np.random.Generator) -> np.ndarray:
     """(N, H, W, 3) uint8 night frames: the lit still in linear light, motion-blurred along the
     camera path, through :func:`pipeline.core.degrade.night_sensor` frame by frame."""
     t = still_trajectory(scene.image, traj)
-    h, w = scene.image.shape[:2]
-    linear = degrade.to_linear(scene.image)
-    linear += _lamps(rng, h, w, t.height / 270.0)
-    offsets = (np.arange(NIGHT_SUBFRAMES) + 0.5) / NIGHT_SUBFRAMES * NIGHT_SHUTTER - NIGHT_SHUTTER / 2
+    linear = lit_still(scene, t, rng)
     out = np.empty((t.n_frames, t.height, t.width, 3), np.uint8)
     for i in range(t.n_frames):
-        views = render_views(linear, t.frames_at(i + offsets), t.width, t.height, interpolation=cv2.INTER_CUBIC)
+        views = render_views(linear, t.frames_at(i + NIGHT_OFFSETS), t.width, t.height, interpolation=cv2.INTER_CUBIC)
         out[i] = degrade.night_sensor(views.mean(axis=0), rng)
     return out
 
@@ -81,7 +92,7 @@ def render_condition(scene: Scene, traj: Trajectory, condition: str, *, seed: in
     saves re-rendering it.
     """
     condition = canonical(condition)
-    rng = _condition_rng(seed, condition)
+    rng = condition_rng(seed, condition)
     if condition in ("night", "night-codec"):
         dark = render_night(scene, traj, rng)
         return dark if condition == "night" else degrade.block_codec(dark, fps=traj.fps)

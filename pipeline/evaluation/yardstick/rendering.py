@@ -149,21 +149,26 @@ def spline_coefficients(image: np.ndarray) -> np.ndarray:
     return np.stack([ndimage.spline_filter(img[..., k], order=3, mode="mirror") for k in range(img.shape[2])], -1)
 
 
-def render_exact(coeffs: np.ndarray, maps: np.ndarray, width: int, height: int) -> np.ndarray:
-    """(n, H, W, C) float64 views through still -> view maps at exact sub-pixel positions
-    (cubic B-spline of :func:`_spline` coefficients): the geometry of every rendered frame is
-    its map to float precision."""
+def sample_spline(coeffs: np.ndarray, sx: np.ndarray, sy: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """(h, w, C) float64: the cubic B-spline of ``coeffs`` (:func:`spline_coefficients`) at still
+    positions ``sx``, ``sy`` ((h, w) each), exactly (no 1/32 px quantisation); into ``out`` if given."""
     from scipy import ndimage
 
+    out = np.empty(sx.shape + (coeffs.shape[2],)) if out is None else out
+    for k in range(coeffs.shape[2]):
+        out[..., k] = ndimage.map_coordinates(coeffs[..., k], [sy, sx], order=3, prefilter=False, mode="mirror")
+    return out
+
+
+def render_exact(coeffs: np.ndarray, maps: np.ndarray, width: int, height: int) -> np.ndarray:
+    """(n, H, W, C) float64 views through still -> view maps at exact sub-pixel positions
+    (:func:`sample_spline`): the geometry of every rendered frame is its map to float precision."""
     ys, xs = np.mgrid[0:height, 0:width].astype(np.float64)
     out = np.empty((len(maps), height, width, coeffs.shape[2]))
     for i, m in enumerate(np.asarray(maps)):
         inv = np.linalg.inv(full_maps(m))
-        sx = inv[0, 0] * xs + inv[0, 1] * ys + inv[0, 2]
-        sy = inv[1, 0] * xs + inv[1, 1] * ys + inv[1, 2]
-        for k in range(coeffs.shape[2]):
-            out[i, ..., k] = ndimage.map_coordinates(coeffs[..., k], [sy, sx], order=3, prefilter=False,
-                                                     mode="mirror")
+        sample_spline(coeffs, inv[0, 0] * xs + inv[0, 1] * ys + inv[0, 2], inv[1, 0] * xs + inv[1, 1] * ys + inv[1, 2],
+                      out[i])
     return out
 
 

@@ -40,9 +40,9 @@ import cv2
 import numpy as np
 
 from pipeline.core import degrade, motion
-from pipeline.evaluation.yardstick.conditions import NIGHT_SHUTTER, NIGHT_SUBFRAMES, _condition_rng, _lamps, canonical
+from pipeline.evaluation.yardstick.conditions import NIGHT_OFFSETS, canonical, condition_rng, lit_still
 from pipeline.evaluation.yardstick.measures import residual_measures
-from pipeline.evaluation.yardstick.rendering import Scene, spline_coefficients, still_trajectory
+from pipeline.evaluation.yardstick.rendering import Scene, sample_spline, spline_coefficients, still_trajectory
 from pipeline.evaluation.yardstick.trajectory import (
     DEFAULT_FPS,
     DEFAULT_FRAMES,
@@ -138,14 +138,9 @@ def _row_sources(row_maps: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarr
 def render_rolling(coeffs: np.ndarray, traj: RollingShutterTrajectory) -> np.ndarray:
     """(N, H, W, C) float64 rolling-shutter frames at exact sub-pixel positions: each row of
     frame i samples the still's B-spline ``coeffs`` through its own map at its own time."""
-    from scipy import ndimage
-
     out = np.empty((traj.n_frames, traj.height, traj.width, coeffs.shape[2]))
     for i in range(traj.n_frames):
-        sx, sy = _row_sources(traj.row_maps(i), traj.width)
-        for k in range(coeffs.shape[2]):
-            out[i, ..., k] = ndimage.map_coordinates(coeffs[..., k], [sy, sx], order=3, prefilter=False,
-                                                     mode="mirror")
+        sample_spline(coeffs, *_row_sources(traj.row_maps(i), traj.width), out[i])
     return out
 
 
@@ -159,18 +154,15 @@ def render_rolling_night(scene: Scene, traj: RollingShutterTrajectory, rng: np.r
     """Night frames as :func:`pipeline.evaluation.yardstick.conditions.render_night`, each
     motion-blur sub-frame rolling (OpenCV remap: its 1/32 px steps are far below the blur)."""
     t = still_trajectory(scene.image, traj)
-    h, w = scene.image.shape[:2]
-    linear = degrade.to_linear(scene.image)
-    linear += _lamps(rng, h, w, t.height / 270.0)
-    offsets = (np.arange(NIGHT_SUBFRAMES) + 0.5) / NIGHT_SUBFRAMES * NIGHT_SHUTTER - NIGHT_SHUTTER / 2
+    linear = lit_still(scene, t, rng)
     out = np.empty((t.n_frames, t.height, t.width, 3), np.uint8)
     for i in range(t.n_frames):
         acc = np.zeros((t.height, t.width, 3), np.float32)
-        for o in offsets:
+        for o in NIGHT_OFFSETS:
             sx, sy = _row_sources(t.row_maps(i + o), t.width)
             acc += cv2.remap(linear, sx.astype(np.float32), sy.astype(np.float32), cv2.INTER_CUBIC,
                              borderMode=cv2.BORDER_REFLECT101)
-        out[i] = degrade.night_sensor(acc / len(offsets), rng)
+        out[i] = degrade.night_sensor(acc / len(NIGHT_OFFSETS), rng)
     return out
 
 
@@ -178,7 +170,7 @@ def render_rolling_condition(scene: Scene, traj: RollingShutterTrajectory, condi
                              clean: np.ndarray | None = None) -> np.ndarray:
     """(N, H, W, 3) uint8 rolling-shutter frames under ``condition`` (seeded as the yardstick's)."""
     condition = canonical(condition)
-    rng = _condition_rng(seed, condition)
+    rng = condition_rng(seed, condition)
     if condition == "night":
         return render_rolling_night(scene, traj, rng)
     clean = render_rolling_clean(scene, traj) if clean is None else clean

@@ -37,7 +37,7 @@ from pipeline.evaluation.yardstick.conditions import CONDITIONS, canonical
 from pipeline.evaluation.yardstick.measures import VIDSTAB_OPTIONS, residual_measures
 from pipeline.evaluation.yardstick.registration import gray_frames, register_outputs, valid_mask
 from pipeline.evaluation.yardstick.rendering import fit_scene, pick_scenes, render_intended
-from pipeline.evaluation.yardstick.run import INPUT, VIDSTAB, _clean_json, write_input
+from pipeline.evaluation.yardstick.run import INPUT, VIDSTAB, clean_json, write_input
 from pipeline.evaluation.yardstick.trajectory import DEFAULT_FPS, DEFAULT_FRAMES, DEFAULT_SIZE, MotionSpec, full_maps
 from pipeline.stabilizer import rs_warp
 from pipeline.stabilizer.options import MIN_CROP_RATIO
@@ -312,5 +312,5 @@ def run_rolling_shutter_yardstick(*, readouts_ms: Sequence[float] = (0, 15, 30),
                           "vibration": vars(vibration or bed.VibrationSpec())},
                "rows": rows, "tables": tables}
     if json_path:
-        atomic_write_json(json_path, _clean_json(results))
+        atomic_write_json(json_path, clean_json(results))
     return results

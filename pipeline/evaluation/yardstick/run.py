@@ -71,12 +71,12 @@ def write_input(frames: np.ndarray, path: Path, *, fps: float = DEFAULT_FPS, crf
     return Path(path)
 
 
-def _clean_json(value):
+def clean_json(value):
     """Strict JSON: NaN and infinities become None, numpy scalars plain numbers."""
     if isinstance(value, dict):
-        return {str(k): _clean_json(v) for k, v in value.items()}
+        return {str(k): clean_json(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_clean_json(v) for v in value]
+        return [clean_json(v) for v in value]
     if isinstance(value, (np.floating, float)):
         return float(value) if math.isfinite(float(value)) else None
     if isinstance(value, (np.integer,)):
@@ -244,7 +244,7 @@ def run_yardstick(*, methods: Sequence[str] = DEFAULT_METHODS, conditions: Seque
     finally:
         if not out_dir:
             shutil.rmtree(work_root, ignore_errors=True)
-    results = _clean_json({
+    results = clean_json({
         "config": {"methods": [INPUT, *methods], "conditions": conditions, "seed": seed, "width": width,
                    "height": height, "frames": n_frames, "fps": fps, "hp_window": HP_WINDOW,
                    "motion": vars(spec or MotionSpec()), "vidstab": VIDSTAB_OPTIONS, "input_crf": INPUT_CRF,
