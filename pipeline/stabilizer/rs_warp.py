@@ -72,17 +72,29 @@ def _check_bands(matrices: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np
     return m, r
 
 
+def _row_coefficients(m: np.ndarray, r: np.ndarray):
+    """``y -> (n, 6)`` the corrections' coefficients ``[a b tx c d ty]`` at input rows ``y``:
+    linear between sample rows, continued along the end segments beyond them (per segment,
+    its start row's coefficients and their slope: one gather per call)."""
+    coef = m.reshape(len(m), 6)
+    if len(r) == 1:
+        return lambda y: np.broadcast_to(coef[0], (len(y), 6))
+    slope = np.diff(coef, axis=0) / np.diff(r)[:, None]
+
+    def at(y: np.ndarray) -> np.ndarray:
+        k = np.clip(np.searchsorted(r, y) - 1, 0, len(r) - 2)
+        return coef[k] + (y - r[k])[:, None] * slope[k]
+
+    return at
+
+
 def matrices_at_rows(matrices: np.ndarray, rows: np.ndarray, y) -> np.ndarray:
     """(n, 2, 3) corrections at input rows ``y``: linear between sample rows, and beyond them
     continued along the end segments (no kink at the frame's edge rows: the coarse map grid
     has nodes just outside the plane, and a kink there would bend the rows inside)."""
     m, r = _check_bands(matrices, rows)
     y = np.asarray(y, dtype=np.float64).reshape(-1)
-    if len(r) == 1:
-        return np.broadcast_to(m[0], (len(y), 2, 3)).copy()
-    k = np.clip(np.searchsorted(r, y) - 1, 0, len(r) - 2)
-    f = ((y - r[k]) / (r[k + 1] - r[k]))[:, None, None]
-    return (1.0 - f) * m[k] + f * m[k + 1]
+    return _row_coefficients(m, r)(y).reshape(-1, 2, 3).copy()
 
 
 def backward_points(points: np.ndarray, matrices: np.ndarray, rows: np.ndarray, *,
@@ -101,9 +113,7 @@ def backward_points(points: np.ndarray, matrices: np.ndarray, rows: np.ndarray, 
     """
     m, r = _check_bands(matrices, rows)
     q = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    coef = m.reshape(len(m), 6)
-    if len(r) > 1:  # per segment: the coefficients at its start row and their slope per row
-        slope = np.diff(coef, axis=0) / np.diff(r)[:, None]
+    at = _row_coefficients(m, r)
     qx, qy = q[:, 0], q[:, 1]
 
     def solve(c: np.ndarray) -> np.ndarray:  # (n, 6) maps [a b tx; c d ty] inverted at q
@@ -112,21 +122,10 @@ def backward_points(points: np.ndarray, matrices: np.ndarray, rows: np.ndarray, 
         x, y = qx - tx, qy - ty
         return np.column_stack([(d * x - b * y) / det, (-cc * x + a * y) / det])
 
-    mid = matrices_at_rows(m, r, [0.5 * (r[0] + r[-1])])[0].reshape(1, 6)
-    p = solve(np.broadcast_to(mid, (len(q), 6)))
-    if len(r) == 1:
-        return p
-    for _ in range(steps):  # the row an output pixel comes from fixes its correction
-        k = np.clip(np.searchsorted(r, p[:, 1]) - 1, 0, len(r) - 2)
-        p = solve(coef[k] + (p[:, 1] - r[k])[:, None] * slope[k])
+    p = solve(np.broadcast_to(at(np.array([0.5 * (r[0] + r[-1])])), (len(q), 6)))
+    for _ in range(steps if len(r) > 1 else 0):  # the row an output pixel comes from fixes its correction
+        p = solve(at(p[:, 1]))
     return p
-
-
-def _apply_inverse(m: np.ndarray, q: np.ndarray) -> np.ndarray:
-    a, b, c, d = m[:, 0, 0], m[:, 0, 1], m[:, 1, 0], m[:, 1, 1]
-    det = a * d - b * c
-    x, y = q[:, 0] - m[:, 0, 2], q[:, 1] - m[:, 1, 2]
-    return np.column_stack([(d * x - b * y) / det, (-c * x + a * y) / det])
 
 
 def plane_maps(matrices: np.ndarray, rows: np.ndarray, width: int, height: int, *, subsample: int = 1,
