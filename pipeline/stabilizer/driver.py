@@ -390,11 +390,9 @@ def _handover(held: dict, i: int, planner: RollingPlanner, fill_mode: str = "non
     full = np.vstack([correction, [0.0, 0.0, 1.0]])
     sources = []
     w, h = planner.width, planner.height
-    if not fill.border_strips(correction, w, h, fill.default_feather(w, h)):
-        past[i] = item.planes  # the frame covers the whole output: it needs no neighbour
-        past.pop(i - max(fill.NEIGHBOUR_OFFSETS), None)
-        return item, correction, sources
-    for j, to_i in planner.neighbour_maps(i, fill.neighbour_order()):
+    # a frame that covers the whole output needs no neighbour
+    uncovered = fill.border_strips(correction, w, h, fill.default_feather(w, h))
+    for j, to_i in planner.neighbour_maps(i, fill.neighbour_order()) if uncovered else ():
         planes = past.get(j) if j < i else getattr(held.get(j), "planes", None)
         if planes is not None:
             sources.append(fill.Source(planes, (full @ to_i)[:2]))
