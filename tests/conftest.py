@@ -44,3 +44,21 @@ def real_videos():
     if REAL_VIDEOS is None:
         pytest.skip("real clips not available (set SYNTHSTAB_REAL_VIDEOS to a clip folder)")
     return REAL_VIDEOS
+
+
+@pytest.fixture
+def tiny_location(tmp_path):
+    """The Dagster code location on the tiny profile in a temp storage root: ``storage``,
+    ``defs``, ``assets`` by key, ``resources`` and an ephemeral ``instance``."""
+    from types import SimpleNamespace
+
+    import dagster as dg
+
+    from pipeline.definitions import build_definitions
+
+    storage = tmp_path / "data"
+    defs = build_definitions(storage_root=storage, profile="tiny", video_folder=tmp_path / "none")
+    return SimpleNamespace(storage=storage, defs=defs,
+                           assets={k.to_user_string(): a for a in defs.assets for k in a.keys},
+                           resources={"storage": defs.resources["storage"]},
+                           instance=dg.DagsterInstance.ephemeral())

@@ -1,5 +1,6 @@
 """The measuring commands: ``benchmark``, ``memory-benchmark``, ``affine-benchmark``,
-``render-benchmark``, ``yardstick``, ``crop-curve``, ``live-benchmark``, ``fill-benchmark``.
+``render-benchmark``, ``yardstick``, ``crop-curve``, ``live-benchmark``, ``fill-benchmark``,
+``flow-accuracy``.
 
 Each has a handler (``cmd_*``) and an argument builder (``_args_*``); both import what they
 need when they run, so ``synthstab stabilize`` loads none of it.
@@ -85,6 +86,60 @@ def cmd_affine_benchmark(args: argparse.Namespace) -> int:
     methods = args.methods or [*CLASSICAL_METHODS, *LEARNED_VARIANTS]
     affine_benchmark.run(synthetic_dirs=synthetic, real_clips=real, methods=methods, weights=args.weights,
                          pairs_per_clip=args.pairs_per_clip, json_path=args.json_out)
+    return 0
+
+
+def cmd_flow_accuracy(args: argparse.Namespace) -> int:
+    import json
+    import tempfile
+
+    from tqdm import tqdm
+
+    from pipeline.core import clips
+    from pipeline.core.atomic import atomic_write_text
+    from pipeline.core.console import print_result
+    from pipeline.core.layout import Layout, SyntheticVideo
+    from pipeline.evaluation import flow_accuracy
+    from pipeline.silver import datasets
+    from pipeline.silver.generate import render_video
+
+    if args.json:
+        _check_writable_file(Path(args.json))
+    if args.per_video < 1 or args.pairs_per_clip < 0:
+        raise SynthstabError("flow-accuracy needs --per-video >= 1 and --pairs-per-clip >= 0")
+    profile = datasets.active_profile()
+    root = Path(args.synthetic or args.out or tempfile.mkdtemp(prefix="synthstab-flow-"))
+    dirs = []
+    if not args.no_synthetic:
+        recipes = flow_accuracy.held_out_recipes(profile)
+        if args.synthetic is None:  # a storage root's held-out renders, when there
+            stored = Layout.at().synthetic_root(profile.name)
+            for r in recipes:
+                if SyntheticVideo(stored / r.name).camera.is_file():
+                    dirs.append(stored / r.name)
+            recipes = [r for r in recipes if stored / r.name not in dirs]
+        for r in tqdm(recipes, desc="render held-out", unit="video", disable=args.quiet, leave=False):
+            folder = root / r.name
+            if not SyntheticVideo(folder).camera.is_file():
+                render_video(r, folder)
+            dirs.append(folder)
+    real = [c.path for c in clips.list_clips(args.videos)] if args.pairs_per_clip else []
+    beds = {"silver": flow_accuracy.silver_pairs(dirs, per_video=args.per_video) if dirs else None,
+            "real": flow_accuracy.real_flow_pairs(real, pairs_per_clip=args.pairs_per_clip) if real else None}
+    results = {}
+    for bed, pairs in beds.items():
+        if pairs is None:
+            continue
+        with tqdm(desc=f"flow {bed}", unit="pair", disable=args.quiet, leave=False) as bar:
+            errors = flow_accuracy.evaluate(pairs, args.methods, weights=args.weights, progress=bar.update)
+        title = "held-out Silver" if bed == "silver" else "real frames moved by a known similarity"
+        print_result(f"\n{title}: mean end-point error, px\n\n" +
+                     flow_accuracy.format_table(errors, markdown=args.markdown))
+        results[bed] = flow_accuracy.summarize(errors)
+    if not results:
+        raise SynthstabError("nothing to evaluate: no held-out Silver videos and no real clips")
+    if args.json:
+        atomic_write_text(Path(args.json), json.dumps(results, indent=2))
     return 0
 
 
@@ -251,6 +306,24 @@ def _args_affine_benchmark(p: argparse.ArgumentParser) -> None:
     p.set_defaults(func=cmd_affine_benchmark)
 
 
+def _args_flow_accuracy(p: argparse.ArgumentParser) -> None:
+    from pipeline.evaluation.flow_accuracy import DEFAULT_METHODS
+
+    p.add_argument("--synthetic", default=None, help="folder of rendered held-out videos (rendered there when "
+                   "missing; default: the storage root's, else --out)")
+    p.add_argument("--out", default=None, help="folder to render missing held-out videos into (default: a temp folder)")
+    p.add_argument("--no-synthetic", action="store_true", help="skip held-out Silver")
+    p.add_argument("--videos", default=None, help="folder of real clips (default: $SYNTHSTAB_REAL_VIDEOS, else the embedded sample)")
+    p.add_argument("--pairs-per-clip", type=int, default=4, help="real frames per clip (0: skip the real bed)")
+    p.add_argument("--per-video", type=int, default=8, help="pairs per held-out video")
+    p.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS), help="flow methods")
+    p.add_argument("--weights", default=None, help="SilverFlow checkpoint (default: assets/models/f_flow.pt)")
+    p.add_argument("--json", metavar="FILE", default=None, help="also write the mean EPEs as JSON")
+    p.add_argument("--markdown", action="store_true", help="print Markdown tables")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_flow_accuracy)
+
+
 def _args_render_benchmark(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frames", type=int, default=24, help="frames rendered per measurement")
     p.add_argument("--jobs", type=int, default=2,
@@ -350,6 +423,9 @@ MEASURE_COMMANDS = {
     "memory-benchmark": (dict(help="peak RSS of 'synthstab stabilize' on a short and a long clip"), _args_memory_benchmark),
     "affine-benchmark": (dict(help="affine-estimation accuracy per condition (paper Table 5)"), _args_affine_benchmark),
     "render-benchmark": (dict(help="Silver rendering speed per condition and size"), _args_render_benchmark),
+    "flow-accuracy": (dict(help="optical-flow end-point error per condition: the learned flow (SilverFlow) "
+                                "against DIS and Farneback, on held-out Silver and real frames moved by a "
+                                "known warp"), _args_flow_accuracy),
     "yardstick": (dict(help="exact residual shake on real stills moved along a known path, "
                                          "in normal weather and under fog, rain, snow and night, beside vid.stab"), _args_yardstick),
     "crop-curve": (dict(help="residual shake against cropping ratio for one clip, with vid.stab's point"), _args_crop_curve),

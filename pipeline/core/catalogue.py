@@ -240,11 +240,17 @@ def _check() -> None:
 
 _check()
 
+#: The flow network SilverFlow's checkpoint (an asset beside :data:`CHECKPOINTS`, which are
+#: motion heads): ``f_flow.pt``, the learned flow method ``silverflow``.
+FLOW_CHECKPOINT = "f_flow"
+
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m pipeline.core.catalogue {checkpoints|estimators|smoothers|methods}``: names, comma-separated."""
+    """``python -m pipeline.core.catalogue {checkpoints|estimators|smoothers|methods}``: names, comma-separated
+    (``checkpoints`` ends with :data:`FLOW_CHECKPOINT`)."""
     argv = sys.argv[1:] if argv is None else argv
-    tables = {"checkpoints": CHECKPOINTS, "estimators": ESTIMATORS, "smoothers": SMOOTHERS, "methods": METHODS}
+    tables = {"checkpoints": [*CHECKPOINTS, FLOW_CHECKPOINT], "estimators": ESTIMATORS, "smoothers": SMOOTHERS,
+              "methods": METHODS}
     if len(argv) != 1 or argv[0] not in tables:
         print(f"usage: python -m pipeline.core.catalogue {{{'|'.join(tables)}}}", file=sys.stderr)
         return 2

@@ -46,7 +46,7 @@ REPORT_NOTEBOOK = REPO_ROOT / "notebooks" / "report.py"
 
 #: Metric tables written under ``metrics/``.
 METRIC_TABLES = ("real_scores", "real_summary", "synthetic_scores", "synthetic_summary", "affine_accuracy",
-                 "yardstick", "crop_curve")
+                 "yardstick", "crop_curve", "flow_accuracy")
 #: Flow-cache folders of a synthetic video: the paper's centre crop and FlowFitNet's full frame.
 CROP_CACHE, FULL_FRAME_CACHE = "flow_cache", "flow_cache_full"
 #: A clip folder's optional labels, ``file,condition`` (and ``notes``, ``source``, ...):

@@ -42,6 +42,15 @@ def markdown_table(rows: list[dict], columns: list[str]) -> str:
     return "\n".join([head, rule, *body])
 
 
+def text_table(head: list[str], rows: list[list[str]], *, markdown: bool = True) -> str:
+    """Rows of cell texts under ``head``: Markdown, or plain columns padded to their width."""
+    if markdown:
+        return "\n".join(["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|",
+                          *("| " + " | ".join(r) + " |" for r in rows)])
+    widths = [max(len(x) for x in col) for col in zip(head, *rows)]
+    return "\n".join("  ".join(x.ljust(w) for x, w in zip(r, widths)).rstrip() for r in [head, *rows])
+
+
 def condition_summary(rows: list[dict]) -> list[dict]:
     """Per (method, condition) and per method over all clips: means of valid scores + success rate.
 

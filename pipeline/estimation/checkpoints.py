@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import math
 import os
-import re
-import warnings
 from dataclasses import asdict, fields
 from pathlib import Path
 from typing import Any
@@ -24,12 +22,16 @@ import torch
 from torch import nn
 
 from pipeline.core import catalogue
-from pipeline.core.atomic import atomic_path
 from pipeline.core.errors import SynthstabError
+from pipeline.estimation.checkpoint_files import (  # noqa: F401  (re-exported: the formats and safe I/O)
+    CHECKPOINT_FORMAT,
+    FLOW_CHECKPOINT_FORMAT,
+    read_checkpoint,
+    save_checkpoint,
+)
 from pipeline.estimation.model import AffineNet, FlowFitConfig, FlowFitNet, ModelConfig
 from pipeline.estimation.network_input import head_outputs
 
-CHECKPOINT_FORMAT = "synthstab-affinenet/1"
 
 
 def resolve_device(device: str) -> torch.device:
@@ -145,57 +147,6 @@ def check_model_config(head: str, values: Any) -> dict[str, Any]:
     return merged
 
 
-def save_checkpoint(obj: dict[str, Any], path: Path) -> None:
-    """``torch.save`` through :func:`pipeline.core.atomic.atomic_path` (a kill never leaves half a checkpoint)."""
-    with atomic_path(path) as tmp:
-        torch.save(obj, tmp)
-
-
-def _one_line_load_error(exc: Exception) -> str:
-    """torch's multi-paragraph load errors as one short clause."""
-    text = str(exc).strip()
-    if "Weights only load failed" in text:
-        lines = [line.strip() for line in text.splitlines() if line.strip()]
-        # torch < 2.8: "Unsupported global: GLOBAL m.f was not ..."; later: "... unsupported GLOBAL m.f whose ..."
-        blocked = next((m.group(1) for line in lines if (m := re.search(r"GLOBAL\s+([\w.]+)", line))), None)
-        if blocked:
-            return f"refused by weights_only=True: it would import {blocked} (a pickle that can run code)"
-        detail = text.split("WeightsUnpickler error:", 1)[-1].strip().splitlines() if "WeightsUnpickler" in text else []
-        detail = next((line.strip() for line in detail if line.strip()), "")
-        return f"not a checkpoint or corrupt ({detail or 'unpickling failed'})"
-    first = text.splitlines()[0] if text else type(exc).__name__
-    return first.split(". ")[0]
-
-
-def read_checkpoint(path: str | os.PathLike, map_location: Any = "cpu") -> dict[str, Any]:
-    """Load a checkpoint of this module, refusing anything that is not plainly one.
-
-    ``weights_only=True`` refuses pickles that import code; every failure (missing,
-    truncated, random bytes, foreign format, non-finite weights) is one
-    :class:`SynthstabError` line.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise SynthstabError(f"model checkpoint not found: {path}")
-    if path.stat().st_size == 0:
-        raise SynthstabError(f"cannot read model checkpoint {path}: the file is empty")
-    try:
-        with warnings.catch_warnings():  # torch warns about odd pickle protocols; the error says it all
-            warnings.simplefilter("ignore")
-            ckpt = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as exc:  # torch raises many types for a truncated/foreign file
-        msg = _one_line_load_error(exc)
-        raise SynthstabError(f"cannot read model checkpoint {path}: {msg}") from None
-    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT or "model" not in ckpt:
-        raise SynthstabError(f"{path} is not a synthstab model checkpoint (expected format {CHECKPOINT_FORMAT})")
-    state = ckpt["model"]
-    if isinstance(state, dict):  # NaN weights would only show later, as NaN motions
-        for name, tensor in state.items():
-            if isinstance(tensor, torch.Tensor) and tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
-                raise SynthstabError(f"model checkpoint {path} has non-finite weights ({name})")
-    return ckpt
-
-
 def build_model(head: str, config: ModelConfig | FlowFitConfig) -> nn.Module:
     """The network of ``head``: :class:`FlowFitNet` for ``"fit"``, else :class:`AffineNet`."""
     want = FlowFitConfig if head == "fit" else ModelConfig
@@ -247,20 +198,18 @@ def load_model(path: str | os.PathLike, *, map_location: Any = "cpu") -> tuple[n
     return model, head, meta
 
 
-def export_weights(checkpoint: str | os.PathLike, destination: str | os.PathLike) -> Path:
-    """A training checkpoint without its optimizer state (what ships in ``assets/models``).
-
-    It loads with :func:`load_model` like the full checkpoint; it cannot resume training.
+def export_weights(checkpoint: str | os.PathLike, destination: str | os.PathLike, *,
+                   expected_format: str = CHECKPOINT_FORMAT) -> Path:
+    """A training checkpoint without its optimizer (and generator) state: what ships in
+    ``assets/models``. It loads like the full checkpoint; it cannot resume training.
     """
-    ckpt = read_checkpoint(checkpoint)
-    slim = {k: v for k, v in ckpt.items() if k != "optimizer"}
+    ckpt = read_checkpoint(checkpoint, expected_format=expected_format)
+    slim = {k: v for k, v in ckpt.items() if k not in ("optimizer", "rng")}
     slim["exported_from"] = str(Path(checkpoint).name)
     destination = Path(destination)
     destination.parent.mkdir(parents=True, exist_ok=True)
     save_checkpoint(slim, destination)
     return destination
-
-
 
 
 def export_inference(checkpoint: str | os.PathLike, destination: str | os.PathLike) -> Path:
@@ -284,8 +233,11 @@ def ship_weights(profile: str, names, destination: str | os.PathLike | None = No
     folder = Path(destination) if destination else SHIPPED_WEIGHTS
     written = []
     for name in names:
-        spec = catalogue.CHECKPOINTS[name]
         source = Layout.at().checkpoint(profile, name)
+        if name == catalogue.FLOW_CHECKPOINT:
+            written.append(export_weights(source, folder / f"{name}.pt", expected_format=FLOW_CHECKPOINT_FORMAT))
+            continue
+        spec = catalogue.CHECKPOINTS[name]
         written.append(export_weights(source, folder / spec.file))
         if spec.head == "fit":
             written.append(export_inference(source, inference_weights(folder / spec.file)))

@@ -27,6 +27,9 @@ Methods (``FLOW_METHODS``):
   ``"dis-ultrafast"``, ``"dis-fast"``, ``"dis-medium"``.
 - ``"farneback"``: ``cv2.calcOpticalFlowFarneback`` (polynomial expansion, 5-level
   pyramid), a slower classical reference.
+- ``"silverflow"``: the coarse-to-fine network trained on Silver's exact flow
+  (:mod:`pipeline.estimation.flow_net`), from the shipped ``assets/models/f_flow.pt``
+  (:func:`learned_flow` runs another checkpoint). It imports torch on first use.
 
 OpenCV's flow objects keep internal buffers, so each thread gets its own instance.
 """
@@ -41,7 +44,8 @@ import numpy as np
 
 from pipeline.core.flow import from_hwc
 
-__all__ = ["FLOW_METHODS", "DEFAULT_FLOW_METHOD", "estimate_flow", "check_gray_pair"]
+__all__ = ["FLOW_METHODS", "DEFAULT_FLOW_METHOD", "LEARNED_FLOW", "estimate_flow", "check_gray_pair",
+           "learned_flow"]
 
 DEFAULT_FLOW_METHOD = "dis"
 
@@ -77,10 +81,38 @@ def _farneback(prev: np.ndarray, nxt: np.ndarray) -> np.ndarray:
                                         iterations=3, poly_n=5, poly_sigma=1.1, flags=0)
 
 
+#: The learned method's name, and the checkpoint it loads.
+LEARNED_FLOW = "silverflow"
+_learned_models: dict[str, object] = {}
+_learned_lock = threading.Lock()
+
+
+def learned_flow(checkpoint=None) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """SilverFlow from ``checkpoint`` (default: the shipped ``f_flow.pt``) as a flow method
+    returning OpenCV's ``(H, W, 2)`` like the others. The model is loaded once per path."""
+    from pipeline.core.layout import SHIPPED_WEIGHTS
+
+    path = str(checkpoint or SHIPPED_WEIGHTS / "f_flow.pt")
+
+    def run(prev: np.ndarray, nxt: np.ndarray) -> np.ndarray:
+        with _learned_lock:
+            if path not in _learned_models:
+                from pipeline.estimation.flow_net import load_flow_model
+
+                _learned_models[path] = load_flow_model(path)[0]
+        from pipeline.estimation.flow_net import flow_between
+
+        return np.moveaxis(flow_between(_learned_models[path], prev, nxt), 0, -1)
+
+    run.__name__ = LEARNED_FLOW
+    return run
+
+
 FLOW_METHODS: dict[str, Callable[[np.ndarray, np.ndarray], np.ndarray]] = {
     "dis": _dis_flow(_DEFAULT_DIS_PRESET),
     **{f"dis-{name}": _dis_flow(name) for name in _DIS_PRESETS},
     "farneback": _farneback,
+    LEARNED_FLOW: learned_flow(),
 }
 
 

@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 
 from pipeline.core import degrade, motion, tables
-from pipeline.core.conditions import CONDITIONS, canonical_condition
+from pipeline.core.conditions import CONDITIONS, EXTRA_CONDITIONS, canonical_condition
 from pipeline.core.layout import SyntheticVideo
 from pipeline.estimation.factory import make_estimator
 from pipeline.estimation.refine import corner_distance_px
@@ -38,6 +38,9 @@ def random_similarity(rng: np.random.Generator) -> np.ndarray:
 
 #: Conditions of the real test bed: the vocabulary's five, then sensor noise alone.
 REAL_CONDITIONS = (*CONDITIONS, "noise")
+#: Every condition a pair can be degraded with, in the order that seeds its degradation
+#: (REAL_CONDITIONS first: their pairs are the same whichever others are asked for).
+_SEED_ORDER = (*CONDITIONS, *EXTRA_CONDITIONS)
 
 
 def real_pairs(clip_paths, *, pairs_per_clip: int = 6, conditions=REAL_CONDITIONS, seed: int = 0):
@@ -65,7 +68,7 @@ def real_pairs(clip_paths, *, pairs_per_clip: int = 6, conditions=REAL_CONDITION
             pair = np.stack([frame, moved])
             pair_seed = int(rng.integers(1 << 31))
             for cond in conditions:
-                crng = np.random.default_rng([pair_seed, REAL_CONDITIONS.index(cond)])
+                crng = np.random.default_rng([pair_seed, _SEED_ORDER.index(cond)])
                 a, b = degrade.degrade(pair, cond, crng, fps=fps)
                 yield cond, a, b, true
 
@@ -113,11 +116,7 @@ def format_table(errors: dict[str, dict[str, list[float]]], *, markdown: bool = 
         allv = [v for c in conditions for v in per.get(c, [])]
         rows.append([m, *[tables.format_cell(v, 2) for v in means],
                      tables.format_cell(float(np.mean(allv)) if allv else None, 2)])
-    if markdown:
-        return "\n".join(["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|",
-                          *("| " + " | ".join(r) + " |" for r in rows)])
-    widths = [max(len(x) for x in col) for col in zip(head, *rows)]
-    return "\n".join("  ".join(x.ljust(w) for x, w in zip(r, widths)) for r in [head, *rows])
+    return tables.text_table(head, rows, markdown=markdown)
 
 
 def summarize(errors: dict[str, dict[str, list[float]]]) -> dict:

@@ -14,6 +14,9 @@ Files of one video (under its own folder; names from :class:`pipeline.core.layou
 - ``xml/frame_000000.xml`` ...: Algorithm 1's per-frame hypothetical objects.
 - ``gt_motion.npz``: ``params`` (N-1, 4) in :mod:`pipeline.core.motion`'s convention,
   ``rms_px``, ``n_points``; ``exact_params`` from the exact static flow for comparison.
+
+:func:`render_flow_truth` reads a rendered video back with the exact, visible flow of its
+pairs (the flow network's data).
 """
 
 from __future__ import annotations
@@ -174,3 +177,41 @@ def compute_gt_motion(recipe: SceneRecipe, render_dir: str | os.PathLike, xml_di
 def first_frames(path: str | os.PathLike, n: int) -> list[np.ndarray]:
     """The first ``n`` frames of a rendered video (BGR), for previews."""
     return [f for f, _ in zip(iter_frames(path), range(n))]
+
+
+def render_flow_truth(render_dir, *, strides=(1, 2)) -> dict:
+    """A rendered video's frames and the :func:`visible_static_flow` of its pairs.
+
+    Parameters
+    ----------
+    render_dir : a folder :func:`pipeline.silver.generate.render_video` wrote.
+    strides : frame gaps of the pairs (1: consecutive frames; 2 doubles the motion).
+
+    Returns
+    -------
+    dict with ``frames`` (N, H, W, 3) uint8 BGR (decoded as the pipeline reads them),
+    ``flows`` (P, 2, H, W) float16, ``pairs`` (P, 2), ``name``, ``condition``, ``fps`` and
+    ``info`` (valid share, flow magnitudes).
+    """
+    from pipeline.silver.exact_flow import visible_static_flow
+
+    folder = Path(render_dir)
+    files = SyntheticVideo(folder)
+    recipe = SceneRecipe.from_json(files.recipe.read_text())
+    cam = load_camera(folder)
+    depth = load_depth(folder)
+    n = len(depth)
+    frames = np.stack(first_frames(files.frames, n))
+    if len(frames) != n:
+        raise ValueError(f"{folder}: {len(frames)} frames decoded for {n} depth maps")
+    pairs = np.array([(i, i + s) for s in strides for i in range(n - s)], dtype=np.int64).reshape(-1, 2)
+    flows = np.empty((len(pairs), 2, *depth.shape[1:]), np.float16)
+    for k, (i, j) in enumerate(pairs):
+        flows[k] = visible_static_flow(depth[i], depth[j], cam["poses"][i], cam["poses"][j], cam["K"])
+    valid = np.isfinite(flows[:, 0])
+    mag = np.hypot(flows[:, 0].astype(np.float32), flows[:, 1].astype(np.float32))[valid]
+    info = {"frames": n, "pairs": len(pairs), "valid_fraction": round(float(valid.mean()), 4),
+            "mean_flow_px": round(float(mag.mean()), 3) if mag.size else 0.0,
+            "p95_flow_px": round(float(np.percentile(mag, 95)), 3) if mag.size else 0.0}
+    return {"frames": frames, "flows": flows, "pairs": pairs, "name": folder.name, "condition": recipe.condition,
+            "fps": recipe.fps, "info": info}

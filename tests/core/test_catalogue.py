@@ -47,5 +47,5 @@ def test_unknown_estimator_is_a_clear_error():
 
 def test_command_line_lists_names(capsys):
     assert catalogue.main(["checkpoints"]) == 0
-    assert capsys.readouterr().out.strip().split(",") == list(catalogue.CHECKPOINTS)
+    assert capsys.readouterr().out.strip().split(",") == [*catalogue.CHECKPOINTS, catalogue.FLOW_CHECKPOINT]
     assert catalogue.main(["bogus"]) == 2

@@ -6,17 +6,12 @@ import dagster as dg
 import numpy as np
 import pytest
 
-from pipeline.definitions import build_definitions
-
 pytestmark = pytest.mark.slow  # a Dagster run, a cluster or subprocesses
 
 
-def test_tiny_synthetic_videos_materialize_with_passing_checks(tmp_path):
-    storage = tmp_path / "data"
-    local = build_definitions(storage_root=storage, profile="tiny", video_folder=tmp_path / "none")
-    assets = {k.to_user_string(): a for a in local.assets for k in a.keys}
-    resources = {"storage": local.resources["storage"]}
-    instance = dg.DagsterInstance.ephemeral()
+def test_tiny_synthetic_videos_materialize_with_passing_checks(tiny_location):
+    storage, assets = tiny_location.storage, tiny_location.assets
+    resources, instance = tiny_location.resources, tiny_location.instance
     chain = [assets[n] for n in ("scene_recipes", "rendered_videos", "gt_xml", "gt_motion", "flow_cache_synthetic")]
     for key in ("vsnc35-000", "adverse_test-003"):  # a normal day and a night
         result = dg.materialize(chain, resources=resources, instance=instance, partition_key=key)

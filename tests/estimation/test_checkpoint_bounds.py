@@ -21,7 +21,7 @@ from pipeline.estimation.checkpoints import AFFINE_BOUNDS, check_model_config, l
 from pipeline.estimation.flowfit_numpy import BOUNDS as FLOWFIT_BOUNDS
 from pipeline.estimation.model import AffineNet, FlowFitNet
 
-SHIPPED = sorted(Path(SHIPPED_WEIGHTS).glob("*.pt"))
+SHIPPED = sorted(p for p in Path(SHIPPED_WEIGHTS).glob("*.pt") if p.stem != "f_flow")  # the motion heads
 
 
 @pytest.fixture(scope="module")
@@ -44,6 +44,9 @@ def test_every_shipped_checkpoint_still_loads():
     for path in SHIPPED:
         model, head, _ = load_model(path)
         assert isinstance(model, FlowFitNet if head == "fit" else AffineNet), path
+    from pipeline.estimation.flow_net import SilverFlowNet, load_flow_model  # and the flow network
+
+    assert isinstance(load_flow_model(Path(SHIPPED_WEIGHTS) / "f_flow.pt")[0], SilverFlowNet)
 
 
 @pytest.mark.parametrize("field, value", [

@@ -417,3 +417,31 @@ def test_exact_flow_at_grid_pixels_equals_the_full_frame_flow():
     at = exact_static_flow_at(depth[ys, xs], xs, ys, pose0, pose1, K0, K1)
     np.testing.assert_array_equal(at, full[:, ys, xs])
     assert np.isnan(at).any() and np.isfinite(at).any()   # sky and geometry both present
+
+
+def test_visible_flow_masks_what_the_next_frame_does_not_show():
+    """A sideways step past a wall: pixels leaving the frame and pixels hidden behind a new
+    occluder in frame i+1 are NaN; everything else keeps the exact static flow."""
+    from pipeline.silver.exact_flow import visible_static_flow
+    wall = box((400, 0.5, 400), (0, 20.25, 0))
+    pose0 = BASE
+    pose1 = pose0.copy()
+    pose1[:3, 3] += 0.5 * pose0[:3, 0]
+    depth0 = raycast_depth(wall, pose0, K0)
+    depth1 = raycast_depth(wall, pose1, K0)
+    exact = exact_static_flow(depth0, pose0, pose1, K0)
+    flow = visible_static_flow(depth0, depth1, pose0, pose1, K0)
+    shift = -K0[0, 0] * 0.5 / 20.0                      # the picture moves left
+    leaving = np.arange(W) + shift < 0
+    assert np.all(np.isnan(flow[:, :, leaving]))
+    np.testing.assert_array_equal(flow[:, :, ~leaving], exact[:, :, ~leaving])
+    # an occluder appears in frame i+1 (a moving object, or something closer): masked there
+    occluded = depth1.copy()
+    occluded[10:20, 30:50] = 5.0
+    flow = visible_static_flow(depth0, occluded, pose0, pose1, K0)
+    landing = np.round(np.arange(W) + shift).astype(int)
+    hidden_cols = (landing >= 31) & (landing <= 48)
+    assert np.all(np.isnan(flow[0, 11:19][:, hidden_cols]))
+    assert np.isfinite(flow[0, 30:40][:, ~leaving]).all()
+    with pytest.raises(ValueError, match="one shape"):
+        visible_static_flow(depth0, depth1[:-1], pose0, pose1, K0)

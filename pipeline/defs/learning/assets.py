@@ -1,7 +1,9 @@
 """The learned motion estimators: flow caches of the synthetic videos, then one asset per
 checkpoint of :data:`pipeline.core.catalogue.CHECKPOINTS` (the paper's f_tr and f_rs, its
 ablations, and FlowFitNet), each with its checks (finite weights, configuration, validation
-error against the model card), and ``shipped_weights`` (``assets/models``, external).
+error against the model card), the flow network ``f_flow`` (SilverFlow, trained on the
+training videos' exact flow, checked against DIS on the held-out ones), and
+``shipped_weights`` (``assets/models``, external).
 
 Checkpoints are written under the storage root (``models/<profile>/``) and resume from
 their last epoch. Each depends on the flow caches of its own training datasets only (never
@@ -18,7 +20,7 @@ import numpy as np
 from pipeline import training
 from pipeline.core import catalogue
 from pipeline.core.layout import FlowCache
-from pipeline.defs.common.checks import checkpoint_check
+from pipeline.defs.common.checks import check_result, checkpoint_check
 from pipeline.defs.common.resources import StorageRoot, png_md
 from pipeline.defs.common.synthetic import load_recipe, partitions_of, video_partitions
 from pipeline.defs.common.weights import shipped_weights_asset
@@ -33,6 +35,20 @@ class TrainingConfig(dg.Config):
     resume: bool = True
 
 
+class FlowCacheConfig(dg.Config):
+    """The flow method of the paper networks' crop cache (a name of
+    ``estimation.dense_flow.FLOW_METHODS``: ``dis`` by default, ``silverflow`` the learned
+    flow); FlowFitNet's full-frame cache always holds the flow the default estimator fits."""
+
+    flow_method: str = "dis"
+
+
+#: SilverFlow's checkpoint (``models/<profile>/f_flow.pt``; shipped as ``assets/models/f_flow.pt``).
+FLOW_CHECKPOINT = catalogue.FLOW_CHECKPOINT
+#: The data sets SilverFlow trains on (the held-out ``adverse_test`` never).
+FLOW_TRAINING_DATASETS = ("vsnc35", "vsac65")
+
+
 def build_learning_assets(profile: datasets.Profile | None = None):
     profile = profile or datasets.active_profile()
     partitions = video_partitions(profile)
@@ -41,10 +57,15 @@ def build_learning_assets(profile: datasets.Profile | None = None):
         return storage.layout().synthetic_video(profile.name, key)
 
     @dg.asset(group_name="learning", partitions_def=partitions, deps=["rendered_videos", "gt_motion"],
-              description="Network images + DIS optical flow (float16) of one synthetic video, with its GT motion: "
-                          "256x256 centre crops (the paper's networks) and 96-px full frames with "
-                          "decluttered flow (FlowFitNet).")
-    def flow_cache_synthetic(context: dg.AssetExecutionContext, storage: StorageRoot) -> dg.MaterializeResult:
+              description="Network images + optical flow (float16; DIS unless configured) of one synthetic video, "
+                          "with its GT motion: 256x256 centre crops (the paper's networks) and 96-px full frames "
+                          "with decluttered flow (FlowFitNet); the crop flow's EPE against the exact flow.")
+    def flow_cache_synthetic(context: dg.AssetExecutionContext, config: FlowCacheConfig,
+                             storage: StorageRoot) -> dg.MaterializeResult:
+        from pipeline.estimation.dense_flow import FLOW_METHODS
+
+        if config.flow_method not in FLOW_METHODS:
+            raise dg.Failure(f"unknown flow method {config.flow_method!r}; choose one of {', '.join(FLOW_METHODS)}")
         key = context.partition_key
         files = video(storage, key)
         recipe = load_recipe(storage, profile, key)
@@ -52,7 +73,8 @@ def build_learning_assets(profile: datasets.Profile | None = None):
             params = gt["params"]
         frames = generate.first_frames(files.frames, recipe.n_frames)
         t0 = time.perf_counter()
-        summary = training.build_flow_cache(frames, params, files.flow_cache(), name=key)
+        summary = training.build_flow_cache(frames, params, files.flow_cache(), flow_method=config.flow_method,
+                                            name=key)
         full = training.build_flow_cache(frames, params, files.flow_cache(full_frame=True), flowfit=True, name=key)
         summary["bytes"] += full["bytes"]
         # Score the flow estimator against the renderer's exact flow on a few pairs.
@@ -111,7 +133,41 @@ def build_learning_assets(profile: datasets.Profile | None = None):
 
         return _model
 
-    return [flow_cache_synthetic, *(model_asset(spec) for spec in catalogue.CHECKPOINTS.values()),
+    training_renders = dg.AssetDep("rendered_videos",
+                                   partition_mapping=partitions_of(FLOW_TRAINING_DATASETS, profile))
+
+    @dg.asset(name=FLOW_CHECKPOINT, group_name="learning", deps=[training_renders],
+              description="SilverFlow: the coarse-to-fine optical-flow network trained on the training videos' "
+                          "exact static flow (depth + poses; occlusions and movers masked), under their weather "
+                          "and screen-fixed damage (lens drops, dense fog, night + block codec, H.264).")
+    def f_flow(context: dg.AssetExecutionContext, config: TrainingConfig, storage: StorageRoot) -> dg.MaterializeResult:
+        from pipeline.evaluation.flow_accuracy import load_flow_video
+        from pipeline.training.flow_loop import FLOW_SCHEDULES, train_flow
+
+        keys = [k for d in FLOW_TRAINING_DATASETS for k in datasets.dataset_keys(d, profile)]
+        folders = [video(storage, k) for k in keys]
+        missing = [k for k, f in zip(keys, folders) if not f.camera.is_file()]
+        if missing:
+            raise dg.Failure(f"rendered videos missing for {', '.join(missing)}: materialize rendered_videos first")
+        if profile.name not in FLOW_SCHEDULES:
+            raise dg.Failure(f"no SilverFlow schedule for profile {profile.name!r}")
+        t0 = time.perf_counter()
+        videos = [load_flow_video(f.folder, seed=i) for i, f in enumerate(folders)]
+        context.log.info(f"{len(videos)} videos, {sum(len(v.pairs) for v in videos)} pairs loaded "
+                         f"in {time.perf_counter() - t0:.0f} s")
+        ckpt = storage.layout().checkpoint(profile.name, FLOW_CHECKPOINT)
+        schedule = FLOW_SCHEDULES[profile.name]
+        result = train_flow(videos, schedule, checkpoint_path=ckpt, resume=config.resume, progress=False,
+                            data={"profile": profile.name, "videos": keys},
+                            on_log=lambda e: context.log.info(f"step {e['step']}: EPE {e['train_epe']:.3f} px"))
+        last = result.history[-1] if result.history else {}
+        return dg.MaterializeResult(metadata={
+            "checkpoint": dg.MetadataValue.path(str(ckpt)), "sha256": sha256_prefix(ckpt),
+            "videos": len(videos), "pairs": sum(len(v.pairs) for v in videos), "steps": schedule.steps,
+            "final_train_epe_px": last.get("train_epe"), "seconds": round(time.perf_counter() - t0, 1),
+            "loss_curve": png_md(training.plot_flow_history(result.history, title="SilverFlow"), "SilverFlow")})
+
+    return [flow_cache_synthetic, *(model_asset(spec) for spec in catalogue.CHECKPOINTS.values()), f_flow,
             shipped_weights_asset()]
 
 
@@ -122,4 +178,18 @@ def build_learning_checks(profile: datasets.Profile | None = None) -> list[dg.As
     def checkpoint_path(spec: catalogue.Checkpoint):
         return lambda storage: storage.layout().checkpoint(profile.name, spec.name)
 
-    return [checkpoint_check(spec, checkpoint_path(spec)) for spec in catalogue.CHECKPOINTS.values()]
+    @dg.multi_asset_check(
+        name=f"{FLOW_CHECKPOINT}_checks",
+        specs=[dg.AssetCheckSpec("loads", asset=FLOW_CHECKPOINT, description="finite weights, known architecture"),
+               dg.AssetCheckSpec("beats_dis", asset=FLOW_CHECKPOINT,
+                                 description="held-out EPE below DIS's (the rendered adverse_test videos)")],
+        description="Quality of SilverFlow's checkpoint against the exact flow of held-out videos.")
+    def flow_checks(storage: StorageRoot):
+        from pipeline.evaluation.flow_accuracy import check_flow_checkpoint
+
+        held_out = [storage.layout().synthetic_video(profile.name, k) for k in datasets.dataset_keys("adverse_test", profile)]
+        for outcome in check_flow_checkpoint(storage.layout().checkpoint(profile.name, FLOW_CHECKPOINT),
+                                             [v.folder for v in held_out if v.camera.is_file()]):
+            yield check_result(outcome, dg.AssetKey(FLOW_CHECKPOINT))
+
+    return [*(checkpoint_check(spec, checkpoint_path(spec)) for spec in catalogue.CHECKPOINTS.values()), flow_checks]

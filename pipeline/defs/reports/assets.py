@@ -1,10 +1,13 @@
-"""Reports: the affine-accuracy table (paper Table 4) and the executed report notebook."""
+"""Reports: the affine-accuracy table (paper Table 4), the flow-accuracy table and the
+executed report notebook."""
 
+import json
 from pathlib import Path
 
 import dagster as dg
 
 from pipeline.core import catalogue, clips, tables
+from pipeline.core.atomic import atomic_write_text
 from pipeline.core.errors import SynthstabError
 from pipeline.core.layout import REPORT_NOTEBOOK, Layout
 from pipeline.defs.common.resources import StorageRoot
@@ -77,6 +80,14 @@ def merge_accuracy(parts: list[dict], methods: list[str]) -> dict:
     return merged
 
 
+class FlowAccuracyConfig(dg.Config):
+    """Pairs per held-out video and per real clip; which SilverFlow checkpoint."""
+
+    per_video: int = 8
+    pairs_per_clip: int = 4
+    weights: str = "auto"   # "auto": the trained f_flow.pt when finished, else the shipped one; or a path
+
+
 def build_report_assets(video_folder: str | Path | None = None, profile: datasets.Profile | None = None):
     """``affine_accuracy`` and ``report`` (group ``reports``).
 
@@ -128,6 +139,38 @@ def build_report_assets(video_folder: str | Path | None = None, profile: dataset
                 f"{bed['title']}: mean corner error, px\n\n" + tables.markdown_table(bed["rows"], bed["columns"]))
         return dg.MaterializeResult(metadata=metadata)
 
+    test_renders = dg.AssetDep("rendered_videos", partition_mapping=partitions_of([TEST_DATASET], profile))
+
+    @dg.asset(group_name="reports", deps=[test_renders, catalogue.FLOW_CHECKPOINT],
+              description="Optical-flow accuracy: mean end-point error per condition of the learned flow "
+                          "(SilverFlow) against DIS (every preset) and Farneback, on the held-out Silver videos "
+                          "(rendered weather and the hard screen-space conditions) and on real frames moved by a "
+                          "known similarity.")
+    def flow_accuracy(context: dg.AssetExecutionContext, config: FlowAccuracyConfig,
+                      storage: StorageRoot) -> dg.MaterializeResult:
+        from pipeline.evaluation import flow_accuracy as accuracy
+
+        layout = storage.layout()
+        held_out = [layout.synthetic_video(profile.name, k) for k in datasets.dataset_keys(TEST_DATASET, profile)]
+        synthetic = [v.folder for v in held_out if v.camera.is_file()]
+        real = [c.path for c in clips.list_clips(folder)] if config.pairs_per_clip else []
+        trained = layout.checkpoint(profile.name, catalogue.FLOW_CHECKPOINT)
+        weights = (trained if trained.is_file() else None) if config.weights == "auto" else config.weights
+        metadata, results = {"weights": str(weights or "shipped")}, {}
+        for bed, pairs in (("silver", accuracy.silver_pairs(synthetic, per_video=config.per_video) if synthetic else None),
+                           ("real", accuracy.real_flow_pairs(real, pairs_per_clip=config.pairs_per_clip) if real else None)):
+            if pairs is None:
+                context.log.warning(f"flow accuracy: no {bed} pairs")
+                continue
+            errors = accuracy.evaluate(pairs, weights=weights)
+            results[bed] = accuracy.summarize(errors)
+            metadata[f"table_{bed}"] = dg.MetadataValue.md(accuracy.format_table(errors))
+        if not results:
+            raise dg.Failure("nothing to evaluate: no rendered adverse_test videos and no real clips")
+        path = layout.metrics("flow_accuracy")
+        atomic_write_text(path, json.dumps(results, indent=2))
+        return dg.MaterializeResult(metadata={"path": dg.MetadataValue.path(str(path)), **metadata})
+
     @dg.asset(group_name="reports", deps=["metric_tables", affine_accuracy],
               description="The report (Tables 1-5 beside the paper's, the paper's five claims with verdicts, "
                           "the shake-vs-crop curve, trajectory plots, frame strips): "
@@ -152,4 +195,4 @@ def build_report_assets(video_folder: str | Path | None = None, profile: dataset
             "claims": dg.MetadataValue.json({c["id"]: c["verdict"] for c in data["claims"]["claims"]}),
         })
 
-    return [affine_accuracy, report]
+    return [affine_accuracy, flow_accuracy, report]
