@@ -18,7 +18,7 @@ Everything generated lives under one storage root (``SYNTHSTAB_DATA``, default
     synthetic/<profile>/<key>/          one Silver video (SyntheticVideo)
         recipe.json frames.mp4 preview.mp4 depth.npz camera.npz static_mesh.npz xml/ gt_motion.npz
         flow_cache/ flow_cache_full/    network images + flow (crop / full frame; FlowCache)
-            grays.npy flows.npy params.npy
+            grays.npy flows.npy params.npy flow_method.txt
     synthetic/<profile>/contact_<dataset>.png
     models/<profile>/<checkpoint>.pt    trained networks (resumable checkpoints)
     models/<profile>/<checkpoint>.npz   FlowFitNet's numpy export (what the default estimator loads)
@@ -95,6 +95,11 @@ class FlowCache:
     def params(self) -> Path:
         """Written last: its presence marks a complete cache."""
         return self.array("params")
+
+    @property
+    def method(self) -> Path:
+        """The flow method the cache holds (one line of text; caches without it hold DIS)."""
+        return self.folder / "flow_method.txt"
 
 
 @dataclass(frozen=True)

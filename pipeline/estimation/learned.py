@@ -40,6 +40,13 @@ def _uses_flow(model: nn.Module) -> bool:
     return isinstance(model, FlowFitNet) or model.config.uses_flow
 
 
+def _trained_flow(meta: Mapping) -> str:
+    """The flow method a checkpoint's training caches held (DIS when it records none; a
+    FlowFitNet cache's ``fit_flow`` is not a network flow and reads as DIS too)."""
+    method = (meta.get("data") or {}).get("flow_method")
+    return method if method in FLOW_METHODS else DEFAULT_FLOW_METHOD
+
+
 class LearnedEstimator:
     """Pair motions from the trained networks.
 
@@ -48,26 +55,33 @@ class LearnedEstimator:
     tr_weights : checkpoint of head ``"tr"``, or of head ``"all"`` / ``"fit"`` (then ``rs_weights`` is None).
     rs_weights : checkpoint of head ``"rs"``.
     flow_method : optical flow for the networks' flow channels (:mod:`pipeline.estimation.dense_flow`);
-        use the method the networks were trained with.
+        default: the method the networks were trained with, as their checkpoints record it
+        (DIS for checkpoints that record none).
     device : torch device (``"cpu"``, ``"cuda"``, ``"auto"``).
     """
 
     name = "learned"
 
     def __init__(self, tr_weights: str | os.PathLike, rs_weights: str | os.PathLike | None = None, *,
-                 flow_method: str = DEFAULT_FLOW_METHOD, device: str = "cpu"):
-        tr_model, tr_head, _ = load_model(tr_weights)
+                 flow_method: str | None = None, device: str = "cpu"):
+        tr_model, tr_head, tr_meta = load_model(tr_weights)
+        trained_with = {_trained_flow(tr_meta)}
         if rs_weights is None:
             if tr_head not in ("all", "fit"):
                 raise SynthstabError(f"{tr_weights} is a {tr_head!r} network; give the rs weights too, "
                                      f"or a single-network ('all' or 'fit') checkpoint")
             models = {tr_head: tr_model}
         else:
-            rs_model, rs_head, _ = load_model(rs_weights)
+            rs_model, rs_head, rs_meta = load_model(rs_weights)
+            trained_with.add(_trained_flow(rs_meta))
             if (tr_head, rs_head) != ("tr", "rs"):
                 raise SynthstabError(f"expected a 'tr' and an 'rs' checkpoint, got {tr_head!r} ({tr_weights}) "
                                      f"and {rs_head!r} ({rs_weights})")
             models = {"tr": tr_model, "rs": rs_model}
+        if flow_method is None:
+            if len(trained_with) != 1:
+                raise SynthstabError(f"the tr and rs networks were trained on different flows {sorted(trained_with)}")
+            flow_method = trained_with.pop()
         self._setup(models, flow_method, device)
 
     @classmethod

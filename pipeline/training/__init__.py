@@ -16,6 +16,7 @@ from pipeline.training.data import (
     PairDataset,
     VideoPairs,
     build_flow_cache,
+    cache_flow_method,
     flow_on_network_crop,
     load_video_pairs,
     save_video_pairs,
@@ -25,6 +26,6 @@ from pipeline.training.data import (
 from pipeline.training.loop import TrainResult, corner_loss, train_head
 from pipeline.training.plots import plot_flow_history, plot_history
 
-__all__ = ["SCHEDULES", "TrainConfig", "schedule_name", "PairDataset", "VideoPairs", "build_flow_cache",
+__all__ = ["SCHEDULES", "TrainConfig", "schedule_name", "PairDataset", "VideoPairs", "build_flow_cache", "cache_flow_method",
            "flow_on_network_crop", "load_video_pairs", "save_video_pairs", "split_indices", "video_pairs_from_frames",
            "TrainResult", "corner_loss", "train_head", "plot_history", "plot_flow_history"]

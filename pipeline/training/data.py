@@ -26,7 +26,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from pipeline.core.atomic import atomic_save_npy
+from pipeline.core.atomic import atomic_save_npy, atomic_write_text
 from pipeline.core.errors import SynthstabError
 from pipeline.core.layout import FlowCache
 from pipeline.estimation.dense_flow import DEFAULT_FLOW_METHOD
@@ -194,6 +194,17 @@ def flow_on_network_crop(flow: np.ndarray, *, size: int = NETWORK_SIZE) -> np.nd
     return out * np.float32(t[0, 0])
 
 
+#: The method name a FlowFitNet cache records: DIS ``dis-ultrafast`` between decluttered images.
+FIT_FLOW = "fit_flow"
+
+
+def cache_flow_method(directory: str | os.PathLike) -> str:
+    """The flow method a cache folder holds (:func:`build_flow_cache` records it; a cache
+    written before it did holds DIS)."""
+    path = FlowCache(Path(directory)).method
+    return path.read_text().strip() if path.is_file() else DEFAULT_FLOW_METHOD
+
+
 def split_indices(dataset: PairDataset, config: TrainConfig) -> tuple[np.ndarray, np.ndarray]:
     """Train / validation item indices: seeded ``max_pairs`` subset, then a per-video tail split."""
     idx = np.arange(len(dataset))
@@ -242,8 +253,12 @@ def build_flow_cache(frames, pair_params: np.ndarray | None, out_dir: str | os.P
     params = np.full((max(n - 1, 0), 4), np.nan) if pair_params is None else np.asarray(pair_params, float)
     pairs = video_pairs_from_frames(frames, params, flow_method=flow_method, full_frame=full_frame, flowfit=flowfit,
                                     name=name)
+    method = FIT_FLOW if flowfit else flow_method
+    # the method first: params.npy, written last, marks the whole cache complete
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    atomic_write_text(FlowCache(Path(out_dir)).method, method + "\n")
     save_video_pairs(out_dir, pairs)
-    return {"frames": n, "pairs": n - 1, "flow_method": "fit_flow" if flowfit else flow_method,
+    return {"frames": n, "pairs": n - 1, "flow_method": method,
             "mean_flow_px": _mean_magnitude(pairs.flows),
             "bytes": int(pairs.grays.nbytes + pairs.flows.nbytes + params.nbytes)}
 

@@ -190,3 +190,25 @@ def test_checkpoint_whose_head_does_not_fit_its_network(checkpoints, tmp_path):
         with pytest.raises(SynthstabError) as info:
             load_model(tmp_path / name)
         assert "\n" not in str(info.value) and name in str(info.value)
+
+
+def test_the_estimator_uses_the_flow_its_networks_were_trained_on(tmp_path):
+    """A cache records its flow method; a checkpoint trained on it records it too; the
+    estimator then computes that flow (DIS for checkpoints that record none)."""
+    from pipeline.training.data import build_flow_cache, cache_flow_method
+
+    clip = make_shaky_frames(width=96, height=64, n_frames=5, seed=5)
+    cache = tmp_path / "cache"
+    build_flow_cache(clip.frames, clip.pair_params, cache, flow_method="dis-fast")
+    assert cache_flow_method(cache) == "dis-fast" and (cache / "params.npy").is_file()
+    (cache / "flow_method.txt").unlink()
+    assert cache_flow_method(cache) == "dis"   # a cache from before methods were recorded
+    vp = video_pairs_from_frames(clip.frames, clip.pair_params, size=64, flow_method="dis-fast")
+    cfg = dataclasses.replace(SCHEDULES["tiny"]["tr"], epochs=1)
+    paths = {}
+    for head, method in (("tr", "dis-fast"), ("rs", "dis-fast")):
+        paths[head] = tmp_path / f"f_{head}.pt"
+        train_head(head, PairDataset([vp]), cfg, model_config=ModelConfig(**TINY), checkpoint_path=paths[head],
+                   data={"flow_method": method}, progress=False)
+    assert LearnedEstimator(paths["tr"], paths["rs"]).flow_method == "dis-fast"
+    assert LearnedEstimator(paths["tr"], paths["rs"], flow_method="dis").flow_method == "dis"

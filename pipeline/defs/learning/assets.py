@@ -95,6 +95,9 @@ def build_learning_assets(profile: datasets.Profile | None = None):
         missing = [k for k, d in zip(keys, dirs) if not FlowCache(d).params.is_file()]
         if missing:
             raise dg.Failure(f"flow caches missing for {', '.join(missing)}: materialize flow_cache_synthetic first")
+        methods = sorted({training.cache_flow_method(d) for d in dirs})
+        if len(methods) != 1:
+            raise dg.Failure(f"the flow caches hold different flow methods ({', '.join(methods)}): rebuild them alike")
         dataset = training.PairDataset(dirs, use_flow=spec.use_flow)
         try:  # SYNTHSTAB_SCHEDULE picks another schedule for this data (e.g. paper-cpu)
             schedule = training.schedule_name(profile.name)
@@ -106,7 +109,8 @@ def build_learning_assets(profile: datasets.Profile | None = None):
             in_channels=4 if spec.use_flow else 2, out_features=4 if spec.head == "all" else 2)
         t0 = time.perf_counter()
         result = training.train_head(spec.head, dataset, train_cfg, model_config=model_config, checkpoint_path=ckpt,
-                                     data={"datasets": list(spec.datasets), "profile": profile.name, "videos": keys},
+                                     data={"datasets": list(spec.datasets), "profile": profile.name, "videos": keys,
+                                           "flow_method": methods[0]},
                                      resume=config.resume, progress=False)
         exported = None
         if spec.head == "fit":  # what the default estimator loads: numpy weights, no torch at inference
@@ -117,7 +121,7 @@ def build_learning_assets(profile: datasets.Profile | None = None):
             "checkpoint": dg.MetadataValue.path(str(ckpt)), "sha256": sha256_prefix(ckpt),
             **({"inference_weights": dg.MetadataValue.path(str(exported)), "inference_sha256": sha256_prefix(exported)}
                if exported else {}),
-            "head": spec.head, "datasets": ", ".join(spec.datasets),
+            "head": spec.head, "datasets": ", ".join(spec.datasets), "flow_method": methods[0],
             "pairs": len(dataset), "epochs": len(result.history), "schedule": schedule,
             "final_train_loss": last.get("train_loss"), "final_val_loss": last.get("val_loss"),
             "seconds": round(time.perf_counter() - t0, 1),
