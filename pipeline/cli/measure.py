@@ -307,6 +307,7 @@ def _args_affine_benchmark(p: argparse.ArgumentParser) -> None:
 
 
 def _args_flow_accuracy(p: argparse.ArgumentParser) -> None:
+    from pipeline.estimation.dense_flow import FLOW_METHODS
     from pipeline.evaluation.flow_accuracy import DEFAULT_METHODS
 
     p.add_argument("--synthetic", default=None, help="folder of rendered held-out videos (rendered there when "
@@ -316,7 +317,8 @@ def _args_flow_accuracy(p: argparse.ArgumentParser) -> None:
     p.add_argument("--videos", default=None, help="folder of real clips (default: $SYNTHSTAB_REAL_VIDEOS, else the embedded sample)")
     p.add_argument("--pairs-per-clip", type=int, default=4, help="real frames per clip (0: skip the real bed)")
     p.add_argument("--per-video", type=int, default=8, help="pairs per held-out video")
-    p.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS), help="flow methods")
+    p.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS), choices=list(FLOW_METHODS),
+                   help="flow methods")
     p.add_argument("--weights", default=None, help="SilverFlow checkpoint (default: assets/models/f_flow.pt)")
     p.add_argument("--json", metavar="FILE", default=None, help="also write the mean EPEs as JSON")
     p.add_argument("--markdown", action="store_true", help="print Markdown tables")

@@ -57,3 +57,14 @@ def test_the_shipped_flow_network_recovers_a_known_warp(real_pairs):
     errors = flow_accuracy.evaluate(real_pairs, ("silverflow", "dis"))
     assert np.mean(errors["silverflow"]["normal"]) < 1.0
     assert np.mean(errors["silverflow"]["lens-drops"]) < 1.25 * np.mean(errors["dis"]["lens-drops"])
+
+
+def test_the_command_refuses_bad_options_in_one_line(capsys, tmp_path):
+    from pipeline.cli import main
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["flow-accuracy", "--methods", "raft", "--no-synthetic"])
+    assert exit_.value.code == 2 and "invalid choice: 'raft'" in capsys.readouterr().err
+    assert main(["flow-accuracy", "--no-synthetic", "--pairs-per-clip", "0"]) == 2
+    assert "nothing to evaluate" in capsys.readouterr().err
+    assert main(["flow-accuracy", "--no-synthetic", "--per-video", "0"]) == 2
