@@ -124,16 +124,12 @@ def cmd_flow_accuracy(args: argparse.Namespace) -> int:
                 render_video(r, folder)
             dirs.append(folder)
     real = [c.path for c in clips.list_clips(args.videos)] if args.pairs_per_clip else []
-    beds = {"silver": flow_accuracy.silver_pairs(dirs, per_video=args.per_video) if dirs else None,
-            "real": flow_accuracy.real_flow_pairs(real, pairs_per_clip=args.pairs_per_clip) if real else None}
     results = {}
-    for bed, pairs in beds.items():
-        if pairs is None:
-            continue
+    for bed, pairs in flow_accuracy.flow_beds(dirs, real, per_video=args.per_video,
+                                              pairs_per_clip=args.pairs_per_clip).items():
         with tqdm(desc=f"flow {bed}", unit="pair", disable=args.quiet, leave=False) as bar:
             errors = flow_accuracy.evaluate(pairs, args.methods, weights=args.weights, progress=bar.update)
-        title = "held-out Silver" if bed == "silver" else "real frames moved by a known similarity"
-        print_result(f"\n{title}: mean end-point error, px\n\n" +
+        print_result(f"\n{flow_accuracy.BED_TITLES[bed]}: mean end-point error, px\n\n" +
                      flow_accuracy.format_table(errors, markdown=args.markdown))
         results[bed] = flow_accuracy.summarize(errors)
     if not results:

@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -205,8 +206,9 @@ class SilverFlowNet(nn.Module):
         # He initialisation for the leaky ReLUs: PyTorch's default shrinks the activations
         # by ~1.7x a layer, so after the encoder's eight convolutions the features, and the
         # cost volume (their products), are ~1e-4 and the decoders see no correlation.
+        heads = {d.out for d in self.decoders}
         for module in self.modules():
-            if isinstance(module, nn.Conv2d) and module not in {d.out for d in self.decoders}:
+            if isinstance(module, nn.Conv2d) and module not in heads:
                 nn.init.kaiming_normal_(module.weight, a=0.1, nonlinearity="leaky_relu")
                 nn.init.zeros_(module.bias)
 
@@ -249,8 +251,6 @@ class SilverFlowNet(nn.Module):
 
 def flow_between(model: SilverFlowNet, prev_gray, next_gray):
     """``(2, H, W)`` float32 numpy flow from ``prev_gray`` to ``next_gray`` (``(H, W)`` uint8)."""
-    import numpy as np
-
     with torch.inference_mode():
         a = torch.from_numpy(np.ascontiguousarray(prev_gray)).float().div_(255.0)[None, None]
         b = torch.from_numpy(np.ascontiguousarray(next_gray)).float().div_(255.0)[None, None]

@@ -30,10 +30,11 @@ from pipeline.core import motion, tables
 from pipeline.core.conditions import HARD_CONDITIONS
 from pipeline.core.flow import end_point_error, from_hwc
 from pipeline.estimation.dense_flow import FLOW_METHODS, LEARNED_FLOW, check_gray_pair, learned_flow
-from pipeline.training.flow_data import augment_clip, make_flow_video
+from pipeline.training.flow_data import augment_clip, gray_clip, hold_out_pairs, make_flow_video
 
-__all__ = ["DEFAULT_METHODS", "SCORE_SIDE", "HELD_OUT_NORMAL_SEEDS", "load_flow_video", "held_out_recipes",
-           "silver_pairs", "real_flow_pairs", "evaluate", "format_table", "summarize", "check_flow_checkpoint"]
+__all__ = ["DEFAULT_METHODS", "SCORE_SIDE", "HELD_OUT_NORMAL_SEEDS", "BED_TITLES", "load_flow_video",
+           "held_out_recipes", "silver_pairs", "real_flow_pairs", "flow_beds", "evaluate", "format_table", "summarize",
+           "check_flow_checkpoint"]
 
 DEFAULT_METHODS = (LEARNED_FLOW, "dis", "dis-fast", "dis-ultrafast", "farneback")
 #: Shorter side (pixels) the real test bed's frames are scored at: Silver's frame height and
@@ -83,18 +84,13 @@ def silver_pairs(render_dirs, *, per_video: int = 8, hard=HARD_CONDITIONS, seed:
         truth = render_flow_truth(folder, strides=(1,))
         video = make_flow_video(truth["frames"], truth["flows"], truth["pairs"], name=truth["name"],
                                 condition=truth["condition"], variants=0)
-        clips = {truth["condition"]: video.grays["rendered"]}
+        # the variants, named by their condition: the rendered weather first, then the damage
+        video.grays = {truth["condition"]: video.grays["rendered"]}
         rng = np.random.default_rng([seed, k])
         for name in hard:
             variant = "block-codec" if name == "night-codec" and truth["condition"] == "night" else name
-            damaged = augment_clip(truth["frames"], variant, rng, fps=truth["fps"])
-            clips[name] = np.stack([cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) for f in damaged])
-        n = len(video.pairs)
-        for p in np.linspace(0, n - 1, min(per_video, n)).astype(int):
-            i, j = video.pairs[p]
-            flow = video.flows[p].astype(np.float32)
-            for condition, grays in clips.items():
-                yield condition, grays[i], grays[j], flow
+            video.grays[name] = gray_clip(augment_clip(truth["frames"], variant, rng, fps=truth["fps"]))
+        yield from hold_out_pairs(video, per_video=per_video)
 
 
 def _similarity_flow(matrix: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -125,6 +121,21 @@ def real_flow_pairs(clip_paths, *, pairs_per_clip: int = 4, conditions=None, see
         g0 = cv2.resize(cv2.cvtColor(a, cv2.COLOR_BGR2GRAY), (sw, sh), interpolation=cv2.INTER_AREA)
         g1 = cv2.resize(cv2.cvtColor(b, cv2.COLOR_BGR2GRAY), (sw, sh), interpolation=cv2.INTER_AREA)
         yield condition, g0, g1, _similarity_flow(scaled, sw, sh)
+
+
+#: The test beds, and how tables title them.
+BED_TITLES = {"silver": "held-out Silver", "real": "real frames moved by a known similarity"}
+
+
+def flow_beds(render_dirs, clip_paths, *, per_video: int = 8, pairs_per_clip: int = 4) -> dict:
+    """``{bed: pairs}`` of the :data:`BED_TITLES` beds that have inputs: :func:`silver_pairs`
+    of ``render_dirs``, :func:`real_flow_pairs` of ``clip_paths`` (none for 0 pairs a clip)."""
+    beds = {}
+    if render_dirs:
+        beds["silver"] = silver_pairs(render_dirs, per_video=per_video)
+    if clip_paths and pairs_per_clip:
+        beds["real"] = real_flow_pairs(clip_paths, pairs_per_clip=pairs_per_clip)
+    return beds
 
 
 def _method(name: str, weights):

@@ -31,7 +31,8 @@ import numpy as np
 from pipeline.core import degrade
 from pipeline.core.video_io import codec_roundtrip
 
-__all__ = ["AUGMENTATIONS", "FlowVideo", "make_flow_video", "augment_clip", "sample_batch", "hold_out_pairs"]
+__all__ = ["AUGMENTATIONS", "FlowVideo", "make_flow_video", "augment_clip", "gray_clip", "sample_batch",
+           "hold_out_pairs"]
 
 #: Screen-space damage a training clip can get on top of its rendered weather. ``h264``:
 #: libx264 at a fixed quantiser of :data:`H264_QP` (a low-bitrate phone or webcam stream).
@@ -48,6 +49,11 @@ def augment_clip(frames_bgr: np.ndarray, name: str, rng: np.random.Generator, *,
     if name == "block-codec":
         return degrade.block_codec(frames_bgr, fps=fps)
     return degrade.degrade(frames_bgr, name, rng, fps=fps)
+
+
+def gray_clip(frames_bgr: np.ndarray) -> np.ndarray:
+    """``(N, H, W, 3)`` BGR frames as ``(N, H, W)`` uint8 grayscale."""
+    return np.stack([cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) for f in frames_bgr])
 
 
 @dataclass
@@ -99,7 +105,7 @@ def make_flow_video(frames_bgr: np.ndarray, flows: np.ndarray, pairs: np.ndarray
     pool = NIGHT_AUGMENTATIONS if condition == "night" else AUGMENTATIONS
     chosen = [pool[i] for i in rng.permutation(len(pool))[:max(0, int(variants))]]
     clips = {"rendered": frames_bgr, **{v: augment_clip(frames_bgr, v, rng, fps=fps) for v in chosen}}
-    grays = {k: np.stack([cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) for f in clip]) for k, clip in clips.items()}
+    grays = {k: gray_clip(clip) for k, clip in clips.items()}
     return FlowVideo(name=name, condition=condition, grays=grays, flows=flows.astype(np.float16, copy=False),
                      pairs=pairs, info={**(info or {}), "variants": list(grays)})
 
@@ -157,7 +163,8 @@ def sample_batch(videos: list[FlowVideo], rng: np.random.Generator, *, batch: in
 
 def hold_out_pairs(video: FlowVideo, *, per_video: int = 8, stride: int = 1):
     """Yield ``(variant, gray0, gray1, flow)`` for ``per_video`` evenly spaced pairs of one
-    stride, for every variant: the full-frame pairs the accuracy tables score."""
+    stride, for every variant (pair by pair, the variants in order): the full-frame pairs
+    the accuracy tables score (:func:`pipeline.evaluation.flow_accuracy.silver_pairs`)."""
     idx = np.flatnonzero(video.pairs[:, 1] - video.pairs[:, 0] == stride)
     for k in idx[np.linspace(0, len(idx) - 1, min(per_video, len(idx))).astype(int)]:
         i, j = video.pairs[k]

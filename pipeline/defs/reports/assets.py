@@ -157,11 +157,10 @@ def build_report_assets(video_folder: str | Path | None = None, profile: dataset
         trained = layout.checkpoint(profile.name, catalogue.FLOW_CHECKPOINT)
         weights = (trained if trained.is_file() else None) if config.weights == "auto" else config.weights
         metadata, results = {"weights": str(weights or "shipped")}, {}
-        for bed, pairs in (("silver", accuracy.silver_pairs(synthetic, per_video=config.per_video) if synthetic else None),
-                           ("real", accuracy.real_flow_pairs(real, pairs_per_clip=config.pairs_per_clip) if real else None)):
-            if pairs is None:
-                context.log.warning(f"flow accuracy: no {bed} pairs")
-                continue
+        beds = accuracy.flow_beds(synthetic, real, per_video=config.per_video, pairs_per_clip=config.pairs_per_clip)
+        for bed in accuracy.BED_TITLES.keys() - beds.keys():
+            context.log.warning(f"flow accuracy: no {bed} pairs")
+        for bed, pairs in beds.items():
             errors = accuracy.evaluate(pairs, weights=weights)
             results[bed] = accuracy.summarize(errors)
             metadata[f"table_{bed}"] = dg.MetadataValue.md(accuracy.format_table(errors))
