@@ -42,6 +42,9 @@ def _progress_factory(enabled: bool):
 
 
 def cmd_stabilize(args: argparse.Namespace) -> int:
+    from pipeline.core.threads import one_blas_thread_from_start
+
+    one_blas_thread_from_start()  # before numpy is imported
     from pipeline import stabilizer
     from pipeline.core import catalogue, video_io
 

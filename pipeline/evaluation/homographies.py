@@ -28,7 +28,6 @@ Conventions
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import functools
 import os
@@ -40,7 +39,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from pipeline.core.threads import single_threaded_blas
+from pipeline.core.threads import opencv_threads, single_threaded_blas
 
 # Frames are scored at this longer side: metrics are scale-free (shake is reported in input
 # pixels), and 480 keeps a 400-frame clip to seconds of SIFT rather than a minute.
@@ -314,24 +313,6 @@ def fit_video_homographies(
     return fits["stabilized"]
 
 
-@contextlib.contextmanager
-def _opencv_threads(n: int | None):
-    """OpenCV's own thread count set to ``n`` for the block (None: unchanged), then restored.
-
-    With two extraction threads, SIFT's internal ``parallel_for_`` only oversubscribes the
-    cores (measured: about 10 % more wall time on 2 cores, the same numbers).
-    """
-    if n is None:
-        yield
-        return
-    before = cv2.getNumThreads()
-    cv2.setNumThreads(n)
-    try:
-        yield
-    finally:
-        cv2.setNumThreads(before)
-
-
 def fit_many_homographies(
     original_frames: Iterable[np.ndarray], stabilized: Mapping[str, Iterable[np.ndarray]], *,
     max_side: int = DEFAULT_MAX_SIDE, n_features: int = DEFAULT_N_FEATURES, progress: Any = None,
@@ -402,7 +383,9 @@ def fit_many_homographies(
             collect(fitting.popleft())
 
     outputs = {n: iter(frames) for n, frames in stabilized.items()}
-    with _opencv_threads(1 if workers > 1 else None), single_threaded_blas(), \
+    # with two extraction threads SIFT's own parallel_for_ only oversubscribes the cores
+    # (measured: about 10 % more wall time on 2 cores, the same numbers)
+    with opencv_threads(1 if workers > 1 else None), single_threaded_blas(), \
             ThreadPoolExecutor(max_workers=workers) as pool, ThreadPoolExecutor(max_workers=1) as fitter:
         for f_in in original_frames:
             fut_in = pool.submit(extract, f_in)

@@ -50,7 +50,7 @@ from pipeline.core import motion, video_io
 from pipeline.core.atomic import atomic_write_text
 from pipeline.core.errors import SynthstabError, VideoError
 from pipeline.core.prefetch import prefetch
-from pipeline.core.threads import single_threaded_blas
+from pipeline.core.threads import single_threaded_libraries
 from pipeline.estimation.factory import DEFAULT_METHOD, make_estimator
 from pipeline.estimation.protocol import MotionTrack, prepare_pair
 from pipeline.stabilizer import fill, warp
@@ -301,7 +301,7 @@ def run_stabilization(job: StabilizationJob, *, progress: Progress | None = None
     if job.reader is None:
         raise ValueError("this job was already run or closed; prepare it again")
     try:
-        with single_threaded_blas():  # see pipeline.core.threads: the stages are the parallelism
+        with single_threaded_libraries():  # see pipeline.core.threads: the stages are the parallelism
             return _run(job, progress)
     finally:
         job.close()
@@ -322,15 +322,15 @@ class _Decoded:
 
 
 def _timed(stage, name: str, cpu: dict):
-    """``stage`` (a generator), its thread's CPU seconds added to ``cpu[name]`` as it runs."""
+    """``stage`` (a generator that :func:`prefetch` runs in a thread of its own), that thread's
+    CPU seconds added to ``cpu[name]`` when it ends. The clock is read twice, not twice a
+    frame: on this VM each read is a system call of ~40 µs (0.06 CPU s per 150 frames).
+    Waiting on a full queue between items costs no CPU, so the total is the stage's own."""
     t = time.thread_time()
     try:
-        for item in stage:
-            cpu[name] = cpu.get(name, 0.0) + time.thread_time() - t
-            yield item
-            t = time.thread_time()
-        cpu[name] = cpu.get(name, 0.0) + time.thread_time() - t
+        yield from stage
     finally:
+        cpu[name] = cpu.get(name, 0.0) + time.thread_time() - t
         stage.close()
 
 
@@ -444,13 +444,11 @@ def _run(job: StabilizationJob, progress: Progress | None) -> StabilizationResul
         fill_stats: list = []
         warped = prefetch(_timed(_warp_stage(decided, fill_stats, shutter), "warp_cpu", cpu), depth=QUEUE_DEPTH,
                           halt=halt)
-        cpu_start, encode_cpu = time.process_time(), 0.0
+        cpu_start, encode_start = time.process_time(), time.thread_time()
         try:
             for i, (item, frame) in enumerate(warped):
                 try:
-                    t_enc = time.thread_time()
                     writer.write_planes(frame, item.time_s, reader.clock.frame_s)
-                    encode_cpu += time.thread_time() - t_enc
                 except VideoError as err:
                     if writer.stream_output and _is_closed_pipe(err):
                         closed_early = True  # the reader of our stream went away: keep what it got
@@ -459,6 +457,7 @@ def _run(job: StabilizationJob, progress: Progress | None) -> StabilizationResul
                 latency.append(time.perf_counter() - item.arrived)
                 if on_frame:
                     on_frame(i)
+            encode_cpu = time.thread_time() - encode_start  # the main thread: the writer (and progress)
         finally:
             halt.set()
             for stage in (warped, decided, prepared, decoded):  # each close joins its thread

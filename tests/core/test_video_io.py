@@ -345,3 +345,14 @@ def test_colours_are_tagged_so_ffmpeg_decodes_what_we_do(tmp_path):
     ffmpeg("-i", str(path), "-frames:v", "1", str(tmp_path / "ffmpeg.png"))
     theirs = cv2.imread(str(tmp_path / "ffmpeg.png"))
     assert np.abs(theirs.astype(int) - ours).mean() < 2
+
+
+def test_the_frame_clock_median_is_numpys():
+    from collections import deque
+
+    from pipeline.core.video_io.reader import _median
+
+    rng = np.random.default_rng(3)
+    for n in range(1, 32):
+        steps = deque(rng.normal(1 / 30, 1e-3, n).tolist(), maxlen=31)
+        assert _median(steps) == float(np.median(steps))

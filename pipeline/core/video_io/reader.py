@@ -135,6 +135,14 @@ def _pick_video_stream(container, name: str) -> av.VideoStream:
     return stream
 
 
+def _median(values) -> float:
+    """The median of a few floats, as ``np.median`` gives it (the mean of the middle two of an
+    even count), in plain Python: ~15x cheaper for the clock's 31 steps, twice a frame."""
+    ordered = sorted(values)
+    mid = len(ordered) // 2
+    return float(ordered[mid] if len(ordered) % 2 else (ordered[mid - 1] + ordered[mid]) / 2)
+
+
 class FrameClock:
     """Presentation times of the decoded frames, in seconds from the first one, repaired.
 
@@ -160,7 +168,7 @@ class FrameClock:
     @property
     def frame_s(self) -> float:
         if self._median is None:  # the median of the recent steps, recomputed only when they change
-            self._median = float(np.median(self._steps)) if self._steps else self.nominal_s
+            self._median = _median(self._steps) if self._steps else self.nominal_s
         return self._median
 
     def time(self, stamp_s: float | None) -> float:
