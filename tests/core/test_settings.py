@@ -61,7 +61,8 @@ def test_the_users_take_it_from_here(monkeypatch, tmp_path):
 
 def test_no_other_module_reads_the_environment():
     """Only this module reads configuration from the environment (render.py *sets*
-    PYOPENGL_PLATFORM for PyOpenGL; a child process's environment is built, not read)."""
+    PYOPENGL_PLATFORM for PyOpenGL and threads.py OPENBLAS_NUM_THREADS for OpenBLAS; a child
+    process's environment is built, not read)."""
     readers = []
     for path in sorted(PIPELINE.rglob("*.py")):
         if path == PIPELINE / "core" / "settings.py":
@@ -69,5 +70,6 @@ def test_no_other_module_reads_the_environment():
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.Attribute) and node.attr in ("getenv", "environ"):
                 readers.append(f"{path.relative_to(PIPELINE.parent)}:{node.lineno}")
-    allowed = {"pipeline/silver/render.py", "pipeline/evaluation/fuzz.py", "pipeline/evaluation/cli_runs.py"}
+    allowed = {"pipeline/silver/render.py", "pipeline/core/threads.py", "pipeline/evaluation/fuzz.py",
+               "pipeline/evaluation/cli_runs.py"}
     assert {r.split(":")[0] for r in readers} <= allowed, readers
