@@ -17,9 +17,11 @@ from __future__ import annotations
 NORMAL = "normal"
 CONDITIONS = (NORMAL, "fog", "rain", "snow", "night")
 ADVERSE_CONDITIONS = CONDITIONS[1:]
-#: The test beds' harder versions of fog and night, and drops on the lens
-#: (:mod:`pipeline.core.degrade`): what real adverse footage adds to the paper's conditions.
-HARD_CONDITIONS = ("dense-fog", "lens-drops", "night-codec")
+#: The test beds' harder versions of fog and night, drops on the lens, and both dense fog
+#: and drops (a car driving through fog in the rain: the drops keep the contrast the haze
+#: takes from the scene) (:mod:`pipeline.core.degrade`): what real adverse footage adds to
+#: the paper's conditions.
+HARD_CONDITIONS = ("dense-fog", "lens-drops", "night-codec", "fog-drops")
 #: Degradations of the test beds beyond the five: sensor noise alone, and the hard ones.
 EXTRA_CONDITIONS = ("noise",) + HARD_CONDITIONS
 #: Earlier spellings, read (a CLI argument, an old JSON file) but never written.

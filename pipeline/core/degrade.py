@@ -23,7 +23,7 @@ feature trackers (a test bed that everything passes measures nothing):
   yardstick feeds it motion-blurred linear radiance with lamps instead);
 - :func:`noise`: Gaussian sensor noise alone (an extra condition, no weather).
 
-Three harder extra conditions model what real adverse footage adds (the yardstick renders
+Four harder extra conditions model what real adverse footage adds (the yardstick renders
 them on request, :data:`pipeline.core.conditions.HARD_CONDITIONS`):
 
 - :func:`dense_fog`: uneven haze whose density pattern stays fixed in the frame (thickest
@@ -33,7 +33,10 @@ them on request, :data:`pipeline.core.conditions.HARD_CONDITIONS`):
   inverted view of its surroundings inside a dark rim with a highlight (corners a tracker
   loves, none of them moving with the scene);
 - :func:`night_codec`: :func:`night` recorded by a cheap camera: MPEG-4 Part 2 at a coarse
-  quantiser, whose 8x8 blocks stay fixed to the screen and smear the noise.
+  quantiser, whose 8x8 blocks stay fixed to the screen and smear the noise;
+- :func:`fog_drops`: dense fog seen through drops on the lens (a car in fog and rain): the
+  haze leaves the scene a few grey levels, the drops keep all of theirs, so every corner
+  and most of the flow sit on the drops.
 
 Conventions: frames are ``(N, H, W, 3)`` uint8 BGR arrays; every function returns a new
 array of the same shape and dtype and draws from ``rng`` in a fixed order (the same
@@ -315,6 +318,12 @@ def lens_drops(frames: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return out
 
 
+def fog_drops(frames: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """:func:`dense_fog`, then :func:`lens_drops` on the lens in front of it. Parameters and
+    returns as :func:`fog`."""
+    return lens_drops(dense_fog(frames, rng), rng)
+
+
 def night_codec(frames: np.ndarray, rng: np.random.Generator, *, fps: float = 30.0) -> np.ndarray:
     """:func:`night`, then :func:`block_codec`. Parameters and returns as :func:`fog`."""
     return block_codec(night(frames, rng), fps=fps)
@@ -329,7 +338,7 @@ def block_codec(frames: np.ndarray, *, fps: float = 30.0) -> np.ndarray:
 
 #: The degradation of each condition of the vocabulary (``normal`` leaves the frames as they are).
 DEGRADATIONS = {"fog": fog, "rain": rain, "snow": snow, "night": night, "noise": noise,
-                "dense-fog": dense_fog, "lens-drops": lens_drops, "night-codec": night_codec}
+                "dense-fog": dense_fog, "lens-drops": lens_drops, "night-codec": night_codec, "fog-drops": fog_drops}
 
 
 def degrade(frames: np.ndarray, condition: str, rng: np.random.Generator, *, fps: float = 30.0) -> np.ndarray:

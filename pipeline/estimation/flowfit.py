@@ -55,6 +55,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from pipeline.core import motion
 from pipeline.core.errors import SynthstabError
 from pipeline.estimation.classical import FlowTrackEstimator
 from pipeline.estimation.flowfit_numpy import FlowFitWeights, forward, load_inference_weights
@@ -67,6 +68,7 @@ from pipeline.estimation.network_input import (
 )
 from pipeline.estimation.protocol import PairMotion, failed_pair
 from pipeline.estimation.refine import corner_distance_px, find_corners, refine_with_tracks
+from pipeline.estimation.screen_fixed import STILL_PX, ScreenFixedMap, track_past
 
 __all__ = ["FlowFitEstimator", "FlowFitFrame"]
 
@@ -173,6 +175,7 @@ class FlowFitEstimator:
         self._previous: np.ndarray | None = None  # the last pair motion of this sequence
         self._images: tuple | None = None  # what the last refinement tracked
         self._confirmed = False  # whether both tracking images agreed on the last refinement
+        self._screen = ScreenFixedMap()  # structure fixed to the screen (drops on the lens)
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, **options) -> "FlowFitEstimator":
@@ -231,13 +234,37 @@ class FlowFitEstimator:
         if prev is not self._last:  # not the continuation of the last pair: a new sequence
             self._checks.clear()
             self._pairs, self._previous, self._images = 0, None, None
+            self._screen.reset()
+            self._screen.update(prev.track)
         self._last = curr
+        self._screen.update(curr.track)
         result = self._estimate(prev, curr)
         # a refinement both tracking images agree on is not second-guessed: in falling snow the
         # layer "kept" from the previous motion can be the flakes'
         if result.ok and not self._confirmed and self._previous is not None and self._images is not None:
             result = self._same_layer(result, self._images, self._previous)
+        result = self._past_the_screen(result, prev, curr)
         self._previous = result.params if result.ok else None
+        return result
+
+    def _past_the_screen(self, result: PairMotion, prev: FlowFitFrame, curr: FlowFitFrame) -> PairMotion:
+        """``result``, or the scene's motion tracked past the structure fixed to the screen
+        (:mod:`pipeline.estimation.screen_fixed`) when the clip has some and ``result`` sits
+        nearer standing still than the scene does: the fixed structure held the tracks.
+        Measured on the exact yardstick under fog plus lens drops: pair error 3.8-4.1 px
+        (the motions' slope 0.01-0.14) before, 0.35-0.62 px after; no pair changed under
+        clean, dense fog or drops alone."""
+        mask = self._screen.mask
+        if mask is None:
+            return result
+        past = track_past(prev.track, curr.track, mask)
+        if not past.ok:
+            return result
+        h, w = prev.track.shape
+        base = result.params if result.ok else motion.IDENTITY
+        to_scene = corner_distance_px(base, past.params, w, h)
+        if to_scene > STILL_PX and corner_distance_px(base, motion.IDENTITY, w, h) < to_scene:
+            return past
         return result
 
     def _estimate(self, prev: FlowFitFrame, curr: FlowFitFrame) -> PairMotion:
