@@ -252,8 +252,8 @@ class FlowFitEstimator:
         (:mod:`pipeline.estimation.screen_fixed`) when the clip has some and ``result`` sits
         nearer standing still than the scene does: the fixed structure held the tracks.
         Measured on the exact yardstick under fog plus lens drops: pair error 3.8-4.1 px
-        (the motions' slope 0.01-0.14) before, 0.35-0.62 px after; no pair changed under
-        clean, dense fog or drops alone."""
+        (the motions' slope 0.01-0.14) before, 0.35-0.64 px after; no pair changed under the
+        conditions without drops, nor on the real clips."""
         mask = self._screen.mask
         if mask is None:
             return result
