@@ -28,5 +28,7 @@ def test_tiny_flow_network_trains_is_checked_and_scored(tiny_location):
                             run_config={"ops": {"flow_accuracy": {"config": {"per_video": 2, "pairs_per_clip": 0}}}})
     assert result.success
     table = json.loads((storage / "metrics" / "flow_accuracy.json").read_text())
-    assert set(table["silver"]["silverflow"]) == {"night", "dense-fog", "lens-drops", "night-codec"}
+    from pipeline.core.conditions import HARD_CONDITIONS
+
+    assert set(table["silver"]["silverflow"]) == {"night", *HARD_CONDITIONS}  # the rendered one and the hard ones
     assert table["silver"]["pairs"]["night"] == 2
