@@ -47,8 +47,10 @@ STILL_PX = 0.3
 #: The tracks past the mask must agree (RANSAC inliers: at least this many, and this
 #: fraction of the tracks) and span this fraction of the frame's width and height.
 MIN_INLIERS, MIN_INLIER_FRACTION, MIN_SPAN = 20, 0.5, 0.5
-#: Corners looked for outside the mask (a low quality level: behind fog the scene is faint).
+#: Corners looked for outside the mask (a low quality level: behind fog the scene is faint),
+#: and the Lucas-Kanade window and pyramid levels that track them with no prediction.
 N_CORNERS, QUALITY = 200, 0.001
+LK_WINDOW, LK_LEVELS = (11, 11), 3
 
 
 def _gradient(image: np.ndarray) -> np.ndarray:
@@ -121,11 +123,16 @@ def track_past(prev_gray: np.ndarray, curr_gray: np.ndarray, mask: np.ndarray) -
     similarity; a failed pair unless the agreeing tracks are many, most, and spread over
     the frame (:data:`MIN_INLIERS`, :data:`MIN_INLIER_FRACTION`, :data:`MIN_SPAN`)."""
     h, w = prev_gray.shape
-    corners = cv2.goodFeaturesToTrack(prev_gray, maxCorners=N_CORNERS, qualityLevel=QUALITY,
-                                      minDistance=max(4, w // 60), blockSize=5, mask=cv2.bitwise_not(mask))
+    # corners scored on the image halved (4x cheaper), as refine.find_corners does
+    half = cv2.resize(prev_gray, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+    outside = cv2.resize(cv2.bitwise_not(mask), (w // 2, h // 2), interpolation=cv2.INTER_NEAREST)
+    corners = cv2.goodFeaturesToTrack(half, maxCorners=N_CORNERS, qualityLevel=QUALITY,
+                                      minDistance=max(2, w // 120), blockSize=3, mask=outside)
     if corners is None or len(corners) < MIN_INLIERS:
         return failed_pair("too few corners past the screen-fixed structure")
-    moved, status, _ = cv2.calcOpticalFlowPyrLK(prev_gray, curr_gray, corners, None, winSize=(15, 15), maxLevel=3)
+    corners = corners * 2.0 + 0.5  # half-image pixel centres -> full-image pixels
+    moved, status, _ = cv2.calcOpticalFlowPyrLK(prev_gray, curr_gray, corners, None, winSize=LK_WINDOW,
+                                                maxLevel=LK_LEVELS)
     keep = status.ravel() == 1
     src, dst = corners.reshape(-1, 2)[keep], moved.reshape(-1, 2)[keep]
     if len(src) < MIN_INLIERS:
