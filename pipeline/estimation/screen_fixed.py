@@ -42,7 +42,8 @@ MIN_GRADIENT = 6.0
 #: a speck, 0.001-0.003 of two real clips', cannot hold the tracks and is left alone), at
 #: most MAX_AREA (more is a still camera, whose whole scene is "fixed").
 MIN_AREA, MAX_AREA = 0.02, 0.3
-#: A pair whose estimate moves the frame corners less than this (px) "stands still".
+#: The scene's motion replaces a pair's estimate only when the two differ by more than this
+#: (px at the frame corners) and the estimate is nearer standing still than the scene.
 STILL_PX = 0.3
 #: The tracks past the mask must agree (RANSAC inliers: at least this many, and this
 #: fraction of the tracks) and span this fraction of the frame's width and height.
