@@ -85,9 +85,20 @@ def find_corners(gray: np.ndarray, *, max_corners: int = 300) -> np.ndarray | No
     h, w = gray.shape
     if min(h, w) < 64:
         return cv2.goodFeaturesToTrack(gray, maxCorners=max_corners, qualityLevel=0.01, minDistance=4, blockSize=5)
+    return corners_on_half(gray, max_corners=max_corners, quality=0.01, spacing=80)
+
+
+def corners_on_half(gray: np.ndarray, *, max_corners: int, quality: float, spacing: int,
+                    mask: np.ndarray | None = None) -> np.ndarray | None:
+    """Shi-Tomasi corners ``(K, 1, 2)`` float32 in ``gray``'s pixels, scored on the image
+    halved (block size 3, at least a ``1 / spacing`` of the half width apart; ``mask``:
+    full-size uint8, corners only where it is non-zero); None when there are none."""
+    h, w = gray.shape
     half = cv2.resize(gray, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
-    corners = cv2.goodFeaturesToTrack(half, maxCorners=max_corners, qualityLevel=0.01,
-                                      minDistance=max(2, half.shape[1] // 80), blockSize=3)
+    if mask is not None:
+        mask = cv2.resize(mask, (w // 2, h // 2), interpolation=cv2.INTER_NEAREST)
+    corners = cv2.goodFeaturesToTrack(half, maxCorners=max_corners, qualityLevel=quality,
+                                      minDistance=max(2, half.shape[1] // spacing), blockSize=3, mask=mask)
     return None if corners is None else corners * 2.0 + 0.5  # half-image pixel centres -> full-image pixels
 
 

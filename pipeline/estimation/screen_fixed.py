@@ -26,6 +26,7 @@ import numpy as np
 
 from pipeline.core import motion
 from pipeline.estimation.protocol import PairMotion, failed_pair
+from pipeline.estimation.refine import corners_on_half
 
 __all__ = ["ScreenFixedMap", "track_past", "MEMORY_FRAMES", "STILL_PX"]
 
@@ -124,14 +125,10 @@ def track_past(prev_gray: np.ndarray, curr_gray: np.ndarray, mask: np.ndarray) -
     similarity; a failed pair unless the agreeing tracks are many, most, and spread over
     the frame (:data:`MIN_INLIERS`, :data:`MIN_INLIER_FRACTION`, :data:`MIN_SPAN`)."""
     h, w = prev_gray.shape
-    # corners scored on the image halved (4x cheaper), as refine.find_corners does
-    half = cv2.resize(prev_gray, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
-    outside = cv2.resize(cv2.bitwise_not(mask), (w // 2, h // 2), interpolation=cv2.INTER_NEAREST)
-    corners = cv2.goodFeaturesToTrack(half, maxCorners=N_CORNERS, qualityLevel=QUALITY,
-                                      minDistance=max(2, w // 120), blockSize=3, mask=outside)
+    corners = corners_on_half(prev_gray, max_corners=N_CORNERS, quality=QUALITY, spacing=60,
+                              mask=cv2.bitwise_not(mask))
     if corners is None or len(corners) < MIN_INLIERS:
         return failed_pair("too few corners past the screen-fixed structure")
-    corners = corners * 2.0 + 0.5  # half-image pixel centres -> full-image pixels
     moved, status, _ = cv2.calcOpticalFlowPyrLK(prev_gray, curr_gray, corners, None, winSize=LK_WINDOW,
                                                 maxLevel=LK_LEVELS)
     keep = status.ravel() == 1

@@ -1,5 +1,6 @@
 """Structure fixed to the screen (drops on the lens) is found and tracked past."""
 
+import cv2
 import numpy as np
 import pytest
 
@@ -34,8 +35,6 @@ def drops_layer():
 
 
 def _near(region, px):
-    import cv2
-
     return cv2.dilate(region.astype(np.uint8), np.ones((2 * px + 1, 2 * px + 1), np.uint8)) > 0
 
 
