@@ -93,19 +93,45 @@ class FeatureEstimator:
             return failed_pair(f"{len(good)} matches", len(good))
         src = prev.points[[m.queryIdx for m in good]]
         dst = curr.points[[m.trainIdx for m in good]]
-        method = ROBUST_METHODS[self.robust]
-        if self.robust == "magsac":
-            model, mask = cv2.estimateAffine2D(src, dst, method=method, ransacReprojThreshold=self.threshold_px)
-        else:
-            model, mask = cv2.estimateAffinePartial2D(src, dst, method=method,
-                                                      ransacReprojThreshold=self.threshold_px)
-        if model is None or mask is None:
+        params, inliers = robust_similarity(src, dst, curr.width, curr.height, threshold_px=self.threshold_px,
+                                            method=self.robust, min_inliers=self.min_inliers)
+        if inliers is None:
             return failed_pair("robust fit failed", len(good))
-        inliers = mask.ravel().astype(bool)
-        if inliers.sum() < self.min_inliers:
+        if params is None:
             return failed_pair(f"{int(inliers.sum())} inliers", len(good))
-        params, _ = motion.fit_similarity(src[inliers], dst[inliers], curr.width, curr.height)
         return PairMotion(params=params, ok=True, n_matches=len(good), n_inliers=int(inliers.sum()))
+
+
+def robust_similarity(src: np.ndarray, dst: np.ndarray, width: int, height: int, *, threshold_px: float,
+                      method: str = "ransac", min_inliers: int = 2) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """A robust method selects the inliers of a similarity ``dst ~ x(src)``; least squares
+    over them is the fit.
+
+    Parameters
+    ----------
+    src, dst : (M, 2) float32 matching points (px of a ``width`` x ``height`` image).
+    threshold_px : the robust method's reprojection threshold.
+    method : a name of :data:`ROBUST_METHODS`. OpenCV's ``estimateAffinePartial2D`` has no
+        MAGSAC, so MAGSAC selects inliers of a full affine.
+    min_inliers : fewer inliers than this is no fit.
+
+    Returns
+    -------
+    params : (4,) motion (:mod:`pipeline.core.motion`), or None when there is no fit.
+    inliers : (M,) bool, or None when the robust method found no model.
+    """
+    if method == "magsac":
+        model, mask = cv2.estimateAffine2D(src, dst, method=ROBUST_METHODS[method], ransacReprojThreshold=threshold_px)
+    else:
+        model, mask = cv2.estimateAffinePartial2D(src, dst, method=ROBUST_METHODS[method],
+                                                  ransacReprojThreshold=threshold_px)
+    if model is None or mask is None:
+        return None, None
+    inliers = mask.ravel().astype(bool)
+    if inliers.sum() < min_inliers:
+        return None, inliers
+    params, _ = motion.fit_similarity(src[inliers], dst[inliers], width, height)
+    return params, inliers
 
 
 @dataclass
@@ -145,12 +171,11 @@ class FlowTrackEstimator:
         src, dst = prev.corners.reshape(-1, 2)[keep], moved.reshape(-1, 2)[keep]
         if len(src) < self.min_inliers:
             return failed_pair(f"{len(src)} tracks", len(src))
-        model, mask = cv2.estimateAffinePartial2D(src, dst, method=cv2.RANSAC, ransacReprojThreshold=self.threshold_px)
-        if model is None or mask is None or mask.sum() < self.min_inliers:
-            return failed_pair("robust fit failed", len(src))
-        inliers = mask.ravel().astype(bool)
         h, w = prev.gray.shape
-        params, _ = motion.fit_similarity(src[inliers], dst[inliers], w, h)
+        params, inliers = robust_similarity(src, dst, w, h, threshold_px=self.threshold_px,
+                                            min_inliers=self.min_inliers)
+        if params is None:
+            return failed_pair("robust fit failed", len(src))
         return PairMotion(params=params, ok=True, n_matches=len(src), n_inliers=int(inliers.sum()))
 
 

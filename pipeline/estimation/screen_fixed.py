@@ -24,7 +24,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from pipeline.core import motion
+from pipeline.estimation.classical import robust_similarity
 from pipeline.estimation.protocol import PairMotion, failed_pair
 from pipeline.estimation.refine import corners_on_half
 
@@ -135,13 +135,11 @@ def track_past(prev_gray: np.ndarray, curr_gray: np.ndarray, mask: np.ndarray) -
     src, dst = corners.reshape(-1, 2)[keep], moved.reshape(-1, 2)[keep]
     if len(src) < MIN_INLIERS:
         return failed_pair(f"{len(src)} tracks past the screen-fixed structure", len(src))
-    model, inliers = cv2.estimateAffinePartial2D(src, dst, method=cv2.RANSAC, ransacReprojThreshold=1.0)
-    if model is None or inliers is None:
+    params, agree = robust_similarity(src, dst, w, h, threshold_px=1.0, min_inliers=MIN_INLIERS)
+    if agree is None:
         return failed_pair("no agreeing tracks past the screen-fixed structure", len(src))
-    agree = inliers.ravel().astype(bool)
     n = int(agree.sum())
     span = np.ptp(src[agree], axis=0) / np.array([w, h]) if n else np.zeros(2)
-    if n < MIN_INLIERS or n < MIN_INLIER_FRACTION * len(src) or span.min() < MIN_SPAN:
+    if params is None or n < MIN_INLIER_FRACTION * len(src) or span.min() < MIN_SPAN:
         return failed_pair(f"{n} of {len(src)} tracks agree past the screen-fixed structure", len(src))
-    params, _ = motion.fit_similarity(src[agree], dst[agree], w, h)
     return PairMotion(params=params, ok=True, n_matches=len(src), n_inliers=n)
