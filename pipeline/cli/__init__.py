@@ -104,8 +104,12 @@ def cmd_stabilize(args: argparse.Namespace) -> int:
         frames = result.frames_written if result.frames_written is not None else summary["frames"]
         framing = (f"full frame ({100 * summary['filled_fraction']:.1f}% filled from neighbours)"
                    if args.fill != "none" else f"crop {summary['crop']:.3f}")
-        shutter = (f", rolling shutter {summary['readout_ms']:.0f} ms corrected" if summary["rolling_shutter_corrected"]
-                   else "")
+        shutter = ""
+        if summary["rolling_shutter_corrected"]:
+            shutter = f", rolling shutter {summary['readout_ms']:.0f} ms corrected"
+        elif summary["rolling_shutter_wobble_px"] is not None and summary["readout_ms"]:
+            shutter = (f", rolling shutter {summary['readout_ms']:.0f} ms left (its wobble "
+                       f"{summary['rolling_shutter_wobble_px']:.2f} px is too small to correct)")
         print(f"wrote {where}: {frames} frames, {framing}, "
               f"{summary['failed_pairs']} failed pair(s) bridged{shutter}", file=sys.stderr)
     return 0
@@ -235,7 +239,7 @@ def _args_stabilize(p: argparse.ArgumentParser) -> None:
     from pipeline.core.catalogue import SMOOTHERS
     from pipeline.core.catalogue import DEFAULT_SMOOTHER as DEFAULT_SMOOTHING
     from pipeline.stabilizer.options import MIN_CROP_RATIO
-    from pipeline.stabilizer.options import DEFAULT_MIN_CROP
+    from pipeline.stabilizer.options import DEFAULT_MIN_CROP, DEFAULT_ROLLING_SHUTTER
 
     p.add_argument("input", help="shaky input video, or '-' to read a stream (Matroska, NUT, MPEG-TS...) "
                    "from standard input")
@@ -251,9 +255,9 @@ def _args_stabilize(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fill", choices=("none", "neighbours"), default="none",
                    help="'neighbours': keep the full frame, filling the border a correction uncovers from "
                         "motion-compensated neighbouring frames (--crop is then the fillable margin)")
-    p.add_argument("--rolling-shutter", default="off", metavar="off|auto|MS",
-                   help="'auto': estimate the camera's readout and, when it has one, rectify each row (jello); "
-                        "a known readout in milliseconds; 'off' (default, for now: see docs/rolling-shutter.md)")
+    p.add_argument("--rolling-shutter", default=DEFAULT_ROLLING_SHUTTER, metavar="off|auto|MS",
+                   help="'auto' (default): estimate the camera's readout and, where its wobble shows, rectify "
+                        "each row (jello); a known readout in milliseconds; 'off': one similarity a frame")
     p.add_argument("--stabilize-zoom", default="auto", choices=("auto", "on", "off"),
                    help="smooth the zoom too: 'auto' (default) unless its jitter looks like parallax "
                    "rather than hand shake")

@@ -174,6 +174,7 @@ class FlowFitEstimator:
         self._pairs, self._last = 0, None
         self._previous: np.ndarray | None = None  # the last pair motion of this sequence
         self._images: tuple | None = None  # what the last refinement tracked
+        self._tracks: tuple | None = None  # and its tracks (p0, p1)
         self._confirmed = False  # whether both tracking images agreed on the last refinement
         self._screen = ScreenFixedMap()  # structure fixed to the screen (drops on the lens)
 
@@ -207,14 +208,16 @@ class FlowFitEstimator:
         """
         curr._coarse_from, curr._coarse = prev, self.coarse(prev, curr)
 
-    def band_inputs(self, prev: FlowFitFrame, curr: FlowFitFrame) -> tuple:
-        """What the rolling-shutter model tracks for the pair just estimated
-        (:func:`pipeline.estimation.rolling_shutter.pair_band_motions`): the images and corners
-        the refinement trusted (the frame, or the decluttered frame in falling snow), and no
-        alternative: ``(prev image, curr image, prev corners, None)``."""
-        images = self._images if self._last is curr and self._images is not None else (prev.track, curr.track,
-                                                                                        prev.corners)
-        return (*images, None)
+    def band_tracks(self, prev: FlowFitFrame, curr: FlowFitFrame) -> tuple | None:
+        """The tracks the refinement of the pair just estimated made, for the rolling-shutter
+        model (:func:`pipeline.estimation.rolling_shutter.tracked_band_motions`):
+        ``(p0, p1, width, height)``, (M, 2) corners and where they landed in the tracking
+        image that the refinement trusted (the frame, or the decluttered frame in falling
+        snow); None when the pair was not refined."""
+        if self._last is not curr or self._tracks is None:
+            return None
+        h, w = prev.track.shape
+        return (*self._tracks, w, h)
 
     def coarse(self, prev: FlowFitFrame, curr: FlowFitFrame) -> tuple[np.ndarray, np.ndarray]:
         """FlowFitNet's motion (4,) and confidence map (h, w) of one pair."""
@@ -236,7 +239,7 @@ class FlowFitEstimator:
             self._pairs, self._previous, self._images = 0, None, None
             self._screen.reset()
             self._screen.update(prev.track)
-        self._last = curr
+        self._last, self._tracks = curr, None
         self._screen.update(curr.track)
         result = self._estimate(prev, curr)
         # a refinement both tracking images agree on is not second-guessed: in falling snow the
@@ -279,7 +282,7 @@ class FlowFitEstimator:
                 return failed_pair(f"confidence {trust:.3f}")
             return PairMotion(params=coarse, ok=True)
         ref, self._images = self._refine(prev, curr, coarse)
-        self.last_refinement = ref
+        self.last_refinement, self._tracks = ref, ref.tracks
         # A refinement the other tracking image agrees with is confirmed: few agreeing tracks
         # then mean clutter (snow on the frame), not a lost pair, and the wide search
         # (which would follow coherent snow) is not consulted.

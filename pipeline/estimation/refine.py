@@ -38,6 +38,9 @@ class Refinement:
     ok : enough tracks agreed with the coarse motion to refine it.
     n_tracks, n_agreeing : corners tracked, and those near their predicted position.
     rms_px : weighted RMS residual of the final fit (tracking pixels).
+    tracks : ``(p0, p1)``, (M, 2) each: every corner Lucas-Kanade tracked and where it
+        landed, agreeing or not (None when none was tracked). The rolling-shutter model
+        fits its row bands to them (:func:`pipeline.estimation.rolling_shutter.tracked_band_motions`).
     """
 
     params: np.ndarray
@@ -45,6 +48,7 @@ class Refinement:
     n_tracks: int
     n_agreeing: int
     rms_px: float
+    tracks: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def standard_error(self) -> float:
@@ -169,13 +173,14 @@ def refine_with_tracks(prev_gray: np.ndarray, curr_gray: np.ndarray, corners: np
                                                 maxLevel=LK_LEVELS, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
     moved = moved.reshape(-1, 2).astype(np.float64)
     tracked = status.ravel() == 1
+    tracks = (pts[tracked], moved[tracked])
     near = tracked & (np.hypot(*(moved - predicted).T) < gate_px)
     n_near = int(near.sum())
     if n_near < min_tracks:
-        return Refinement(coarse, False, int(tracked.sum()), n_near, float("nan"))
+        return Refinement(coarse, False, int(tracked.sum()), n_near, float("nan"), tracks)
     prior = np.ones(n_near) if confidence is None else np.clip(np.asarray(confidence(pts[near]), float), 0.0, 1.0)
     if not np.isfinite(prior).all() or prior.sum() <= 1e-6:
-        return Refinement(coarse, False, int(tracked.sum()), n_near, float("nan"))
+        return Refinement(coarse, False, int(tracked.sum()), n_near, float("nan"), tracks)
     src, dst = pts[near], moved[near]
     params, residual = weighted_similarity(src, dst, prior + 1e-3, w, h)
     if confidence is None and n_near < REGATE_BELOW * tracked.sum():
@@ -192,4 +197,4 @@ def refine_with_tracks(prev_gray: np.ndarray, curr_gray: np.ndarray, corners: np
         src, dst, prior = src[keep], dst[keep], prior[keep]
         params, residual = weighted_similarity(src, dst, prior + 1e-3, w, h, steps=0)
     rms = float(np.sqrt(np.sum(prior * residual ** 2) / np.sum(prior)))
-    return Refinement(params, True, int(tracked.sum()), len(src), rms)
+    return Refinement(params, True, int(tracked.sum()), len(src), rms, tracks)

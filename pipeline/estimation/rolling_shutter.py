@@ -58,10 +58,15 @@ SAMPLES_PER_FRAME = 12
 SMOOTHNESS = 20.0
 #: Readouts tried, as fractions of the frame interval (coarse grid; refined around the best).
 READOUT_GRID = np.linspace(0.0, 1.0, 11)
-#: A readout of 0 wins when its held-out error is within this fraction of the best: noise
-#: must not buy a readout. (Measured on the yardstick: with a global shutter the error rises
-#: from 0 by 2 % at 0.02 frames, 30 % at 0.1; with a rolling shutter err(0) is 10-30x the best.)
-PARSIMONY = 0.02
+#: A readout of 0 wins unless its held-out error exceeds the best's by more than this
+#: fraction: a readout is found only where it explains the band motions at least twice as
+#: well as a global shutter. Parallax, moving objects and noise also make bands move apart,
+#: and some readout always fits them a little better. Measured with the streaming pass (first
+#: 150 frames, err(0) / err(best)): 1.03-1.34 on 9 real clips where a readout of 13-45 ms
+#: fitted best (correcting such readouts left 6 of 9 real clips shakier in an earlier run);
+#: 3.6 and 7.9 on two phone clips (01, 05); 3.4-112 on the yardstick's 15 and 30 ms
+#: readouts in every weather; 1.0-1.008 with a global shutter.
+PARSIMONY = 1.0
 #: A pair with fewer tracks than this has no band motions.
 MIN_TRACKS = 12
 #: The frame's tracks are kept unless the decluttered frame's similarity is this much closer
@@ -95,8 +100,7 @@ def track_corners(prev_gray: np.ndarray, curr_gray: np.ndarray, corners: np.ndar
         return np.zeros((0, 2)), np.zeros((0, 2))
     h, w = prev_gray.shape
     pts = corners.reshape(-1, 2).astype(np.float64)
-    m = motion.params_to_matrix(np.asarray(global_params, dtype=np.float64), w, h)
-    predicted = pts @ m[:, :2].T + m[:, 2]
+    predicted = _predicted(pts, global_params, w, h)
     start = predicted.astype(np.float32).reshape(-1, 1, 2)
     moved, status, _ = cv2.calcOpticalFlowPyrLK(prev_gray, curr_gray, corners.astype(np.float32), start.copy(),
                                                 winSize=LK_WINDOW, maxLevel=LK_LEVELS,
@@ -104,6 +108,40 @@ def track_corners(prev_gray: np.ndarray, curr_gray: np.ndarray, corners: np.ndar
     moved = moved.reshape(-1, 2).astype(np.float64)
     keep = (status.ravel() == 1) & (np.hypot(*(moved - predicted).T) < gate_px)
     return pts[keep], moved[keep]
+
+
+def _predicted(points: np.ndarray, params: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Where the motion ``params`` moves ``points`` (M, 2)."""
+    m = motion.params_to_matrix(np.asarray(params, dtype=np.float64), width, height)
+    return points @ m[:, :2].T + m[:, 2]
+
+
+def tracked_band_motions(p0: np.ndarray, p1: np.ndarray, width: int, height: int, global_params: np.ndarray, *,
+                         n_bands: int = BAND_COUNT, gate_px: float = GATE_PX) -> BandMotions | None:
+    """:func:`band_motions` of tracks already made: those landing within ``gate_px`` of the
+    global motion's prediction (unobserved bands: the global motion).
+
+    The streaming pass reuses the default estimator's refinement tracks
+    (:attr:`pipeline.estimation.refine.Refinement.tracks`: Lucas-Kanade started at its
+    coarse motion, which lands where :func:`track_corners` would to a few hundredths of a
+    pixel) instead of tracking the pair again.
+
+    Parameters
+    ----------
+    p0, p1 : (M, 2) corners of frame i and where they were tracked in frame i + 1 (px of the
+        ``width`` x ``height`` tracking image).
+    global_params : (4,) the pair's global motion.
+
+    Returns
+    -------
+    BandMotions, or None when fewer than :data:`MIN_TRACKS` tracks agree.
+    """
+    p0 = np.asarray(p0, dtype=np.float64).reshape(-1, 2)
+    p1 = np.asarray(p1, dtype=np.float64).reshape(-1, 2)
+    keep = np.hypot(*(p1 - _predicted(p0, global_params, width, height)).T) < gate_px
+    if keep.sum() < MIN_TRACKS:
+        return None
+    return band_motions(p0[keep], p1[keep], width, height, n_bands=n_bands, fallback=global_params)
 
 
 @dataclass(frozen=True)
@@ -432,6 +470,25 @@ def _pixel_error(diff: np.ndarray, bands: Sequence[BandMotions | None]) -> np.nd
     return (diff[:, 0] ** 2 + diff[:, 1] ** 2) * length ** 2 + (diff[:, 2] ** 2 + diff[:, 3] ** 2) * lever ** 2
 
 
+#: Rows per frame at which :func:`predicted_wobble_px` samples the path.
+WOBBLE_ROWS = 12
+
+
+def predicted_wobble_px(path: ShutterPath, bands: Sequence[BandMotions | None]) -> float:
+    """The within-frame wobble (RMS, tracking px) that rectifying every row to its frame's
+    mid-exposure would undo: the path at each row's exposure time less its mean over the
+    frame's rows, over the frames ``bands`` cover (translation, and roll and zoom at a
+    quarter of the short side from the centre). 0 for a global shutter."""
+    first = next((b for b in bands if b is not None), None)
+    if first is None or path.readout <= 0.0:
+        return 0.0
+    rows = np.linspace(0.0, 1.0, WOBBLE_ROWS)
+    times = np.arange(len(bands) + 1)[:, None] + path.readout * rows[None, :]
+    values = path.at(times.ravel()).reshape(times.shape + (4,))
+    values -= values.mean(axis=1, keepdims=True)
+    return float(np.sqrt(np.mean(_pixel_error(values.reshape(-1, 4), [first]))))
+
+
 @dataclass(frozen=True)
 class ReadoutEstimate:
     """Outcome of :func:`estimate_readout`.
@@ -542,12 +599,11 @@ class RollingShutterState:
             self._readout = self.estimate.readout
         return self._readout
 
-    def add_pair(self, prev_gray: np.ndarray, curr_gray: np.ndarray, corners: np.ndarray | None,
-                 global_params: np.ndarray, *, ok: bool = True, decluttered: tuple | None = None) -> None:
-        """Band motions of the next pair (:func:`pair_band_motions`); a failed pair (``ok``
-        False) is recorded as unobserved."""
-        self.bands.append(pair_band_motions(prev_gray, curr_gray, corners, global_params, n_bands=self.n_bands,
-                                            decluttered=decluttered) if ok else None)
+    def add_tracks(self, p0: np.ndarray, p1: np.ndarray, width: int, height: int, global_params: np.ndarray, *,
+                   ok: bool = True) -> None:
+        """Band motions of the next pair from tracks already made (:func:`tracked_band_motions`)."""
+        self.bands.append(tracked_band_motions(p0, p1, width, height, global_params, n_bands=self.n_bands)
+                          if ok else None)
 
     def path(self, start: int = 0, stop: int | None = None) -> ShutterPath | None:
         """The path over pairs ``start .. stop`` (frames ``start .. stop``) at the clip's

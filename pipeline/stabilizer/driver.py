@@ -64,7 +64,13 @@ from pipeline.stabilizer.plan import (
     parse_crop,
     check_crop_ratio,
 )
-from pipeline.stabilizer.options import BUFFER_MB, DEFAULT_LOOKAHEAD_S, LIVE_LOOKAHEAD_S, LIVE_TRIP_S
+from pipeline.stabilizer.options import (
+    BUFFER_MB,
+    DEFAULT_LOOKAHEAD_S,
+    DEFAULT_ROLLING_SHUTTER,
+    LIVE_LOOKAHEAD_S,
+    LIVE_TRIP_S,
+)
 from pipeline.stabilizer.rolling import RollingPlanner
 from pipeline.stabilizer.shutter import ShutterCorrection, parse_readout
 from pipeline.stabilizer.smoothing import SMOOTHERS
@@ -153,6 +159,7 @@ class StabilizationResult:
     fill: str = "none"
     fill_stats: list = field(default_factory=list)  # one fill.FillStats per frame, full-frame mode
     readout_ms: float | None = None  # the rolling-shutter readout found (None: not estimated)
+    wobble_px: float | None = None  # the wobble that readout would undo (tracking px; stabilizer.shutter)
     rolling_rows: bool = False  # whether frames were warped row by row (a rolling shutter corrected)
     row_corrections: tuple | None = None  # then ((N, K, 2, 3) input -> output maps, (K,) their input rows)
 
@@ -177,6 +184,7 @@ class StabilizationResult:
                 "failed_pairs": self.track.n_failed, "cuts": int(self.plan.cuts.sum()),
                 "crop": round(self.output_crop, 4), **fill_summary, "zoom_stabilized": self.plan.zoom_stabilized,
                 "readout_ms": None if self.readout_ms is None else round(self.readout_ms, 2),
+                "rolling_shutter_wobble_px": None if self.wobble_px is None else round(self.wobble_px, 3),
                 "rolling_shutter_corrected": self.rolling_rows,
                 "limited_frames": int((self.plan.alpha < 0.999).sum()),
                 "repaired_frames": int(self.plan.repaired_frames), "lookahead_frames": self.lookahead,
@@ -232,7 +240,7 @@ def prepare_stabilization(input_path: str | os.PathLike | BinaryIO, output_path:
                           min_crop: float = DEFAULT_MIN_CROP, smoothing_options: dict | None = None,
                           estimator=None, crf: int = 18, stabilize_zoom: bool | str = STABILIZE_ZOOM,
                           lookahead: float | str | None = "auto", fill_mode: str = "none",
-                          rolling_shutter: str | float = "off") -> StabilizationJob:
+                          rolling_shutter: str | float = DEFAULT_ROLLING_SHUTTER) -> StabilizationJob:
     """Check a request before any work, open the input and build the estimator.
 
     Parameters
@@ -254,9 +262,9 @@ def prepare_stabilization(input_path: str | os.PathLike | BinaryIO, output_path:
     fill_mode : ``"none"`` (crop to what every frame covers) or ``"neighbours"`` (the full
         frame, its uncovered border filled from neighbouring frames, :mod:`fill`; ``crop``
         is then the planner's margin: at most ``(1 - crop) / 2`` of each side is filled).
-    rolling_shutter : ``"off"`` (the default: every frame one similarity), ``"auto"`` (estimate
-        the readout and correct it where the plan is the whole clip's,
-        :mod:`pipeline.stabilizer.shutter`), or a known readout in ms.
+    rolling_shutter : ``"auto"`` (the default: estimate the readout and correct it where its
+        wobble shows and the plan is the whole clip's, :mod:`pipeline.stabilizer.shutter`),
+        ``"off"`` (every frame one similarity), or a known readout in ms.
 
     Raises
     ------
@@ -484,6 +492,7 @@ def _run(job: StabilizationJob, progress: Progress | None) -> StabilizationResul
                                frames_written=writer.frames_written, fill=job.fill, fill_stats=fill_stats,
                                readout_ms=None if shutter is None or shutter.readout_s is None
                                else 1000.0 * shutter.readout_s,
+                               wobble_px=None if shutter is None else shutter.wobble_px,
                                rolling_rows=shutter is not None and shutter.corrected,
                                row_corrections=shutter.row_corrections if shutter is not None else None)
 
@@ -498,7 +507,7 @@ def stabilize_video(input_path: str | os.PathLike, output_path: str | os.PathLik
                     smoothing: str = DEFAULT_SMOOTHING, crop: str | float = "auto", min_crop: float = DEFAULT_MIN_CROP,
                     smoothing_options: dict | None = None, estimator=None, crf: int = 18,
                     stabilize_zoom: bool | str = STABILIZE_ZOOM, lookahead: float | str | None = "auto",
-                    fill_mode: str = "none", rolling_shutter: str | float = "off",
+                    fill_mode: str = "none", rolling_shutter: str | float = DEFAULT_ROLLING_SHUTTER,
                     progress: Progress | None = None) -> StabilizationResult:
     """Stabilize a video into ``output_path`` (H.264; the input's size, timing, aspect,
     audio and subtitles).

@@ -12,6 +12,11 @@ MIN_CROP_RATIO = 0.1
 #: this many MiB of decoded planes (a 640x360 clip up to ~50 s, 1080p up to ~5.5 s); a
 #: longer clip is planned with the longest lookahead that fits, never less than:
 BUFFER_MB = 512
+#: ``--rolling-shutter``: ``"auto"`` estimates the camera's readout on the first 2 s and
+#: rectifies each row only where a readout explains the row bands' motions and the wobble it
+#: would undo is large enough to see (:mod:`pipeline.stabilizer.shutter`); a global-shutter
+#: clip comes out exactly as with ``"off"``.
+DEFAULT_ROLLING_SHUTTER = "auto"
 #: Seconds of video a frame waits for, at least, before it is decided on a long file.
 DEFAULT_LOOKAHEAD_S = 2.0
 #: The same for a live stream (standard input): the delay a viewer sees.

@@ -240,10 +240,14 @@ class RollingPlanner:
     def _whole_clip(self) -> None:
         sim = np.array(self._similarity)
         track = self.track() if self.shutter is None else self.shutter.plan_track(self.track())
-        plan = plan_stabilization(track, smoothing=self.smoothing, crop=self.crop_option,
-                                  min_crop=self.min_crop, smoothing_options=self.options, similarity=sim,
-                                  stabilize_zoom=self.zoom_option)
-        if self.shutter is not None:
+        def planned(crop):
+            return plan_stabilization(track, smoothing=self.smoothing, crop=crop, min_crop=self.min_crop,
+                                      smoothing_options=self.options, similarity=sim, stabilize_zoom=self.zoom_option)
+
+        plan = planned(self.crop_option)
+        tighter = self.shutter.plan_corrections(plan) if self.shutter is not None else None
+        if tighter is not None:  # the rows' rectification would show a border: a smaller window
+            plan = planned(tighter)
             self.shutter.plan_corrections(plan)
         self._plan = plan
         self._matrices = plan.matrices

@@ -181,3 +181,40 @@ def test_a_lost_global_motion_is_searched_for_on_the_decluttered_pair():
     assert b is not None and (b.support > 0).all()
     assert np.allclose(b.params[:, 0] * L, 8.0, atol=0.1)
     assert rs.pair_band_motions(prev, curr, find_corners(prev), lost) is None  # without the search: nothing holds
+
+
+def test_tracked_band_motions_keep_the_tracks_near_the_global_motion():
+    """Tracks made elsewhere (the refinement's): the sheared pair's bands, strays gated out."""
+    rng = np.random.default_rng(5)
+    p0 = np.column_stack([rng.uniform(5, W - 5, 300), rng.uniform(5, H - 5, 300)])
+    shift = 1.0 + 3.0 * p0[:, 1] / H                               # px right, growing down the frame
+    p1 = p0 + np.column_stack([shift, np.zeros(300)])
+    p1[:40] += 9.0                                                 # strays: beyond the 4 px gate
+    glob = np.array([2.5 / L, 0, 0, 1.0])
+    b = rs.tracked_band_motions(p0, p1, W, H, glob)
+    assert (b.support > 0).all()
+    c = motion.image_centre(W, H)
+    for k in range(rs.BAND_COUNT):
+        m = motion.params_to_matrix(b.params[k], W, H)
+        at = np.array([c[0], b.rows0[k]])
+        assert (m[:, :2] @ at + m[:, 2])[0] - at[0] == pytest.approx(1.0 + 3.0 * b.rows0[k] / H, abs=0.05)
+    assert rs.tracked_band_motions(p0[:10], p1[:10], W, H, glob) is None     # too few tracks
+    assert rs.tracked_band_motions(p0, p1 + 20.0, W, H, glob) is None         # none near the global motion
+
+
+@pytest.mark.parametrize("readout", [0.0, 0.45, 0.9])
+def test_predicted_wobble_is_the_paths_spread_within_a_frame(readout):
+    bands = _bands(readout, noise_px=0.0)
+    path = rs.fit_path(bands, readout)
+    u = np.linspace(0.0, 1.0, 200)
+    spread = []
+    for i in range(len(bands) + 1):
+        c = _path(i + readout * u)
+        c -= c.mean(0)
+        spread.append((c[:, 0] ** 2 + c[:, 1] ** 2) * L ** 2 + (c[:, 2] ** 2 + c[:, 3] ** 2) * (0.25 * L) ** 2)
+    want = float(np.sqrt(np.mean(spread)))
+    got = rs.predicted_wobble_px(path, bands)
+    if readout == 0.0:
+        assert got == 0.0
+    else:
+        assert got == pytest.approx(want, rel=0.1)   # 0.5-1 px here

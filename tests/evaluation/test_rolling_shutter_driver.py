@@ -32,8 +32,8 @@ def _wobble(out, traj, scene) -> float:
 
 def test_auto_finds_a_30ms_readout_and_removes_most_of_the_wobble(tmp_path):
     video, traj, scene = _clip(tmp_path, 0.03)
-    auto = stabilize_video(video, tmp_path / "auto.mp4", rolling_shutter="auto")
-    off = stabilize_video(video, tmp_path / "off.mp4")  # the default
+    auto = stabilize_video(video, tmp_path / "auto.mp4")  # the default
+    off = stabilize_video(video, tmp_path / "off.mp4", rolling_shutter="off")
     assert auto.rolling_rows and not off.rolling_rows
     assert abs(auto.readout_ms - 30.0) < 6.0
     assert off.readout_ms is None
@@ -55,3 +55,12 @@ def test_a_known_readout_is_used_as_given(tmp_path):
     video, _, _ = _clip(tmp_path, 0.03)
     given = stabilize_video(video, tmp_path / "given.mp4", rolling_shutter="30")
     assert given.rolling_rows and abs(given.readout_ms - 30.0) < 1e-9
+
+
+def test_the_rectified_rows_never_show_a_border(tmp_path):
+    from pipeline.stabilizer import rs_warp
+
+    video, _, _ = _clip(tmp_path, 0.03)
+    result = stabilize_video(video, tmp_path / "auto.mp4")
+    matrices, rows = result.row_corrections
+    assert not any(rs_warp.border_rows(m, rows, W, H) for m in matrices)

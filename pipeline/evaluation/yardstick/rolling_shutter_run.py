@@ -9,8 +9,10 @@ rectify each row to its frame's mid-exposure instant (:mod:`pipeline.stabilizer.
 
 :func:`run_rolling_shutter_yardstick` renders each scene with the rolling-shutter camera
 (:mod:`pipeline.evaluation.yardstick.rolling_shutter`) at each readout and condition and
-measures the input, ``learned`` (today's default, through the driver), ours
-(:data:`RS_METHOD`) and vid.stab: wobble and shake (px), and our estimated readout (ms).
+measures the input, ``learned`` (the streaming pass with one similarity a frame), the
+default (:data:`STREAMING_METHOD`: the streaming pass with ``--rolling-shutter auto``), the
+offline method (:data:`RS_METHOD`) and vid.stab: wobble and shake (px), and the estimated
+readouts (ms).
 """
 
 from __future__ import annotations
@@ -43,9 +45,13 @@ from pipeline.stabilizer import rs_warp
 from pipeline.stabilizer.options import MIN_CROP_RATIO
 from pipeline.stabilizer.plan import StabilizationPlan, plan_stabilization
 
-#: Our rolling-shutter-aware method's name in the tables.
+#: Our rolling-shutter-aware method's name in the tables (offline, :func:`stabilize_rolling_shutter`).
 RS_METHOD = "learned+rs"
-DEFAULT_METHODS = (INPUT, "learned", RS_METHOD, VIDSTAB)
+#: The stabilizer as a user runs it: the streaming pass with ``--rolling-shutter auto``
+#: (:mod:`pipeline.stabilizer.shutter`). ``learned`` is the same pass with it off: one
+#: similarity a frame.
+STREAMING_METHOD = "default"
+DEFAULT_METHODS = (INPUT, "learned", STREAMING_METHOD, RS_METHOD, VIDSTAB)
 #: Longer side of the tracking images (the default estimator's).
 TRACK_SIDE = 480
 
@@ -185,9 +191,24 @@ def _measure_all(methods: Sequence[str], video: Path, work: Path, traj, clean: n
     rows: dict[str, dict] = {}
     if INPUT in methods:
         rows[INPUT] = bed.analytic_measures(traj, lambda i, q: q)
+    if STREAMING_METHOD in methods:
+        result = stabilize_video(video, work / "default.mp4", motion_method="learned", weights=weights,
+                                 rolling_shutter="auto")
+        (work / "default.mp4").unlink(missing_ok=True)
+        if result.row_corrections is not None:
+            matrices, at_rows = result.row_corrections
+            rows[STREAMING_METHOD] = bed.analytic_measures(traj, lambda i, q: rs_warp.backward_points(
+                q, matrices[i], at_rows))
+            rows[STREAMING_METHOD]["border"] = float(np.mean([rs_warp.border_rows(m, at_rows, traj.width,
+                                                                                   traj.height) for m in matrices]))
+        else:
+            rows[STREAMING_METHOD] = bed.analytic_measures(traj, bed.similarity_backward(result.plan.matrices))
+            rows[STREAMING_METHOD]["border"] = 0.0
+        rows[STREAMING_METHOD]["readout_ms"] = result.readout_ms
     need_learned = "learned" in methods or RS_METHOD in methods
     if need_learned:
-        result = stabilize_video(video, work / "learned.mp4", motion_method="learned", weights=weights)
+        result = stabilize_video(video, work / "learned.mp4", motion_method="learned", weights=weights,
+                                 rolling_shutter="off")
         (work / "learned.mp4").unlink(missing_ok=True)
         if "learned" in methods:
             rows["learned"] = bed.analytic_measures(traj, bed.similarity_backward(result.plan.matrices))
@@ -232,13 +253,15 @@ def format_rolling_tables(rows: list[dict], readouts_ms: Sequence[float], condit
                      for c in conditions]
             lines.append(f"| {method} | " + " | ".join(cells) + " |")
         parts.append("\n".join(lines))
-    if RS_METHOD in methods:
+    for method in (STREAMING_METHOD, RS_METHOD):
+        if method not in methods:
+            continue
         for title, key, digits in (("Estimated readout, ms", "est_readout_ms", 1),
                                    ("Border (fraction of frames showing one)", "border", 2)):
-            lines = [f"**{title} ({RS_METHOD})**\n", "| true readout, ms | " + " | ".join(conditions) + " |",
+            lines = [f"**{title} ({method})**\n", "| true readout, ms | " + " | ".join(conditions) + " |",
                      "|---|" + "---|" * len(conditions)]
             for readout in readouts_ms:
-                lines.append(f"| {readout:g} | " + " | ".join(_cell(mean(RS_METHOD, readout, c, key), digits)
+                lines.append(f"| {readout:g} | " + " | ".join(_cell(mean(method, readout, c, key), digits)
                                                             for c in conditions) + " |")
             parts.append("\n".join(lines))
     return "\n\n".join(parts)
