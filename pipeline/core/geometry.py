@@ -10,7 +10,9 @@ One home for three small ideas that several layers need:
   centred moving average whose window shrinks symmetrically at the ends, so a constant
   velocity has zero residual everywhere;
 - the k-th forward difference as a sparse matrix (:func:`difference_matrix`), the
-  smoothness terms of the path planner.
+  smoothness terms of the path planner;
+- the centre rows of equal horizontal bands of a frame (:func:`band_centres`), where a
+  rolling shutter's row-band motions are measured and rendered.
 
 Conventions: pixel maps are affine ``(..., 2, 3)`` or ``(..., 3, 3)`` arrays acting on
 column vectors ``(x, y, 1)`` of OpenCV pixel coordinates (pixel centres at integers, origin
@@ -113,3 +115,8 @@ def difference_matrix(n: int, k: int):
 
     return sparse.diags_array(difference_coefficients(k), offsets=list(range(k + 1)), shape=(n - k, n),
                               format="csr")
+
+
+def band_centres(height: int, n_bands: int) -> np.ndarray:
+    """(n_bands,) centre rows (px) of ``n_bands`` equal horizontal bands of a frame ``height`` tall."""
+    return (np.arange(n_bands) + 0.5) * height / n_bands - 0.5

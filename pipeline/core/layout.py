@@ -142,6 +142,11 @@ class SyntheticVideo:
     def gt_motion(self) -> Path:
         return self.folder / "gt_motion.npz"
 
+    @property
+    def band_motion(self) -> Path:
+        """A rolling-shutter render's per-row-band truth (:mod:`pipeline.silver.rolling_shutter`)."""
+        return self.folder / "band_motion.npz"
+
     def flow_cache(self, *, full_frame: bool = False) -> Path:
         """The flow-cache folder (its arrays: :class:`FlowCache`)."""
         return self.folder / (FULL_FRAME_CACHE if full_frame else CROP_CACHE)

@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from pipeline.core import motion
+from pipeline.core import geometry, motion
 from pipeline.core.banded import cho_solve_banded, cholesky_banded
 from pipeline.estimation.protocol import MotionTrack
 from pipeline.estimation.refine import LK_LEVELS, LK_WINDOW, corner_distance_px, weighted_similarity
@@ -170,8 +170,8 @@ class BandMotions:
 
 
 def band_centres(height: int, n_bands: int = BAND_COUNT) -> np.ndarray:
-    """(K,) centre rows (px) of ``n_bands`` equal horizontal bands of a frame ``height`` tall."""
-    return (np.arange(n_bands) + 0.5) * height / n_bands - 0.5
+    """(K,) centre rows (px) of the bands (:func:`pipeline.core.geometry.band_centres`)."""
+    return geometry.band_centres(height, n_bands)
 
 
 def band_motions(p0: np.ndarray, p1: np.ndarray, width: int, height: int, *, weights: np.ndarray | None = None,

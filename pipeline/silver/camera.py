@@ -41,7 +41,8 @@ _RNG_STREAM = 0xCA3E7A      # keeps the camera's random stream apart from the sc
 
 @dataclass
 class CameraTrack:
-    """Camera poses of one video. ``poses[i]`` is frame ``i`` at ``times[i] = i / fps``."""
+    """Camera poses of one video. ``poses[i]`` is the camera at ``times[i]`` (frame ``i`` at
+    ``i / fps`` unless :func:`camera_trajectory` was given other instants)."""
 
     poses: np.ndarray            # (N, 4, 4) shaky camera-to-world (OpenGL)
     smooth_poses: np.ndarray     # (N, 4, 4) the same without shake (the intentional motion)
@@ -187,13 +188,28 @@ def noise_profile(times: np.ndarray, frequency_hz: float, amplitudes: np.ndarray
 
 # --------------------------------------------------------------------------- trajectory
 
-def camera_trajectory(recipe: SceneRecipe, route: np.ndarray, *, start_m: float = 0.0) -> CameraTrack:
+def camera_trajectory(recipe: SceneRecipe, route: np.ndarray, *, start_m: float = 0.0,
+                      times: np.ndarray | None = None) -> CameraTrack:
     """Camera poses of ``recipe`` walking ``route`` ((K, 2) waypoints), from ``start_m`` m
-    along it. Deterministic per ``recipe.seed``."""
+    along it. Deterministic per ``recipe.seed``.
+
+    ``times`` : optional (M,) instants in seconds at which to evaluate the poses (default
+    the frame times ``arange(n_frames) / fps``). Every component is an analytic function of
+    time and the random draws do not depend on the instants, so any instant gets the pose
+    the same camera has then (a rolling shutter's row times, :mod:`.rolling_shutter`). Pass
+    them ascending: the heading is unwrapped along the sequence (a pose is unchanged by the
+    branch, its last bits are not).
+    """
     cam = recipe.camera
     route = np.asarray(route, dtype=np.float64).reshape(-1, 2)
-    n = int(recipe.n_frames)
-    times = np.arange(n, dtype=np.float64) / float(recipe.fps)
+    if times is None:
+        n = int(recipe.n_frames)
+        times = np.arange(n, dtype=np.float64) / float(recipe.fps)
+    else:
+        times = np.asarray(times, dtype=np.float64).reshape(-1)
+        if not np.all(np.isfinite(times)):
+            raise ValueError("camera times must be finite")
+        n = len(times)
     rng = np.random.default_rng([int(recipe.seed), _RNG_STREAM])
 
     # --- intentional motion
