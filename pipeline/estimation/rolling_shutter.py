@@ -221,24 +221,26 @@ def _band_similarities(p0: np.ndarray, p1: np.ndarray, weights: np.ndarray, widt
     tracks at once (``weights`` (K, M)): (K, 4) motions, the same numbers to ~1e-9 px.
 
     The weighted least-squares similarity in closed form per band (both point sets centred on
-    their weighted means, rotation and scale from the cross moments), then Huber reweighting.
+    their weighted means, rotation and scale from the cross moments, all from one matrix
+    product of the weights with the tracks' moments), then Huber reweighting.
     """
     c = motion.image_centre(width, height)
     px, py = p0[:, 0] - c[0], p0[:, 1] - c[1]
     qx, qy = p1[:, 0] - c[0], p1[:, 1] - c[1]
+    # every weighted sum the fit needs, for all bands in one matrix product (K, 8)
+    moments = np.column_stack([np.ones_like(px), px, py, qx, qy, px * px + py * py, px * qx + py * qy,
+                               px * qy - py * qx])
     w = weights
     for step in range(steps + 1):
-        sw = w.sum(axis=1)
-        mpx, mpy, mqx, mqy = (w @ px) / sw, (w @ py) / sw, (w @ qx) / sw, (w @ qy) / sw
-        cpx, cpy = px[None] - mpx[:, None], py[None] - mpy[:, None]
-        cqx, cqy = qx[None] - mqx[:, None], qy[None] - mqy[:, None]
-        spread = (w * (cpx * cpx + cpy * cpy)).sum(axis=1) + 1e-9
-        a = (w * (cpx * cqx + cpy * cqy)).sum(axis=1) / spread
-        b = (w * (cpx * cqy - cpy * cqx)).sum(axis=1) / spread
+        sw, spx, spy, sqx, sqy, spp, spq, scross = (w @ moments).T
+        mpx, mpy, mqx, mqy = spx / sw, spy / sw, sqx / sw, sqy / sw
+        spread = spp - sw * (mpx * mpx + mpy * mpy) + 1e-9
+        a = (spq - sw * (mpx * mqx + mpy * mqy)) / spread
+        b = (scross - sw * (mpx * mqy - mpy * mqx)) / spread
         ox, oy = mqx - (a * mpx - b * mpy), mqy - (b * mpx + a * mpy)
         if step < steps:
-            rx = a[:, None] * px[None] - b[:, None] * py[None] + ox[:, None] - qx[None]
-            ry = b[:, None] * px[None] + a[:, None] * py[None] + oy[:, None] - qy[None]
+            rx = a[:, None] * px - b[:, None] * py + (ox[:, None] - qx)
+            ry = b[:, None] * px + a[:, None] * py + (oy[:, None] - qy)
             w = weights * (huber_px / np.maximum(np.hypot(rx, ry), huber_px))
     ref = motion.reference_length(width, height)
     return np.column_stack([ox / ref, oy / ref, np.arctan2(b, a), np.hypot(a, b)])
@@ -348,27 +350,47 @@ class ShutterPath:
         return self.readout / float(fps)
 
 
-def _observations(bands: Sequence[BandMotions | None], readout: float, first_pair: int = 0, keep=None):
-    """Flattened band observations: times t0, t1 (frames), additive motions d (n, 4), weights
-    (pair by pair, bands in order; one vectorised pass over the clip)."""
+@dataclass(frozen=True)
+class _Observed:
+    """Every observed band of a clip, stacked once (:func:`_stack`): the readout changes only
+    the times, so the readout search re-times these arrays rather than re-stacking the bands."""
+
+    pair: np.ndarray      # (n,) pair index of each observed band (relative to the first pair)
+    band: np.ndarray      # (n,) its band index
+    rows0: np.ndarray     # (n,) its mean rows in frames i and i + 1 (px)
+    rows1: np.ndarray
+    height: np.ndarray    # (n,) its tracking image's height
+    d: np.ndarray         # (n, 4) its additive motion
+    support: np.ndarray   # (n,) its effective track count
+
+
+def _stack(bands: Sequence[BandMotions | None]) -> _Observed:
     valid = [(i, b) for i, b in enumerate(bands) if b is not None]
     if not valid or len({b.n_bands for _, b in valid}) != 1:
         if valid:
             raise ValueError("every pair needs the same number of bands")
-        return np.zeros(0), np.zeros(0), np.zeros((0, 4)), np.zeros(0)
+        empty = np.zeros(0)
+        return _Observed(empty, empty.astype(int), empty, empty, empty, np.zeros((0, 4)), empty)
     support = np.stack([b.support for _, b in valid])                     # (P, K)
-    mask = support > 0
-    if keep is not None:
-        mask &= np.asarray(keep(np.arange(support.shape[1])), dtype=bool)[None, :]
-    pi, ki = np.nonzero(mask)
-    if not len(pi):
-        return np.zeros(0), np.zeros(0), np.zeros((0, 4)), np.zeros(0)
-    pair = first_pair + np.array([i for i, _ in valid], dtype=np.float64)[pi]
+    pi, ki = np.nonzero(support > 0)
     height = np.array([b.height for _, b in valid], dtype=np.float64)[pi]
     rows0 = np.stack([b.rows0 for _, b in valid])[pi, ki]
     rows1 = np.stack([b.rows1 for _, b in valid])[pi, ki]
     d = motion.to_additive(np.stack([b.params for _, b in valid])[pi, ki])
-    return pair + readout * rows0 / height, pair + 1 + readout * rows1 / height, d, support[pi, ki]
+    pair = np.array([i for i, _ in valid], dtype=np.float64)[pi]
+    return _Observed(pair, ki, rows0, rows1, height, d, support[pi, ki])
+
+
+def _observations(bands: Sequence[BandMotions | None], readout: float, first_pair: int = 0, keep=None,
+                  observed: _Observed | None = None):
+    """Flattened band observations: times t0, t1 (frames), additive motions d (n, 4), weights
+    (pair by pair, bands in order; one vectorised pass over the clip). ``observed``: the
+    bands already stacked (:func:`_stack`)."""
+    o = _stack(bands) if observed is None else observed
+    sel = slice(None) if keep is None else np.asarray(keep(o.band), dtype=bool)
+    pair = first_pair + o.pair[sel]
+    height = o.height[sel]
+    return pair + readout * o.rows0[sel] / height, pair + 1 + readout * o.rows1[sel] / height, o.d[sel], o.support[sel]
 
 
 def _interp_weights(t: np.ndarray, start: float, step: float, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -389,7 +411,8 @@ def _banded_solve(band: np.ndarray, rhs: np.ndarray) -> np.ndarray:
 
 
 def fit_path(bands: Sequence[BandMotions | None], readout: float, *, samples_per_frame: int = SAMPLES_PER_FRAME,
-             smoothness: float = SMOOTHNESS, first_pair: int = 0, keep=None) -> ShutterPath:
+             smoothness: float = SMOOTHNESS, first_pair: int = 0, keep=None,
+             observed: _Observed | None = None) -> ShutterPath:
     """The camera path whose lag-1 differences at the bands' exposure times best match them.
 
     Parameters
@@ -402,6 +425,7 @@ def fit_path(bands: Sequence[BandMotions | None], readout: float, *, samples_per
     first_pair : index of the first pair of ``bands`` in the clip (a window of a stream):
         the path's times are the clip's frame indices.
     keep : optional ``band indices -> bool mask`` choosing the bands used (cross-validation).
+    observed : ``bands`` already stacked (the readout search fits the same bands many times).
 
     Returns
     -------
@@ -413,7 +437,7 @@ def fit_path(bands: Sequence[BandMotions | None], readout: float, *, samples_per
     step = 1.0 / samples_per_frame
     n = int(np.ceil((n_pairs + max(readout, 0.0)) / step)) + 2
     times = first_pair + np.arange(n) * step
-    t0, t1, d, w = _observations(bands, readout, first_pair, keep=keep)
+    t0, t1, d, w = _observations(bands, readout, first_pair, keep=keep, observed=observed)
     band = np.zeros((n, samples_per_frame + 4))
     rhs = np.zeros((n, 4))
     if len(w):
@@ -449,10 +473,11 @@ def fit_path(bands: Sequence[BandMotions | None], readout: float, *, samples_per
 def _held_out_error(bands: Sequence[BandMotions | None], readout: float, **options) -> float:
     """Weighted mean squared error (px^2 at the band centre) predicting odd bands from even ones and back."""
     total, weight = 0.0, 0.0
+    options.setdefault("observed", _stack(bands))
     for parity in (0, 1):
         path = fit_path(bands, readout, keep=lambda k, p=parity: k % 2 == p, **options)
         t0, t1, d, w = _observations(bands, readout, options.get("first_pair", 0),
-                                     keep=lambda k, p=parity: k % 2 != p)
+                                     keep=lambda k, p=parity: k % 2 != p, observed=options["observed"])
         if not len(w):
             continue
         err = _pixel_error(path.at(t1) - path.at(t0) - d, bands)
@@ -514,8 +539,9 @@ def estimate_readout(bands: Sequence[BandMotions | None], *, grid: np.ndarray = 
     ----------
     bands : one :class:`BandMotions` per pair (None: not observed).
     grid : readouts tried first (fractions of the frame interval), ascending, 0 included.
-    parsimony : 0 wins when its error is within this fraction of the best; otherwise the
-        best, refined by a parabola through it and its neighbours.
+    parsimony : 0 wins when its error is within this fraction of the grid's best; otherwise
+        the best, refined by a parabola through it and its neighbours (and 0 still wins if
+        it is within this fraction of the refined best).
     refine_steps : candidates added on each side of the best grid point (a finer grid).
     **options : :func:`fit_path`'s options (``samples_per_frame``, ``smoothness``, ``first_pair``).
 
@@ -524,8 +550,14 @@ def estimate_readout(bands: Sequence[BandMotions | None], *, grid: np.ndarray = 
     ReadoutEstimate.
     """
     grid = np.asarray(grid, dtype=np.float64)
+    options.setdefault("observed", _stack(bands))
     errors = {float(r): _held_out_error(bands, float(r), **options) for r in grid}
     best = min(errors, key=errors.get)
+    if 0.0 in errors and errors[0.0] <= errors[best] * (1.0 + parsimony):
+        # no readout of the grid explains the bands clearly better than a global shutter: it
+        # is one, and refining a readout that will not be used costs as much again
+        tried = np.array(sorted(errors))
+        return ReadoutEstimate(fit_path(bands, 0.0, **options), 0.0, tried, np.array([errors[r] for r in tried]))
     spacing = float(np.min(np.diff(grid))) if len(grid) > 1 else 0.1
     for r in best + spacing * np.arange(-refine_steps, refine_steps + 1) / (refine_steps + 1):
         if r >= 0 and float(r) not in errors:

@@ -11,6 +11,8 @@ import subprocess
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 from pipeline.core.errors import SynthstabError
 
 
@@ -147,8 +149,6 @@ def vidstab_transform_frames(trf_path: str | os.PathLike, frames, *, fps: float 
     -------
     (N, H, W) uint8 array of transformed frames.
     """
-    import numpy as np
-
     stack = np.ascontiguousarray(np.asarray(frames, dtype=np.uint8))
     if stack.ndim != 3:
         raise ValueError(f"expected (N, H, W) grayscale frames, got shape {stack.shape}")
@@ -177,13 +177,90 @@ def vidstab_border_mask(trf_path: str | os.PathLike, n_frames: int, width: int, 
     samples the frame less than half a pixel inside its outermost pixel centres, or outside
     (conservative by under one pixel).
     """
-    import numpy as np
-
     white = np.full((n_frames, height, width), 255, np.uint8)
     white[:, 0, :] = white[:, -1, :] = white[:, :, 0] = white[:, :, -1] = 0
     out = vidstab_transform_frames(trf_path, white, fps=fps, smoothing=smoothing, optzoom=optzoom, crop="black",
                                    threads=threads)
     return out < 128
+
+
+#: Probe frames of :func:`vidstab_maps`: grey levels LO..HI code a coordinate (0 stays the border).
+PROBE_LO, PROBE_HI = 16, 239
+#: Half-period (px) of the fine triangle-wave probe, at least: 0.14 px a grey level.
+PROBE_HALF_PERIOD = 32
+
+
+def _half_period(length: int) -> int:
+    """The fine probe's half-period for ``length`` px: four coarse grey levels at least, so
+    the coarse code always tells which slope of the triangle a position is on."""
+    return max(PROBE_HALF_PERIOD, int(np.ceil(4 * (length - 1) / (PROBE_HI - PROBE_LO))))
+
+
+def _probe(length: int, fine: bool) -> np.ndarray:
+    """(length,) uint8 grey levels coding positions 0..length-1: a ramp, or a triangle wave."""
+    x = np.arange(length, dtype=np.float64)
+    if fine:
+        half = _half_period(length)
+        t = np.mod(x, 2 * half)
+        x = np.where(t <= half, t, 2 * half - t) / half
+    else:
+        x = x / max(length - 1, 1)
+    return np.rint(PROBE_LO + (PROBE_HI - PROBE_LO) * x).astype(np.uint8)
+
+
+def _decode_probe(coarse: np.ndarray, fine: np.ndarray, length: int) -> np.ndarray:
+    """Input coordinates (float, NaN where unknown) from the replayed coarse and fine probes."""
+    span, half = PROBE_HI - PROBE_LO, _half_period(length)
+    step = (length - 1) / span  # px per coarse grey level
+    approx = (coarse.astype(np.float64) - PROBE_LO) * step
+    d = (fine.astype(np.float64) - PROBE_LO) / span * half
+    k = np.floor(approx / (2 * half))
+    candidates = np.stack([(k + j) * 2 * half + (d if rising else 2 * half - d)
+                           for j in (-1, 0, 1) for rising in (True, False)])
+    best = np.take_along_axis(candidates, np.abs(candidates - approx).argmin(axis=0)[None], axis=0)[0]
+    # near the triangle's kinks the two slopes are within the coarse code's error (and
+    # interpolation blurs the fine code); below LO is the border vid.stab paints black
+    margin = step + 1.0
+    unsure = (d < margin) | (d > half - margin) | (coarse < PROBE_LO) | (fine < PROBE_LO)
+    return np.where(unsure, np.nan, best)
+
+
+def vidstab_maps(trf_path: str | os.PathLike, n_frames: int, width: int, height: int, *, fps: float = 30.0,
+                 smoothing: int = 30, optzoom: int = 1, step: int = 4):
+    """vid.stab's per-frame output -> input pixel maps, recovered by replaying its transforms
+    on frames whose grey levels code the input coordinates.
+
+    vid.stab reports no transform. Four probe videos (a ramp and a triangle wave in x, the
+    same in y) go through :func:`vidstab_transform_frames` (raw, lossless); every ``step``-th
+    output pixel then reads the input pixel it sampled (to ~0.1 px: bilinear interpolation
+    of a piecewise-linear code is exact between its kinks, which are left out), and an affine
+    map is fitted per frame by least squares (vid.stab moves each frame by one similarity).
+
+    Returns
+    -------
+    (N, 2, 3) float64 maps ``p = A q + b`` from output pixel ``q`` to input pixel ``p``
+    (NaN for a frame that showed too little input to fit).
+    """
+    replay = {"fps": fps, "smoothing": smoothing, "optzoom": optzoom, "crop": "black"}
+    codes = {}
+    for axis, length in (("x", width), ("y", height)):
+        for fine in (False, True):
+            line = _probe(length, fine)
+            frame = np.broadcast_to(line[None, :] if axis == "x" else line[:, None], (height, width))
+            codes[axis, fine] = vidstab_transform_frames(trf_path, np.broadcast_to(frame, (n_frames, height, width)),
+                                                         **replay)[:, ::step, ::step]
+    qy, qx = np.mgrid[0:height:step, 0:width:step].astype(np.float64)
+    design = np.column_stack([qx.ravel(), qy.ravel(), np.ones(qx.size)])
+    maps = np.full((n_frames, 2, 3), np.nan)
+    for i in range(n_frames):
+        px = _decode_probe(codes["x", False][i], codes["x", True][i], width).ravel()
+        py = _decode_probe(codes["y", False][i], codes["y", True][i], height).ravel()
+        ok = np.isfinite(px) & np.isfinite(py)
+        if ok.sum() < 0.1 * ok.size:
+            continue
+        solution, *_ = np.linalg.lstsq(design[ok], np.column_stack([px[ok], py[ok]]), rcond=None)
+        maps[i] = solution.T
+    return maps
 
 
 def encode_frames(frames, output_path: str | os.PathLike, *, fps: float = 30.0, crf: int = 18,
@@ -194,8 +271,6 @@ def encode_frames(frames, output_path: str | os.PathLike, *, fps: float = 30.0, 
     frames always give the same bytes (a multi-threaded x264 does not: an exact yardstick's
     input must not change from run to run). Written atomically; even sizes only.
     """
-    import numpy as np
-
     from pipeline.core.atomic import atomic_path
 
     stack = np.ascontiguousarray(np.asarray(frames, dtype=np.uint8))

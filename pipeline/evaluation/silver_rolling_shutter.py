@@ -14,7 +14,8 @@ left of it per output row band, ``shake_px`` the high-pass of those similarities
 yardstick's measures (:func:`pipeline.evaluation.yardstick.rolling_shutter.band_displacements`,
 :func:`~pipeline.evaluation.yardstick.measures.residual_measures`). Parallax between the
 shaky and the shake-free camera leaves a little of both even with a global shutter, so each
-clip is also rendered with readout 0: that row is the floor.
+clip is also rendered with readout 0: that row is the floor. vid.stab is known by the maps
+its transforms apply (:func:`pipeline.evaluation.baselines.vidstab_maps`), measured the same way.
 
 The camera: each recipe's own walk and pan, with its shake replaced by a vibration-like
 profile (dominant frequency :data:`VIBRATION_HZ`, sinusoids spread over half to twice it,
@@ -35,8 +36,10 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.core.layout import SyntheticVideo
+from pipeline.evaluation import baselines
 from pipeline.evaluation.yardstick import rolling_shutter as bed
-from pipeline.evaluation.yardstick.measures import residual_measures
+from pipeline.evaluation.yardstick.measures import VIDSTAB_OPTIONS, residual_measures
+from pipeline.evaluation.yardstick.run import VIDSTAB
 
 __all__ = ["silver_measures", "run_silver_rolling_shutter", "vibrating", "SEED_BASE"]
 
@@ -77,6 +80,15 @@ def silver_measures(depth: np.ndarray, timeline, backward, width: int, height: i
     out = residual_measures(maps, width, height)
     out["wobble_px"] = bed.wobble_px(bands)
     return out
+
+
+def _vidstab_backward(video: Path, folder: Path, fps: float, n_frames: int, width: int, height: int):
+    """vid.stab's backward maps on ``video`` (:func:`pipeline.evaluation.baselines.vidstab_maps`)."""
+    opts = VIDSTAB_OPTIONS
+    trf = baselines.vidstab_detect(video, folder / "vidstab.trf", shakiness=opts["shakiness"], accuracy=opts["accuracy"])
+    maps = baselines.vidstab_maps(trf, n_frames, width, height, fps=fps, smoothing=opts["smoothing"],
+                                  optzoom=opts["optzoom"])
+    return lambda i, q: q @ maps[i][:, :2].T + maps[i][:, 2]
 
 
 def _backward(result):
@@ -123,6 +135,10 @@ def run_silver_rolling_shutter(*, conditions: Sequence[str] = ("normal", "fog", 
                     measured[method] = silver_measures(depth, timeline, _backward(result), width, height)
                     if method == "default":
                         measured[method].update(est_readout_ms=result.readout_ms, rectified=result.rolling_rows)
+                if baselines.has_vidstab():
+                    measured[VIDSTAB] = silver_measures(depth, timeline, _vidstab_backward(video, folder, recipe.fps,
+                                                                                          len(depth), width, height),
+                                                        width, height)
                 for method, m in measured.items():
                     rows.append({"clip": recipe.name, "condition": condition, "readout_ms": readout,
                                  "method": method, **m})
@@ -150,7 +166,7 @@ def format_table(rows: list[dict], conditions: Sequence[str], readouts_ms: Seque
     for readout in readouts_ms:
         lines = [f"**Readout {readout:g} ms: wobble px / shake px**\n", "| method | " + " | ".join(conditions) + " |",
                  "|---|" + "---|" * len(conditions)]
-        for method in ("input", "learned", "default"):
+        for method in ("input", "learned", "default", VIDSTAB):
             lines.append(f"| {method} | " + " | ".join(cell(method, readout, c) for c in conditions) + " |")
         parts.append("\n".join(lines))
     return "\n\n".join(parts)

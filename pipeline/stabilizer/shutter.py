@@ -5,7 +5,7 @@ wobbles (:mod:`pipeline.estimation.rolling_shutter`, [rolling-shutter.md]). The 
 the same on every clip until the clip says otherwise:
 
 1. for the first :data:`WARMUP` pairs, the row-band motions of each pair are fitted to the
-   tracks the estimator's refinement made (:meth:`ShutterCorrection.add`; ~0.6 ms a pair);
+   tracks the estimator's refinement made (:meth:`ShutterCorrection.add`);
 2. then the clip's readout is estimated once (it is the camera's). Below
    :data:`MIN_READOUT_S` (a global shutter), or when the wobble it would undo is under
    :data:`MIN_WOBBLE_PX` (too little to see), nothing more is measured and the output is
