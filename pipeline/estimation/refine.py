@@ -121,25 +121,48 @@ def weighted_similarity(src: np.ndarray, dst: np.ndarray, weights: np.ndarray, w
     params : (4,) motion ``(tx, ty, theta, s)``.
     residual : (K,) final residual lengths in pixels.
     """
+    params, residual = weighted_similarities(src, dst, np.asarray(weights, dtype=np.float64)[None, :], width, height,
+                                             huber_px=huber_px, steps=steps)
+    return params[0], residual[0]
+
+
+def weighted_similarities(src: np.ndarray, dst: np.ndarray, weights: np.ndarray, width: int, height: int, *,
+                          huber_px: float = 1.0, steps: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`weighted_similarity` for B weightings of the same matches at once (the
+    rolling-shutter model's row bands).
+
+    The weighted least-squares similarity in closed form (both point sets centred on their
+    weighted means, rotation and scale from the cross moments: every weighted sum from one
+    matrix product of the weights with the matches' moments), then ``steps`` Huber
+    reweightings.
+
+    Parameters
+    ----------
+    src, dst : (M, 2) matching pixel coordinates; weights : (B, M) prior weights >= 0.
+
+    Returns
+    -------
+    params : (B, 4) motions; residual : (B, M) final residual lengths (px).
+    """
     c = motion.image_centre(width, height)
-    p, q = src - c, dst - c
-    n = len(p)
-    design = np.zeros((2 * n, 4))
-    design[0::2] = np.column_stack([p[:, 0], -p[:, 1], np.ones(n), np.zeros(n)])
-    design[1::2] = np.column_stack([p[:, 1], p[:, 0], np.zeros(n), np.ones(n)])
-    rhs = q.reshape(-1)
-    w = np.asarray(weights, dtype=np.float64)
-    sol = np.zeros(4)
-    residual = np.zeros(n)
-    for _ in range(steps + 1):
-        ww = np.repeat(w, 2)
-        normal = design.T @ (design * ww[:, None]) + 1e-9 * np.eye(4)
-        sol = np.linalg.solve(normal, design.T @ (ww * rhs))
-        residual = np.hypot(*(design @ sol - rhs).reshape(-1, 2).T)
-        w = weights * (huber_px / np.maximum(residual, huber_px))
-    a, b, ox, oy = sol
+    px, py = src[:, 0] - c[0], src[:, 1] - c[1]
+    qx, qy = dst[:, 0] - c[0], dst[:, 1] - c[1]
+    moments = np.column_stack([np.ones_like(px), px, py, qx, qy, px * px + py * py, px * qx + py * qy,
+                               px * qy - py * qx])
+    prior = np.asarray(weights, dtype=np.float64)
+    w = prior
+    for step in range(steps + 1):
+        sw, spx, spy, sqx, sqy, spp, spq, scross = (w @ moments).T
+        mpx, mpy, mqx, mqy = spx / sw, spy / sw, sqx / sw, sqy / sw
+        spread = spp - sw * (mpx * mpx + mpy * mpy) + 1e-9
+        a = (spq - sw * (mpx * mqx + mpy * mqy)) / spread
+        b = (scross - sw * (mpx * mqy - mpy * mqx)) / spread
+        ox, oy = mqx - (a * mpx - b * mpy), mqy - (b * mpx + a * mpy)
+        residual = np.hypot(a[:, None] * px - b[:, None] * py + (ox[:, None] - qx),
+                            b[:, None] * px + a[:, None] * py + (oy[:, None] - qy))
+        w = prior * (huber_px / np.maximum(residual, huber_px))
     ref = motion.reference_length(width, height)
-    return np.array([ox / ref, oy / ref, np.arctan2(b, a), np.hypot(a, b)]), residual
+    return np.column_stack([ox / ref, oy / ref, np.arctan2(b, a), np.hypot(a, b)]), residual
 
 
 def refine_with_tracks(prev_gray: np.ndarray, curr_gray: np.ndarray, corners: np.ndarray | None,

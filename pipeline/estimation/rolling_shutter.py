@@ -43,7 +43,13 @@ import numpy as np
 from pipeline.core import geometry, motion
 from pipeline.core.banded import cho_solve_banded, cholesky_banded
 from pipeline.estimation.protocol import MotionTrack
-from pipeline.estimation.refine import LK_LEVELS, LK_WINDOW, corner_distance_px, weighted_similarity
+from pipeline.estimation.refine import (
+    LK_LEVELS,
+    LK_WINDOW,
+    corner_distance_px,
+    weighted_similarities,
+    weighted_similarity,
+)
 
 #: Row bands per pair: enough to resolve a 13 Hz vibration within a 30 ms readout, few
 #: enough that each band still holds a dozen tracks at 300 corners a frame.
@@ -208,42 +214,11 @@ def band_motions(p0: np.ndarray, p1: np.ndarray, width: int, height: int, *, wei
     fitted = totals >= min_support if len(p0) >= 3 else np.zeros(n_bands, dtype=bool)
     if fitted.any():
         wk = w[fitted]
-        params[fitted] = _band_similarities(p0, p1, wk + 1e-9, width, height)
+        params[fitted], _ = weighted_similarities(p0, p1, wk + 1e-9, width, height)
         support[fitted] = totals[fitted]
         rows0[fitted] = wk @ p0[:, 1] / totals[fitted]
         rows1[fitted] = wk @ p1[:, 1] / totals[fitted]
     return BandMotions(params, rows0, rows1, support, int(width), int(height))
-
-
-def _band_similarities(p0: np.ndarray, p1: np.ndarray, weights: np.ndarray, width: int, height: int, *,
-                       huber_px: float = 1.0, steps: int = 3) -> np.ndarray:
-    """:func:`pipeline.estimation.refine.weighted_similarity` for K weightings of the same
-    tracks at once (``weights`` (K, M)): (K, 4) motions, the same numbers to ~1e-9 px.
-
-    The weighted least-squares similarity in closed form per band (both point sets centred on
-    their weighted means, rotation and scale from the cross moments, all from one matrix
-    product of the weights with the tracks' moments), then Huber reweighting.
-    """
-    c = motion.image_centre(width, height)
-    px, py = p0[:, 0] - c[0], p0[:, 1] - c[1]
-    qx, qy = p1[:, 0] - c[0], p1[:, 1] - c[1]
-    # every weighted sum the fit needs, for all bands in one matrix product (K, 8)
-    moments = np.column_stack([np.ones_like(px), px, py, qx, qy, px * px + py * py, px * qx + py * qy,
-                               px * qy - py * qx])
-    w = weights
-    for step in range(steps + 1):
-        sw, spx, spy, sqx, sqy, spp, spq, scross = (w @ moments).T
-        mpx, mpy, mqx, mqy = spx / sw, spy / sw, sqx / sw, sqy / sw
-        spread = spp - sw * (mpx * mpx + mpy * mpy) + 1e-9
-        a = (spq - sw * (mpx * mqx + mpy * mqy)) / spread
-        b = (scross - sw * (mpx * mqy - mpy * mqx)) / spread
-        ox, oy = mqx - (a * mpx - b * mpy), mqy - (b * mpx + a * mpy)
-        if step < steps:
-            rx = a[:, None] * px - b[:, None] * py + (ox[:, None] - qx)
-            ry = b[:, None] * px + a[:, None] * py + (oy[:, None] - qy)
-            w = weights * (huber_px / np.maximum(np.hypot(rx, ry), huber_px))
-    ref = motion.reference_length(width, height)
-    return np.column_stack([ox / ref, oy / ref, np.arctan2(b, a), np.hypot(a, b)])
 
 
 def wide_search(prev_gray: np.ndarray, curr_gray: np.ndarray, corners: np.ndarray | None) -> np.ndarray | None:
