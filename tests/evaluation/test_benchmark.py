@@ -21,8 +21,10 @@ def test_synthetic_benchmark_reports_every_method_and_the_ratio(tmp_path, capsys
     assert methods == (["klt", "vidstab", "floor"] if vidstab else ["klt", "floor"])
     klt = rows[0]
     assert klt["frames"] == 12 and len(klt["runs_s"]) == 2 and klt["fps"] > 0 and klt["cpu_ms_per_frame"] > 0
-    # whole processes: start-up included, and the CPU time of the child itself
-    assert klt["wall_s"] > 0.2 and klt["cpu_s"] > 0.1 and rows[-1]["wall_s"] > 0 and rows[-1]["error"] is None
+    # whole processes: start-up included, and the CPU time of the child itself. Starting
+    # Python and importing numpy, OpenCV and PyAV alone takes over 0.1 s; 12 frames of 96x64
+    # in-process take ~0.01 s. (The bound was 0.2 s, until a host ran the whole run in 0.18 s.)
+    assert klt["wall_s"] > 0.05 and klt["cpu_s"] > 0.05 and rows[-1]["wall_s"] > 0 and rows[-1]["error"] is None
     if vidstab:
         assert klt["ratio"] > 0 and klt["cpu_ratio"] > 0
     assert "| 96x64 | 12 | klt |" in capsys.readouterr().out
