@@ -212,3 +212,17 @@ def test_benchmark_with_nothing_benchmarkable_prints_the_table_and_fails(tmp_pat
     captured = capsys.readouterr()
     assert "a.mp4" in captured.out and "b.mkv" in captured.out
     assert "nothing could be benchmarked" in captured.err.splitlines()[-1]
+
+
+@pytest.mark.parametrize(("args", "needle"), [
+    (["--readouts", "50"], "--readouts"), (["--readouts", "-1"], "--readouts"),
+    (["--conditions", "hail"], "hail"), (["--bed", "silver", "--conditions", "dusk"], "dusk"),
+])
+def test_rolling_shutter_options_are_checked_before_any_rendering(capsys, args, needle):
+    assert main(["rolling-shutter", *args]) == 2
+    assert needle in one_error_line(capsys)
+
+
+def test_the_silver_fill_benchmark_checks_its_options_first(capsys):
+    assert main(["fill-benchmark", "--silver", "--conditions", "hail"]) == 2
+    assert "hail" in one_error_line(capsys)

@@ -1,5 +1,5 @@
 """The measuring commands: ``benchmark``, ``memory-benchmark``, ``affine-benchmark``,
-``render-benchmark``, ``yardstick``, ``crop-curve``, ``live-benchmark``, ``fill-benchmark``,
+``render-benchmark``, ``yardstick``, ``crop-curve``, ``live-benchmark``, ``fill-benchmark``, ``rolling-shutter``,
 ``flow-accuracy``.
 
 Each has a handler (``cmd_*``) and an argument builder (``_args_*``); both import what they
@@ -240,6 +240,13 @@ def cmd_fill_benchmark(args: argparse.Namespace) -> int:
     _check_options(args)  # --lookahead, before minutes of rendering
     if args.json:
         _check_writable_file(Path(args.json), "--json")
+    if args.silver:  # held-out Silver, filmed on a larger sensor: 3-D scenes, parallax, movers
+        from pipeline.evaluation.silver_fill import run_silver_fill
+
+        results = run_silver_fill(conditions=args.conditions, n_frames=args.frames, width=width, height=height,
+                                  seed=args.seed, markdown=args.markdown, json_path=args.json)
+        print(results["table"])
+        return 0
     results = fill_quality.run_fill_benchmark(conditions=args.conditions, n_scenes=args.scenes,
                                               scenes=args.scene or None, videos=args.videos, seed=args.seed,
                                               width=width, height=height, n_frames=args.frames,
@@ -403,10 +410,54 @@ def _args_fill_benchmark(p: argparse.ArgumentParser) -> None:
                    help="our stabilizer's --lookahead (default: auto, as 'synthstab stabilize')")
     p.add_argument("--no-oracle", action="store_true",
                    help="skip the fill with exact pair motions (which separates the fill from motion error)")
+    p.add_argument("--silver", action="store_true",
+                   help="film held-out Silver clips instead (3-D streets: parallax, people and cars; one clip per "
+                        "condition; try --size 456x256 --frames 72)")
     p.add_argument("--json", metavar="FILE", default=None, help="also write every row and the summary as strict JSON")
     p.add_argument("--markdown", action="store_true", help="print Markdown tables")
     p.add_argument("-q", "--quiet", action="store_true", help="no per-clip progress lines on stderr")
     p.set_defaults(func=cmd_fill_benchmark)
+
+
+def cmd_rolling_shutter(args: argparse.Namespace) -> int:
+    from pipeline.core.atomic import atomic_write_json
+    from pipeline.evaluation.yardstick.conditions import CONDITIONS as YARDSTICK_CONDITIONS
+
+    bad = [c for c in args.conditions if c not in YARDSTICK_CONDITIONS]
+    if bad:
+        raise SynthstabError(f"unknown condition {bad[0]!r}; choose from {', '.join(YARDSTICK_CONDITIONS)}")
+    if any(not 0.0 <= r <= 33.0 for r in args.readouts):  # at most one frame interval at 30 fps
+        raise SynthstabError("--readouts are milliseconds in [0, 33]")
+    if args.json:
+        _check_writable_file(Path(args.json), "--json")
+    if args.bed == "silver":
+        from pipeline.evaluation.silver_rolling_shutter import run_silver_rolling_shutter
+
+        results = run_silver_rolling_shutter(conditions=args.conditions, readouts_ms=args.readouts,
+                                             markdown=args.markdown)
+        print(results["table"])
+        if args.json:
+            atomic_write_json(args.json, {"rows": results["rows"], "tables": results["table"]})
+        return 0
+    from pipeline.evaluation.yardstick.rolling_shutter_run import run_rolling_shutter_yardstick
+
+    run_rolling_shutter_yardstick(readouts_ms=args.readouts, conditions=args.conditions,
+                                  methods=("input", "learned", "default", "vid.stab"), markdown=args.markdown,
+                                  json_path=args.json)
+    return 0
+
+
+def _args_rolling_shutter(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--bed", choices=("yardstick", "silver"), default="yardstick",
+                   help="'yardstick': a real still moved along a known path, filmed row by row (480x270, "
+                        "120 frames, ~12 min); 'silver': held-out 3-D Silver clips, one per condition (~10 min)")
+    p.add_argument("--readouts", nargs="+", type=float, default=[0.0, 15.0, 30.0], metavar="MS",
+                   help="rolling-shutter readouts in ms (0: a global shutter; default: 0 15 30)")
+    p.add_argument("--conditions", nargs="+", default=["normal", "fog", "rain", "snow", "night"], metavar="CONDITION",
+                   help="weather conditions (default: normal fog rain snow night)")
+    p.add_argument("--json", metavar="FILE", default=None, help="also write every row and the tables as strict JSON")
+    p.add_argument("--markdown", action="store_true", help="print Markdown tables")
+    p.set_defaults(func=cmd_rolling_shutter)
 
 
 #: Command -> (its sub-parser's keywords, its argument builder); merged into ``pipeline.cli.COMMANDS``.
@@ -438,4 +489,11 @@ MEASURE_COMMANDS = {
                     "Telea inpainting and a replicated border on exactly the same pixels, and our fill with "
                     "exact motions. One row per condition: mean over scenes, worst in brackets."),
                        _args_fill_benchmark),
+    "rolling-shutter": (dict(help="rolling-shutter wobble and shake: the default (which rectifies a clear readout), "
+                                  "the similarity model and vid.stab, with exact per-row truth",
+        description="Films scenes with a rolling shutter of each readout, shaking and vibrating (the "
+                    "yardstick's still, or held-out 3-D Silver clips rendered row by row), stabilizes each "
+                    "with the default, with --rolling-shutter off and with FFmpeg vid.stab, and measures the "
+                    "within-frame wobble and the residual shake against the exact truth (px), and the readout "
+                    "the default found."), _args_rolling_shutter),
 }

@@ -125,9 +125,10 @@ def measure_clip(recipe, work: Path, *, pad: int, motion_method: str | None = No
 
 def run_silver_fill(*, conditions: Sequence[str] = ("normal", "fog", "rain", "snow", "night"), n_frames: int = 72,
                     width: int = 456, height: int = 256, complexity: float = 0.5, seed: int = 0,
-                    markdown: bool = True) -> dict:
-    """One held-out clip per condition: ``{"rows", "summary", "table"}`` (the yardstick
-    benchmark's summary and tables, :func:`fill_quality.summarise` / :func:`fill_quality.format_tables`)."""
+                    markdown: bool = True, json_path=None) -> dict:
+    """One held-out clip per condition: ``{"config", "rows", "summary", "table"}`` (the
+    yardstick benchmark's summary and tables, :func:`fill_quality.summarise` /
+    :func:`fill_quality.format_tables`); ``json_path``: also written there (strict JSON)."""
     from pipeline.silver.recipe import sample_recipe
 
     pad = fq.pad_px(height)
@@ -153,6 +154,8 @@ def run_silver_fill(*, conditions: Sequence[str] = ("normal", "fog", "rain", "sn
                           "pad_px": pad, "seed": seed, "motion": catalogue.DEFAULT_ESTIMATOR,
                           "fills": [fq.OURS, *fq.NAIVE]},
                "rows": rows, "summary": fq.summarise(rows)}
-    table = fq.format_tables(results, markdown=markdown)
-    print(table)
-    return {**results, "table": table}
+    if json_path:
+        from pipeline.core.atomic import atomic_write_json
+
+        atomic_write_json(json_path, results)
+    return {**results, "table": fq.format_tables(results, markdown=markdown)}

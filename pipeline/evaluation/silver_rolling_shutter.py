@@ -147,8 +147,7 @@ def run_silver_rolling_shutter(*, conditions: Sequence[str] = ("normal", "fog", 
     finally:
         shutil.rmtree(work, ignore_errors=True)
     table = format_table(rows, conditions, readouts_ms)
-    print(table if markdown else table.replace("**", ""))
-    return {"rows": rows, "table": table}
+    return {"rows": rows, "table": table if markdown else table.replace("**", "")}
 
 
 def format_table(rows: list[dict], conditions: Sequence[str], readouts_ms: Sequence[float]) -> str:
