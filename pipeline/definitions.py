@@ -31,6 +31,7 @@ from pipeline.defs.learning.assets import build_learning_assets, build_learning_
 from pipeline.defs.real.assets import build_real_assets
 from pipeline.defs.reports.assets import build_report_assets
 from pipeline.defs.synthetic.assets import build_synthetic_assets
+from pipeline.defs.synthetic.rolling_shutter import build_rolling_shutter_assets
 from pipeline.silver import datasets
 
 EXECUTOR_ENV = "SYNTHSTAB_EXECUTOR"
@@ -84,6 +85,7 @@ def build_definitions(*, video_folder: str | Path | None = None, storage_root: s
     synthetic_profile = datasets.PROFILES[profile] if profile else None
     return dg.Definitions(
         assets=[*build_real_assets(video_folder, synthetic_profile), *build_synthetic_assets(synthetic_profile),
+                *build_rolling_shutter_assets(synthetic_profile),
                 *build_learning_assets(synthetic_profile), *build_evaluation_assets(synthetic_profile),
                 *build_report_assets(video_folder, synthetic_profile)],
         asset_checks=build_learning_checks(synthetic_profile),

@@ -197,6 +197,10 @@ class Layout:
     def synthetic_video(self, profile: str, key: str) -> SyntheticVideo:
         return SyntheticVideo(self.synthetic_root(profile) / key)
 
+    def rolling_shutter_video(self, profile: str, condition: str) -> SyntheticVideo:
+        """A held-out rolling-shutter Silver clip of ``condition`` (:mod:`pipeline.silver.rolling_shutter`)."""
+        return SyntheticVideo(self.synthetic_root(profile) / "rolling_shutter" / condition)
+
     def contact_sheet(self, profile: str, dataset: str) -> Path:
         return self.synthetic_root(profile) / f"contact_{dataset}.png"
 

@@ -41,7 +41,7 @@ from pipeline.evaluation.yardstick import rolling_shutter as bed
 from pipeline.evaluation.yardstick.measures import VIDSTAB_OPTIONS, residual_measures
 from pipeline.evaluation.yardstick.run import VIDSTAB
 
-__all__ = ["silver_measures", "run_silver_rolling_shutter", "vibrating", "SEED_BASE"]
+__all__ = ["silver_measures", "measure_video", "run_silver_rolling_shutter", "vibrating", "held_out_recipe", "SEED_BASE"]
 
 #: Seeds of the rolling-shutter clips: a range no dataset draws from.
 SEED_BASE = 950_000
@@ -56,6 +56,17 @@ def vibrating(recipe, *, hz: float = VIBRATION_HZ, degrees: float = VIBRATION_DE
     camera = dataclasses.replace(recipe.camera, shake_frequency_hz=float(hz), shake_rotation_deg=float(degrees),
                                  shake_translation_m=0.002)
     return dataclasses.replace(recipe, camera=camera)
+
+
+def held_out_recipe(condition: str, *, n_frames: int = 72, width: int = 456, height: int = 256,
+                    complexity: float = 0.5, seed: int = 0, index: int | None = None):
+    """The bed's clip of ``condition``: a Silver recipe from :data:`SEED_BASE`, vibrating."""
+    from pipeline.core.conditions import CONDITIONS
+    from pipeline.silver.recipe import sample_recipe
+
+    k = CONDITIONS.index(condition) if index is None else int(index)
+    return vibrating(sample_recipe(SEED_BASE + 10 * seed + k, condition=condition, n_frames=n_frames, width=width,
+                                   height=height, complexity=complexity))
 
 
 def silver_measures(depth: np.ndarray, timeline, backward, width: int, height: int) -> dict:
@@ -80,6 +91,28 @@ def silver_measures(depth: np.ndarray, timeline, backward, width: int, height: i
     out = residual_measures(maps, width, height)
     out["wobble_px"] = bed.wobble_px(bands)
     return out
+
+
+def measure_video(folder: Path, recipe, timeline) -> dict[str, dict]:
+    """{method: measures} of one rendered rolling-shutter clip (:func:`silver_measures`): the
+    input, each of :data:`METHODS` (the default also with the readout it found and whether it
+    rectified the rows) and vid.stab where FFmpeg has it. Outputs are written beside the clip."""
+    from pipeline.silver.generate import load_depth
+    from pipeline.stabilizer.driver import stabilize_video
+
+    depth = load_depth(folder)
+    video = SyntheticVideo(folder).frames
+    width, height = recipe.width, recipe.height
+    measured = {"input": silver_measures(depth, timeline, lambda i, q: q, width, height)}
+    for method, mode in METHODS.items():
+        result = stabilize_video(video, folder / f"{method}.mp4", rolling_shutter=mode)
+        measured[method] = silver_measures(depth, timeline, _backward(result), width, height)
+        if method == "default":
+            measured[method].update(est_readout_ms=result.readout_ms, rectified=result.rolling_rows)
+    if baselines.has_vidstab():
+        backward = _vidstab_backward(video, folder, recipe.fps, len(depth), width, height)
+        measured[VIDSTAB] = silver_measures(depth, timeline, backward, width, height)
+    return measured
 
 
 def _vidstab_backward(video: Path, folder: Path, fps: float, n_frames: int, width: int, height: int):
@@ -109,36 +142,21 @@ def run_silver_rolling_shutter(*, conditions: Sequence[str] = ("normal", "fog", 
     Returns ``{"rows": [...], "table": str}``; a row per (condition, readout, method), with
     the default's estimated readout and whether it rectified the rows.
     """
-    from pipeline.silver.generate import load_depth
-    from pipeline.silver.recipe import sample_recipe
     from pipeline.silver.rolling_shutter import render_rolling_video, shutter_timeline
     from pipeline.silver.scene import build_world
-    from pipeline.stabilizer.driver import stabilize_video
 
     rows: list[dict] = []
     work = Path(tempfile.mkdtemp(prefix="synthstab-silver-rs-"))
     try:
         for k, condition in enumerate(conditions):
-            recipe = vibrating(sample_recipe(SEED_BASE + 10 * seed + k, condition=condition, n_frames=n_frames,
-                                             width=width, height=height, complexity=complexity))
+            recipe = held_out_recipe(condition, n_frames=n_frames, width=width, height=height, complexity=complexity,
+                                     seed=seed, index=k)
             route = build_world(recipe).route
             for readout in readouts_ms:
                 print(f"silver rolling shutter: {recipe.name} ({condition}) / {readout:g} ms", file=sys.stderr)
                 folder = work / f"{condition}-{readout:g}"
                 render_rolling_video(recipe, folder, readout / 1000.0)
-                timeline = shutter_timeline(recipe, route, readout / 1000.0)
-                depth = load_depth(folder)
-                video = SyntheticVideo(folder).frames
-                measured = {"input": silver_measures(depth, timeline, lambda i, q: q, width, height)}
-                for method, mode in METHODS.items():
-                    result = stabilize_video(video, folder / f"{method}.mp4", rolling_shutter=mode)
-                    measured[method] = silver_measures(depth, timeline, _backward(result), width, height)
-                    if method == "default":
-                        measured[method].update(est_readout_ms=result.readout_ms, rectified=result.rolling_rows)
-                if baselines.has_vidstab():
-                    measured[VIDSTAB] = silver_measures(depth, timeline, _vidstab_backward(video, folder, recipe.fps,
-                                                                                          len(depth), width, height),
-                                                        width, height)
+                measured = measure_video(folder, recipe, shutter_timeline(recipe, route, readout / 1000.0))
                 for method, m in measured.items():
                     rows.append({"clip": recipe.name, "condition": condition, "readout_ms": readout,
                                  "method": method, **m})

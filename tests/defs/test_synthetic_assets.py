@@ -41,3 +41,18 @@ def test_tiny_synthetic_videos_materialize_with_passing_checks(tiny_location):
     result = dg.materialize([assets["synthetic_contact_sheets"]], resources=resources, instance=instance)
     assert result.success
     assert (storage / "synthetic" / "tiny" / "contact_vsnc35.png").is_file()
+
+
+def test_a_rolling_shutter_clip_materializes_with_its_band_truth_checked(tiny_location):
+    storage, assets = tiny_location.storage, tiny_location.assets
+    chain = [assets["rolling_shutter_videos"], assets["rolling_shutter_scores"]]
+    result = dg.materialize(chain, resources=tiny_location.resources, instance=tiny_location.instance,
+                            partition_key="rain")
+    assert result.success
+    checks = result.get_asset_check_evaluations()
+    assert [c.check_name for c in checks] == ["band_truth"] and checks[0].passed, checks[0].metadata
+    folder = storage / "synthetic" / "tiny" / "rolling_shutter" / "rain"
+    with np.load(folder / "band_motion.npz") as truth:
+        assert truth["params"].shape[1:] == (10, 4) and float(truth["readout_s"]) == pytest.approx(0.03)
+    scores = result.asset_materializations_for_node("rolling_shutter_scores")[0].metadata
+    assert scores["finite"].value and scores["input_wobble_px"].value > 0
