@@ -105,11 +105,15 @@ def cmd_stabilize(args: argparse.Namespace) -> int:
         framing = (f"full frame ({100 * summary['filled_fraction']:.1f}% filled from neighbours)"
                    if args.fill != "none" else f"crop {summary['crop']:.3f}")
         shutter = ""
+        wobble = summary["rolling_shutter_wobble_px"]
         if summary["rolling_shutter_corrected"]:
             shutter = f", rolling shutter {summary['readout_ms']:.0f} ms corrected"
-        elif summary["rolling_shutter_wobble_px"] is not None and summary["readout_ms"]:
-            shutter = (f", rolling shutter {summary['readout_ms']:.0f} ms left (its wobble "
-                       f"{summary['rolling_shutter_wobble_px']:.2f} px is too small to correct)")
+        elif wobble is not None and summary["readout_ms"]:
+            from pipeline.stabilizer.shutter import MIN_WOBBLE_PX
+
+            why = (f"its wobble {wobble:.2f} px is too small to correct" if wobble < MIN_WOBBLE_PX
+                   else "rows are rectified only with the whole-clip plan: --lookahead clip")
+            shutter = f", rolling shutter {summary['readout_ms']:.0f} ms left ({why})"
         print(f"wrote {where}: {frames} frames, {framing}, "
               f"{summary['failed_pairs']} failed pair(s) bridged{shutter}", file=sys.stderr)
     return 0

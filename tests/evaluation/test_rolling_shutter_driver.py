@@ -13,8 +13,8 @@ from pipeline.stabilizer.driver import stabilize_video
 W, H, N = 256, 144, 36
 
 
-def _clip(tmp_path, readout_s: float):
-    traj = bed.make_rolling_trajectory(W, H, N, readout_s=readout_s, seed=6)
+def _clip(tmp_path, readout_s: float, n_frames: int = N):
+    traj = bed.make_rolling_trajectory(W, H, n_frames, readout_s=readout_s, seed=6)
     need_w, need_h = required_still_size(traj)
     scene = fit_scene(Scene("canvas", textured_canvas(need_w + 8, need_h + 8, seed=2), "test"), traj)
     video = tmp_path / f"in_{readout_s}.mp4"
@@ -64,3 +64,13 @@ def test_the_rectified_rows_never_show_a_border(tmp_path):
     result = stabilize_video(video, tmp_path / "auto.mp4")
     matrices, rows = result.row_corrections
     assert not any(rs_warp.border_rows(m, rows, W, H) for m in matrices)
+
+
+def test_the_summary_line_says_why_a_readout_was_left(tmp_path, capsys):
+    from pipeline.cli import main
+
+    video, _, _ = _clip(tmp_path, 0.03, n_frames=80)  # the readout is estimated after 60 pairs
+    assert main(["stabilize", str(video), "-o", str(tmp_path / "live.mp4"), "--lookahead", "0.5"]) == 0
+    assert "rolling shutter" in (err := capsys.readouterr().err) and "--lookahead clip" in err
+    assert main(["stabilize", str(video), "-o", str(tmp_path / "file.mp4")]) == 0
+    assert "ms corrected" in capsys.readouterr().err
