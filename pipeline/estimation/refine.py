@@ -165,6 +165,12 @@ def weighted_similarities(src: np.ndarray, dst: np.ndarray, weights: np.ndarray,
     return np.column_stack([ox / ref, oy / ref, np.arctan2(b, a), np.hypot(a, b)]), residual
 
 
+def moved_by(points: np.ndarray, params: np.ndarray, width: int, height: int) -> np.ndarray:
+    """(M, 2) where the motion ``params`` (:mod:`pipeline.core.motion`) moves ``points`` (M, 2)."""
+    m = motion.params_to_matrix(np.asarray(params, dtype=np.float64), width, height)
+    return points @ m[:, :2].T + m[:, 2]
+
+
 def refine_with_tracks(prev_gray: np.ndarray, curr_gray: np.ndarray, corners: np.ndarray | None,
                        coarse: np.ndarray, *, confidence=None, gate_px: float = 2.5,
                        min_tracks: int = 12) -> Refinement:
@@ -187,8 +193,7 @@ def refine_with_tracks(prev_gray: np.ndarray, curr_gray: np.ndarray, corners: np
     pts = corners.reshape(-1, 2).astype(np.float64)
 
     def landing(params: np.ndarray) -> np.ndarray:  # where ``params`` moves the corners
-        m = motion.params_to_matrix(params, w, h)
-        return pts @ m[:, :2].T + m[:, 2]
+        return moved_by(pts, params, w, h)
 
     predicted = landing(coarse)
     start = predicted.astype(np.float32).reshape(-1, 1, 2)

@@ -47,6 +47,7 @@ from pipeline.estimation.refine import (
     LK_LEVELS,
     LK_WINDOW,
     corner_distance_px,
+    moved_by,
     weighted_similarities,
     weighted_similarity,
 )
@@ -106,7 +107,7 @@ def track_corners(prev_gray: np.ndarray, curr_gray: np.ndarray, corners: np.ndar
         return np.zeros((0, 2)), np.zeros((0, 2))
     h, w = prev_gray.shape
     pts = corners.reshape(-1, 2).astype(np.float64)
-    predicted = _predicted(pts, global_params, w, h)
+    predicted = moved_by(pts, global_params, w, h)
     start = predicted.astype(np.float32).reshape(-1, 1, 2)
     moved, status, _ = cv2.calcOpticalFlowPyrLK(prev_gray, curr_gray, corners.astype(np.float32), start.copy(),
                                                 winSize=LK_WINDOW, maxLevel=LK_LEVELS,
@@ -114,12 +115,6 @@ def track_corners(prev_gray: np.ndarray, curr_gray: np.ndarray, corners: np.ndar
     moved = moved.reshape(-1, 2).astype(np.float64)
     keep = (status.ravel() == 1) & (np.hypot(*(moved - predicted).T) < gate_px)
     return pts[keep], moved[keep]
-
-
-def _predicted(points: np.ndarray, params: np.ndarray, width: int, height: int) -> np.ndarray:
-    """Where the motion ``params`` moves ``points`` (M, 2)."""
-    m = motion.params_to_matrix(np.asarray(params, dtype=np.float64), width, height)
-    return points @ m[:, :2].T + m[:, 2]
 
 
 def tracked_band_motions(p0: np.ndarray, p1: np.ndarray, width: int, height: int, global_params: np.ndarray, *,
@@ -144,7 +139,7 @@ def tracked_band_motions(p0: np.ndarray, p1: np.ndarray, width: int, height: int
     """
     p0 = np.asarray(p0, dtype=np.float64).reshape(-1, 2)
     p1 = np.asarray(p1, dtype=np.float64).reshape(-1, 2)
-    keep = np.hypot(*(p1 - _predicted(p0, global_params, width, height)).T) < gate_px
+    keep = np.hypot(*(p1 - moved_by(p0, global_params, width, height)).T) < gate_px
     if keep.sum() < MIN_TRACKS:
         return None
     return band_motions(p0[keep], p1[keep], width, height, n_bands=n_bands, fallback=global_params)

@@ -106,7 +106,7 @@ def measure_video(folder: Path, recipe, timeline) -> dict[str, dict]:
     measured = {"input": silver_measures(depth, timeline, lambda i, q: q, width, height)}
     for method, mode in METHODS.items():
         result = stabilize_video(video, folder / f"{method}.mp4", rolling_shutter=mode)
-        measured[method] = silver_measures(depth, timeline, _backward(result), width, height)
+        measured[method] = silver_measures(depth, timeline, bed.run_backward(result), width, height)
         if method == "default":
             measured[method].update(est_readout_ms=result.readout_ms, rectified=result.rolling_rows)
     if baselines.has_vidstab():
@@ -122,15 +122,6 @@ def _vidstab_backward(video: Path, folder: Path, fps: float, n_frames: int, widt
     maps = baselines.vidstab_maps(trf, n_frames, width, height, fps=fps, smoothing=opts["smoothing"],
                                   optzoom=opts["optzoom"])
     return lambda i, q: q @ maps[i][:, :2].T + maps[i][:, 2]
-
-
-def _backward(result):
-    from pipeline.stabilizer import rs_warp
-
-    if result.row_corrections is not None:
-        matrices, rows = result.row_corrections
-        return lambda i, q: rs_warp.backward_points(q, matrices[i], rows)
-    return bed.similarity_backward(result.plan.matrices)
 
 
 def run_silver_rolling_shutter(*, conditions: Sequence[str] = ("normal", "fog", "rain", "snow", "night"),

@@ -43,7 +43,7 @@ def test_the_default_rectifies_the_rows(clips, tmp_path):
     folder, depth, timeline = clips[0.03]
     result = stabilize_video(SyntheticVideo(folder).frames, tmp_path / "out.mp4")
     off = stabilize_video(SyntheticVideo(folder).frames, tmp_path / "off.mp4", rolling_shutter="off")
-    ours = srs.silver_measures(depth, timeline, srs._backward(result), W, H)
+    ours = srs.silver_measures(depth, timeline, bed.run_backward(result), W, H)
     similarity = srs.silver_measures(depth, timeline, bed.similarity_backward(off.plan.matrices), W, H)
     assert result.rolling_rows and abs(result.readout_ms - 30.0) < 8.0
     assert ours["wobble_px"] < 0.5 * similarity["wobble_px"]

@@ -252,6 +252,17 @@ def analytic_measures(traj: RollingShutterTrajectory, backward) -> dict:
     return out
 
 
+def run_backward(result):
+    """The backward map of a :class:`pipeline.stabilizer.driver.StabilizationResult`: row by
+    row where the run rectified a rolling shutter, else its per-frame similarity."""
+    if result.row_corrections is None:
+        return similarity_backward(result.plan.matrices)
+    from pipeline.stabilizer import rs_warp
+
+    matrices, rows = result.row_corrections
+    return lambda i, q: rs_warp.backward_points(q, matrices[i], rows)
+
+
 def similarity_backward(matrices: np.ndarray):
     """The backward map of a per-frame warp by ``matrices`` (N, 2, 3) input -> output."""
     inv = np.linalg.inv(full_maps(matrices))

@@ -195,15 +195,12 @@ def _measure_all(methods: Sequence[str], video: Path, work: Path, traj, clean: n
         result = stabilize_video(video, work / "default.mp4", motion_method="learned", weights=weights,
                                  rolling_shutter="auto")
         (work / "default.mp4").unlink(missing_ok=True)
+        rows[STREAMING_METHOD] = bed.analytic_measures(traj, bed.run_backward(result))
+        border = 0.0
         if result.row_corrections is not None:
             matrices, at_rows = result.row_corrections
-            rows[STREAMING_METHOD] = bed.analytic_measures(traj, lambda i, q: rs_warp.backward_points(
-                q, matrices[i], at_rows))
-            rows[STREAMING_METHOD]["border"] = float(np.mean([rs_warp.border_rows(m, at_rows, traj.width,
-                                                                                   traj.height) for m in matrices]))
-        else:
-            rows[STREAMING_METHOD] = bed.analytic_measures(traj, bed.similarity_backward(result.plan.matrices))
-            rows[STREAMING_METHOD]["border"] = 0.0
+            border = float(np.mean([rs_warp.border_rows(m, at_rows, traj.width, traj.height) for m in matrices]))
+        rows[STREAMING_METHOD]["border"] = border
         rows[STREAMING_METHOD]["readout_ms"] = result.readout_ms
     need_learned = "learned" in methods or RS_METHOD in methods
     if need_learned:
