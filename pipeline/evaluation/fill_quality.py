@@ -539,51 +539,81 @@ def check_options(*, conditions: Sequence[str], n_scenes: int, width: int, heigh
     return names
 
 
-def measure_condition(scene: Scene, traj: Trajectory, condition: str, work: Path, *, pad: int, seed: int,
-                      clean_sensor: np.ndarray, motion_method: str, weights=None, oracle: bool = True,
-                      lookahead="auto") -> dict:
-    """One row: ``scene`` under ``condition``, stabilized end to end and scored (module docstring)."""
+@dataclass
+class FullFrameRun:
+    """The stabilizer run end to end in full-frame mode, and our fill recomputed from its plan."""
+
+    result: object           # the driver's StabilizationResult
+    planes: list             # the decoded input planes, as many as the plan has frames
+    corrections: np.ndarray  # (N, 3, 3) crop-free corrections C_i
+    ours: FillRun
+    out_path: Path
+
+    @property
+    def n(self) -> int:
+        return len(self.planes)
+
+
+def stabilize_full_frame(video: Path, out_path: Path, *, motion_method: str, weights=None,
+                         lookahead="auto") -> FullFrameRun:
+    """``stabilize_video(..., fill_mode="neighbours")`` on ``video``, then our fill recomputed
+    from its plan on the decoded input planes (module docstring: "ours")."""
     from pipeline.core import video_io
-    from pipeline.evaluation.yardstick.run import write_input
     from pipeline.stabilizer.driver import stabilize_video
 
-    w, h = traj.width, traj.height
-    sensor = render_sensor(scene, traj, condition, pad, seed=seed, clean=clean_sensor)
-    video = write_input(crop_sensor(sensor, pad), work / "input.mp4", fps=traj.fps)
     planes = list(video_io.iter_planes(video))
-    out_path = work / "ours.mp4"
     result = stabilize_video(video, out_path, motion_method=motion_method, weights=weights, fill_mode="neighbours",
                              lookahead=lookahead)
     n = min(len(planes), len(result.plan.matrices))
     planes = planes[:n]
-    corr = plan_corrections(result.plan, w, h)[:n]
+    corr = plan_corrections(result.plan, result.info.width, result.info.height)[:n]
     cuts = np.asarray(result.plan.cuts, dtype=bool) if result.plan.cuts is not None else None
     if cuts is not None and len(cuts) != n - 1:
         cuts = None
     ours = ours_fill(planes, corr, track_pairs(result.track), ok=np.asarray(result.track.ok, dtype=bool), cuts=cuts)
-    outputs = {OURS: ours.y}
-    frames = still_trajectory(scene.image, traj).frames_at(np.arange(n))
-    if oracle:
-        outputs[ORACLE] = ours_fill(planes, corr, exact_pairs(frames)).y
-    outputs.update(naive_fills(planes, corr))
-    if condition == "normal":
-        truth, valid = truth_luma(corr, width=w, height=h, pad=pad, still=scene.image, frames=frames)
-    else:
-        truth, valid = truth_luma(corr, width=w, height=h, pad=pad, sensor=sensor[:n])
-    scores = score_clip(truth, valid, ours.filled, outputs, corr @ full_maps(frames))
-    # the driver's own output (its second encode) on the measured pixels, against our recomputation
-    decoded = _decoded_luma(out_path, n)
+    return FullFrameRun(result, planes, corr, ours, Path(out_path))
+
+
+def fill_row(run: FullFrameRun, scores: dict, valid: np.ndarray, **fields) -> dict:
+    """One table row: ``fields``, the scores, our fill's summary and the checks of our
+    recomputation against the run (its fill stats; its encoded output on the measured pixels)."""
+    ours = run.ours
+    decoded = _decoded_luma(run.out_path, run.n)
     driver_db = None
     if decoded is not None:
         m = (ours.filled > FILLED) & valid
         err = (decoded.astype(np.float32) - ours.y.astype(np.float32))[m]
         driver_db = psnr_of(float(np.sum(err ** 2)), int(m.sum()))
-    return {"scene": scene.key, "condition": condition, "frames": n, "crop": float(result.plan.crop),
-            **scores,
+    return {**fields, "frames": run.n, "crop": float(run.result.plan.crop), **scores,
             "fill": {"weight": float(np.mean(ours.filled)),
                      "interpolated": float(np.mean([s.interpolated for s in ours.stats])),
                      "sources": float(np.mean([s.sources for s in ours.stats]))},
-            "driver": {**_stats_difference(ours.stats, result.fill_stats), "output_psnr_db": driver_db}}
+            "driver": {**_stats_difference(ours.stats, run.result.fill_stats), "output_psnr_db": driver_db}}
+
+
+def measure_condition(scene: Scene, traj: Trajectory, condition: str, work: Path, *, pad: int, seed: int,
+                      clean_sensor: np.ndarray, motion_method: str, weights=None, oracle: bool = True,
+                      lookahead="auto") -> dict:
+    """One row: ``scene`` under ``condition``, stabilized end to end and scored (module docstring)."""
+    from pipeline.evaluation.yardstick.run import write_input
+
+    w, h = traj.width, traj.height
+    sensor = render_sensor(scene, traj, condition, pad, seed=seed, clean=clean_sensor)
+    video = write_input(crop_sensor(sensor, pad), work / "input.mp4", fps=traj.fps)
+    run = stabilize_full_frame(video, work / "ours.mp4", motion_method=motion_method, weights=weights,
+                               lookahead=lookahead)
+    n, corr = run.n, run.corrections
+    outputs = {OURS: run.ours.y}
+    frames = still_trajectory(scene.image, traj).frames_at(np.arange(n))
+    if oracle:
+        outputs[ORACLE] = ours_fill(run.planes, corr, exact_pairs(frames)).y
+    outputs.update(naive_fills(run.planes, corr))
+    if condition == "normal":
+        truth, valid = truth_luma(corr, width=w, height=h, pad=pad, still=scene.image, frames=frames)
+    else:
+        truth, valid = truth_luma(corr, width=w, height=h, pad=pad, sensor=sensor[:n])
+    scores = score_clip(truth, valid, run.ours.filled, outputs, corr @ full_maps(frames))
+    return fill_row(run, scores, valid, scene=scene.key, condition=condition)
 
 
 def run_fill_benchmark(*, conditions: Sequence[str] = CONDITIONS, n_scenes: int = DEFAULT_SCENES,

@@ -88,39 +88,19 @@ def _world_to_output(corrections: np.ndarray, poses: np.ndarray, K: np.ndarray, 
 
 def measure_clip(recipe, work: Path, *, pad: int, motion_method: str | None = None) -> dict:
     """One row: ``recipe`` rendered on the larger sensor, stabilized full-frame end to end, scored."""
-    from pipeline.core import catalogue, video_io
+    from pipeline.core import catalogue
     from pipeline.evaluation.yardstick.run import write_input
-    from pipeline.stabilizer.driver import stabilize_video
 
     w, h = recipe.width, recipe.height
     sensor, depth, poses, K = render_sensor_video(recipe, pad)
     video = write_input(fq.crop_sensor(sensor, pad), work / "input.mp4", fps=recipe.fps)
-    planes = list(video_io.iter_planes(video))
-    result = stabilize_video(video, work / "ours.mp4", motion_method=motion_method or catalogue.DEFAULT_ESTIMATOR,
-                             fill_mode="neighbours")
-    n = min(len(planes), len(result.plan.matrices))
-    planes = planes[:n]
-    corr = fq.plan_corrections(result.plan, w, h)[:n]
-    cuts = np.asarray(result.plan.cuts, dtype=bool) if result.plan.cuts is not None else None
-    if cuts is not None and len(cuts) != n - 1:
-        cuts = None
-    ours = fq.ours_fill(planes, corr, fq.track_pairs(result.track), ok=np.asarray(result.track.ok, dtype=bool),
-                        cuts=cuts)
-    outputs = {fq.OURS: ours.y, **fq.naive_fills(planes, corr)}
+    run = fq.stabilize_full_frame(video, work / "ours.mp4", motion_method=motion_method or catalogue.DEFAULT_ESTIMATOR)
+    n, corr = run.n, run.corrections
+    outputs = {fq.OURS: run.ours.y, **fq.naive_fills(run.planes, corr)}
     truth, valid = fq.truth_luma(corr, width=w, height=h, pad=pad, sensor=sensor[:n])
-    scores = fq.score_clip(truth, valid, ours.filled, outputs, _world_to_output(corr, poses[:n], K, depth[:n], w, h))
-    # the driver's own output (its second encode) on the measured pixels, against our recomputation
-    decoded = fq._decoded_luma(work / "ours.mp4", n)
-    driver_db = None
-    if decoded is not None:
-        m = (ours.filled > fq.FILLED) & valid
-        err = (decoded.astype(np.float32) - ours.y.astype(np.float32))[m]
-        driver_db = fq.psnr_of(float(np.sum(err ** 2)), int(m.sum()))
-    return {"scene": recipe.name, "condition": recipe.condition, "frames": n, "crop": float(result.plan.crop),
-            **scores, "fill": {"weight": float(np.mean(ours.filled)),
-                               "interpolated": float(np.mean([s.interpolated for s in ours.stats])),
-                               "sources": float(np.mean([s.sources for s in ours.stats]))},
-            "driver": {**fq._stats_difference(ours.stats, result.fill_stats), "output_psnr_db": driver_db}}
+    scores = fq.score_clip(truth, valid, run.ours.filled, outputs,
+                           _world_to_output(corr, poses[:n], K, depth[:n], w, h))
+    return fq.fill_row(run, scores, valid, scene=recipe.name, condition=recipe.condition)
 
 
 def run_silver_fill(*, conditions: Sequence[str] = ("normal", "fog", "rain", "snow", "night"), n_frames: int = 72,
