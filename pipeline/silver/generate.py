@@ -46,8 +46,6 @@ def render_video(recipe: SceneRecipe, out_dir: str | os.PathLike, *,
                  on_frame: Callable[[int], None] | None = None) -> dict:
     """Build the world, walk the camera, render, apply weather; write frames, depth, camera."""
     from pipeline.silver.camera import camera_trajectory
-    from pipeline.silver.city.sky import sun_shadows
-    from pipeline.silver.render import Renderer
     from pipeline.silver.scene import build_world
     from pipeline.silver.weather import make_weather
 
@@ -59,28 +57,58 @@ def render_video(recipe: SceneRecipe, out_dir: str | os.PathLike, *,
     track = camera_trajectory(recipe, world.route)
     weather = make_weather(recipe, track.K)
     t_build = time.perf_counter() - t0
-    n, w, h = len(track.poses), recipe.width, recipe.height
-    depth = np.zeros((n, h, w), np.float16)
+
+    def frame(renderer, i: int):
+        return (*renderer.render(track.poses[i], float(track.times[i])), track.poses[i], float(track.times[i]))
+
     t0 = time.perf_counter()
-    with Renderer(world, track.K, w, h, shadows=sun_shadows(recipe)) as renderer, \
+    depth = write_rendered_frames(recipe, world, track.K, weather, files, frame, len(track.poses), on_frame=on_frame)
+    t_render = time.perf_counter() - t0
+    atomic_save_npz(files.camera, poses=track.poses, smooth_poses=track.smooth_poses, K=track.K, times=track.times)
+    save_world_files(recipe, world, files, depth)
+    return render_summary(recipe, world, len(track.poses), t_build, t_render)
+
+
+def write_rendered_frames(recipe: SceneRecipe, world, K: np.ndarray, weather, files: SyntheticVideo,
+                          frame: Callable, n_frames: int, *, on_frame: Callable[[int], None] | None = None
+                          ) -> np.ndarray:
+    """Render ``n_frames`` frames and write ``frames.mp4``, each with ``weather`` applied.
+
+    ``frame(renderer, i) -> (bgr, depth, pose, t)``: frame ``i`` rendered (one render, or a
+    rolling shutter's bands: :mod:`.rolling_shutter`) and the camera and time its weather
+    follows. Returns the (N, H, W) float16 depth stack.
+    """
+    from pipeline.silver.city.sky import sun_shadows
+    from pipeline.silver.render import Renderer
+
+    w, h = recipe.width, recipe.height
+    depth = np.zeros((n_frames, h, w), np.float16)
+    with Renderer(world, K, w, h, shadows=sun_shadows(recipe)) as renderer, \
             VideoWriter(files.frames, fps=recipe.fps, width=w, height=h, crf=FRAMES_CRF,
                         preset=FRAMES_PRESET) as writer:
-        for i, (pose, t) in enumerate(zip(track.poses, track.times)):
-            bgr, d = renderer.render(pose, float(t))
-            writer.write(weather.apply(bgr, d, pose, float(t)))
+        for i in range(n_frames):
+            bgr, d, pose, t = frame(renderer, i)
+            writer.write(weather.apply(bgr, d, pose, t))
             depth[i] = d
             if on_frame:
                 on_frame(i)
-    t_render = time.perf_counter() - t0
+    return depth
+
+
+def save_world_files(recipe: SceneRecipe, world, files: SyntheticVideo, depth: np.ndarray) -> None:
+    """``depth.npz``, ``static_mesh.npz`` (the geometry rendered, for Algorithm 1) and ``recipe.json``."""
     atomic_save_npz(files.depth, depth=depth)
-    atomic_save_npz(files.camera, poses=track.poses, smooth_poses=track.smooth_poses, K=track.K, times=track.times)
     mesh = world.static_mesh()
     atomic_save_npz(files.static_mesh, compressed=False, vertices=mesh.vertices, faces=mesh.faces,
                     recipe=np.array(recipe.to_json()))
     atomic_write_text(files.recipe, recipe.to_json())
-    return {"frames": n, "width": w, "height": h, "build_s": round(t_build, 2), "render_s": round(t_render, 2),
-            "render_fps": round(n / max(t_render, 1e-9), 2), **{f"world_{k}": v for k, v in world.info.items()
-                                                                if isinstance(v, (int, float, str))}}
+
+
+def render_summary(recipe: SceneRecipe, world, n_frames: int, build_s: float, render_s: float) -> dict:
+    """The counts and timings a render reports."""
+    return {"frames": n_frames, "width": recipe.width, "height": recipe.height, "build_s": round(build_s, 2),
+            "render_s": round(render_s, 2), "render_fps": round(n_frames / max(render_s, 1e-9), 2),
+            **{f"world_{k}": v for k, v in world.info.items() if isinstance(v, (int, float, str))}}
 
 
 def load_camera(render_dir: str | os.PathLike) -> dict[str, np.ndarray]:

@@ -82,10 +82,9 @@ import cv2
 import numpy as np
 
 from pipeline.core import motion
-from pipeline.core.atomic import atomic_save_npz, atomic_write_text
-from pipeline.core.geometry import corner_distances
+from pipeline.core.atomic import atomic_save_npz
+from pipeline.core.geometry import band_centres, corner_distances
 from pipeline.core.layout import SyntheticVideo
-from pipeline.core.geometry import band_centres
 from pipeline.silver.recipe import SceneRecipe
 from pipeline.silver.world import GL_TO_CV
 
@@ -555,10 +554,7 @@ def render_rolling_video(recipe: SceneRecipe, out_dir: str | os.PathLike, readou
     -------
     dict of counts and timings (seconds).
     """
-    from pipeline.core.video_io import VideoWriter
-    from pipeline.silver.city.sky import sun_shadows
-    from pipeline.silver.generate import FRAMES_CRF, FRAMES_PRESET
-    from pipeline.silver.render import Renderer
+    from pipeline.silver.generate import save_world_files, write_rendered_frames
     from pipeline.silver.scene import build_world
     from pipeline.silver.weather import make_weather
 
@@ -570,28 +566,20 @@ def render_rolling_video(recipe: SceneRecipe, out_dir: str | os.PathLike, readou
     tl = shutter_timeline(recipe, world.route, readout_s, render_bands=render_bands)
     weather = make_weather(recipe, tl.K)
     t_build = time.perf_counter() - t0
+
+    def frame(renderer, i: int):
+        bgr, d, _ = render_rolling_frame(renderer, tl.K, tl.row_poses[i], tl.band_poses[i], tl.band_times[i])
+        # the weather (motion blur included) follows the frame's mid-exposure camera
+        return bgr, d, tl.mid_poses[i], float(tl.mid_times[i])
+
     n, w, h = len(tl.frame_times), recipe.width, recipe.height
-    depth = np.zeros((n, h, w), np.float16)
     t0 = time.perf_counter()
-    with Renderer(world, tl.K, w, h, shadows=sun_shadows(recipe)) as renderer, \
-            VideoWriter(files.frames, fps=recipe.fps, width=w, height=h, crf=FRAMES_CRF,
-                        preset=FRAMES_PRESET) as writer:
-        for i in range(n):
-            bgr, d, _ = render_rolling_frame(renderer, tl.K, tl.row_poses[i], tl.band_poses[i], tl.band_times[i])
-            # the weather (motion blur included) follows the frame's mid-exposure camera
-            writer.write(weather.apply(bgr, d, tl.mid_poses[i], float(tl.mid_times[i])))
-            depth[i] = d
-            if on_frame:
-                on_frame(i)
+    depth = write_rendered_frames(recipe, world, tl.K, weather, files, frame, n, on_frame=on_frame)
     t_render = time.perf_counter() - t0
-    atomic_save_npz(files.depth, depth=depth)
     atomic_save_npz(files.camera, poses=tl.mid_poses, smooth_poses=tl.mid_smooth_poses, K=tl.K, times=tl.mid_times,
                     frame_times=tl.frame_times, readout_s=np.float64(tl.readout_s), row_times=tl.row_times,
                     band_times=tl.band_times, band_poses=tl.band_poses)
-    mesh = world.static_mesh()
-    atomic_save_npz(files.static_mesh, compressed=False, vertices=mesh.vertices, faces=mesh.faces,
-                    recipe=np.array(recipe.to_json()))
-    atomic_write_text(files.recipe, recipe.to_json())
+    save_world_files(recipe, world, files, depth)
     t0 = time.perf_counter()
     # the truth from the depth as written (float16), so it is reproducible from the files
     truth = video_band_truth(depth, tl, n_bands=n_bands, grid_step=grid_step)
