@@ -256,9 +256,11 @@ def _args_stabilize(p: argparse.ArgumentParser) -> None:
     p.add_argument("--crop", default="auto",
                    help=f"'auto' (the knee of the clip's shake-vs-crop curve) or a ratio in [{MIN_CROP_RATIO}, 1]")
     p.add_argument("--min-crop", type=float, default=DEFAULT_MIN_CROP, help="smallest ratio 'auto' may pick")
-    p.add_argument("--fill", choices=("none", "neighbours"), default="none",
+    p.add_argument("--fill", choices=("none", "neighbours", "neighbours-fast"), default="none",
                    help="'neighbours': keep the full frame, filling the border a correction uncovers from "
-                        "motion-compensated neighbouring frames (--crop is then the fillable margin)")
+                        "motion-compensated neighbouring frames, each aligned by the parallax the global motion "
+                        "leaves (--crop is then the fillable margin); 'neighbours-fast': placed by the global "
+                        "motion alone (faster, seams on 3-D scenes)")
     p.add_argument("--rolling-shutter", default=DEFAULT_ROLLING_SHUTTER, metavar="off|auto|MS",
                    help="'auto' (default): estimate the camera's readout and, where its wobble shows, rectify "
                         "each row (jello); a known readout in milliseconds; 'off': one similarity a frame")

@@ -156,8 +156,10 @@ def _runners(source: Path, outputs: dict[str, Path], methods: Sequence[str], *, 
     return runners
 
 
-#: A method name ending in this runs it in full-frame mode (``stabilize --fill neighbours``).
+#: A method name ending in this runs it in full-frame mode (``stabilize --fill neighbours``;
+#: ``+fullfast``: ``--fill neighbours-fast``, placed by the global motion alone).
 FULL_FRAME_SUFFIX = "+full"
+FAST_FULL_FRAME_SUFFIX = "+fullfast"
 ROLLING_SHUTTER_SUFFIX = "+rs"
 
 
@@ -165,6 +167,8 @@ def split_method(method: str) -> tuple[str, list[str]]:
     """A benchmark method name -> (the ``--motion`` estimator, further ``stabilize`` options):
     ``learned+full`` is the default estimator in full-frame mode, ``learned+rs`` with the
     rolling-shutter correction on (``--rolling-shutter auto``)."""
+    if method.endswith(FAST_FULL_FRAME_SUFFIX):
+        return method[:-len(FAST_FULL_FRAME_SUFFIX)], ["--fill", "neighbours-fast"]
     if method.endswith(FULL_FRAME_SUFFIX):
         return method[:-len(FULL_FRAME_SUFFIX)], ["--fill", "neighbours"]
     if method.endswith(ROLLING_SHUTTER_SUFFIX):
@@ -361,8 +365,8 @@ def check_benchmark_options(*, methods=None, max_frames=None, repeats: int = 1, 
     unknown = [m for m in methods or () if split_method(m)[0] not in catalogue.ESTIMATORS]
     if unknown:
         raise SynthstabError(f"--methods: unknown estimator(s) {', '.join(unknown)} "
-                             f"(one of {', '.join(sorted(catalogue.ESTIMATORS))}; add {FULL_FRAME_SUFFIX} for the "
-                             "full-frame mode)")
+                             f"(one of {', '.join(sorted(catalogue.ESTIMATORS))}; add {FULL_FRAME_SUFFIX} or "
+                             f"{FAST_FULL_FRAME_SUFFIX} for the full-frame mode)")
     if max_frames is not None and max_frames < 3:
         raise SynthstabError(f"--max-frames must be at least 3 (the scores need 3 frames), got {max_frames}")
     if repeats < 1:

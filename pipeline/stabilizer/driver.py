@@ -107,7 +107,7 @@ class StabilizationJob:
     output_stream: BinaryIO | None = None
     live: bool = False
     auto_lookahead: bool = False  # "auto" on a file: the whole clip while it fits BUFFER_MB
-    fill: str = "none"  # "neighbours": full-frame output, the crop ratio is the fillable margin
+    fill: str = "none"  # "neighbours" (-fast): full-frame output, the crop ratio is the fillable margin
     rolling_shutter: float | None = 0.0  # readout in seconds (0: off), None: estimated (stabilizer.shutter)
 
     @property
@@ -260,8 +260,10 @@ def prepare_stabilization(input_path: str | os.PathLike | BinaryIO, output_path:
         :data:`LIVE_LOOKAHEAD_S`), a number, or ``"clip"`` / None for the whole clip
         whatever its length (every frame held in memory).
     fill_mode : ``"none"`` (crop to what every frame covers) or ``"neighbours"`` (the full
-        frame, its uncovered border filled from neighbouring frames, :mod:`fill`; ``crop``
-        is then the planner's margin: at most ``(1 - crop) / 2`` of each side is filled).
+        frame, its uncovered border filled from neighbouring frames, each aligned by the
+        dense residual the global motion leaves, :mod:`fill`; ``crop`` is then the
+        planner's margin: at most ``(1 - crop) / 2`` of each side is filled);
+        ``"neighbours-fast"``: the same placed by the global motion alone.
     rolling_shutter : ``"auto"`` (the default: estimate the readout and correct it where its
         wobble shows and the plan is the whole clip's, :mod:`pipeline.stabilizer.shutter`),
         ``"off"`` (every frame one similarity), or a known readout in ms.
@@ -409,14 +411,16 @@ def _handover(held: dict, i: int, planner: RollingPlanner, fill_mode: str = "non
     return item, correction, sources
 
 
-def _warp_stage(decided, fill_stats: list | None = None, shutter: ShutterCorrection | None = None):
+def _warp_stage(decided, fill_stats: list | None = None, shutter: ShutterCorrection | None = None,
+                fill_mode: str = "none"):
+    align = fill_mode == "neighbours"  # "neighbours-fast": placed by the global motion alone
     for item, matrix, sources in decided:
         if sources is None:
             frame = shutter.warp(item.index, item.planes) if shutter is not None else None
             if frame is None:
                 frame = warp.warp_planes(item.planes, matrix)
         else:
-            frame, _, stats = fill.fill_frame(item.planes, matrix, sources)  # stats.mask: the filled boxes
+            frame, _, stats = fill.fill_frame(item.planes, matrix, sources, align=align)  # stats.mask: the filled boxes
             fill_stats.append(stats)
         yield item, frame
         item.planes = None
@@ -450,7 +454,7 @@ def _run(job: StabilizationJob, progress: Progress | None) -> StabilizationResul
         decided = prefetch(_timed(_plan_stage(prepared, estimator, planner, held, job.fill), "plan_cpu", cpu),
                            depth=QUEUE_DEPTH, halt=halt)
         fill_stats: list = []
-        warped = prefetch(_timed(_warp_stage(decided, fill_stats, shutter), "warp_cpu", cpu), depth=QUEUE_DEPTH,
+        warped = prefetch(_timed(_warp_stage(decided, fill_stats, shutter, job.fill), "warp_cpu", cpu), depth=QUEUE_DEPTH,
                           halt=halt)
         cpu_start, encode_start = time.process_time(), time.thread_time()
         try:

@@ -27,11 +27,14 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from pipeline.stabilizer import warp
+from pipeline.stabilizer import fill_align, warp
 
 #: Time offsets of the neighbours tried, nearest first, each on both sides (past first):
 #: near ones cover fast shake, far ones the slow departures of the smooth path.
 NEIGHBOUR_OFFSETS = (1, 2, 3, 4, 6, 8, 12, 16, 24)
+#: Whether each part of the border a neighbour fills is first aligned by the dense residual
+#: flow the global motion leaves there (parallax; :mod:`pipeline.stabilizer.fill_align`).
+ALIGN = True
 #: Mean luma difference (8-bit grey levels) in the seam band above which a neighbour is
 #: not used: its content is not where the global motion puts it.
 REJECT_GREY = 10.0
@@ -50,7 +53,9 @@ _TRUSTED = 0.05
 #: (a fifth less fill CPU on real clip 05), 39.1 with 0.001.
 _MIN_GAIN = 0.01
 _MIN_GAIN_AREA = 0.0002
-FILL_MODES = ("none", "neighbours")
+#: ``neighbours``: the border filled, each neighbour aligned by its dense residual
+#: (:data:`ALIGN`); ``neighbours-fast``: placed by the global motion alone.
+FILL_MODES = ("none", "neighbours", "neighbours-fast")
 
 
 @dataclass
@@ -193,6 +198,16 @@ def _ramp(edges: np.ndarray | list, x0: int, y0: int, w: int, h: int, toe: float
     return _soften(out, toe)
 
 
+def _weights_at(edges: np.ndarray, xs: np.ndarray, ys: np.ndarray, toe: float) -> np.ndarray:
+    """(len(ys), len(xs)) float32 weight of a source with (4, 3) ``edges`` at the output
+    pixels of the grid ``xs`` x ``ys`` (:func:`_ramp` on any grid)."""
+    d = None
+    for a, b, c in np.asarray(edges, dtype=np.float64).tolist():
+        e = (np.float32(a) * xs.astype(np.float32)[None, :] + np.float32(c)) + np.float32(b) * ys.astype(np.float32)[:, None]
+        d = e if d is None else np.minimum(d, e)
+    return _soften(d.astype(np.float32), toe)
+
+
 def _soften(dist: np.ndarray, toe: float) -> np.ndarray:
     """A source's weight from its distance inside (over the feather; ``toe``: a quarter pixel
     over the feather), in place: ``clip(max(d, d / 2 + toe), 0, 1)``. Linear over the feather,
@@ -267,7 +282,7 @@ def push_pull(values: np.ndarray, weight: np.ndarray, *, min_size: int = 4) -> n
 
 
 def fill_frame(planes: np.ndarray, matrix: np.ndarray, sources: list[Source] = (), *,
-               feather: float | None = None) -> tuple[np.ndarray, np.ndarray, FillStats]:
+               feather: float | None = None, align: bool | None = None) -> tuple[np.ndarray, np.ndarray, FillStats]:
     """Warp ``planes`` by ``matrix`` into a full output frame, its uncovered border filled.
 
     Parameters
@@ -276,6 +291,7 @@ def fill_frame(planes: np.ndarray, matrix: np.ndarray, sources: list[Source] = (
     matrix : (2, 3) luma map of the current frame into the output (its correction, no crop).
     sources : neighbours in the order they are preferred, each with its map into this output.
     feather : seam width in pixels (default :func:`default_feather`).
+    align : align each neighbour's part by its dense residual (default :data:`ALIGN`).
 
     Returns
     -------
@@ -293,11 +309,13 @@ def fill_frame(planes: np.ndarray, matrix: np.ndarray, sources: list[Source] = (
     boxes = _strips(edges, width, height)
     if not boxes:  # the frame covers the output: nothing to fill, no seam to hide
         return out, filled, FillStats(filled=0.0, interpolated=0.0, sources=1, mask=_box_mask(filled, []))
-    frame = _Frame(out, [Source(arr, matrix), *sources], edges, width, height, feather, filled)
+    frame = _Frame(out, [Source(arr, matrix), *sources], edges, width, height, feather, filled,
+                   align=ALIGN if align is None else bool(align))
+    frame.boxes = boxes
     used: set[int] = set()
     interpolated = filled_sum = 0.0
-    for box, picks in zip(boxes, _select(frame, boxes)):  # disjoint boxes, each composited in place
-        box_used, box_filled, box_interpolated = _composite(frame, box, picks)
+    for b, (box, picks) in enumerate(zip(boxes, _select(frame, boxes))):  # disjoint boxes, composited in place
+        box_used, box_filled, box_interpolated = _composite(frame, box, picks, b)
         used |= box_used
         filled_sum += box_filled
         interpolated += box_interpolated
@@ -312,8 +330,8 @@ class _Frame:
     plane maps and views, made only for the sources a box uses."""
 
     def __init__(self, out: np.ndarray, chain: list[Source], current_edges: np.ndarray, width: int, height: int,
-                 feather: float, filled: np.ndarray):
-        self.out, self.chain, self.filled = out, chain, filled
+                 feather: float, filled: np.ndarray, *, align: bool = False):
+        self.out, self.chain, self.filled, self.align = out, chain, filled, align
         self.width, self.height, self.feather = width, height, feather
         self.views = _plane_views(out)
         self.chroma_sub = max(sub for _, sub in self.views)  # 2 for I420, 1 for 4:4:4
@@ -327,6 +345,10 @@ class _Frame:
         self.scale = 1.0 if out.dtype == np.uint8 else 1023 / 255  # 16-bit planes carry 10-bit video
         self._planes: dict[int, list[np.ndarray]] = {}
         self._plane_maps: dict[int, list[np.ndarray]] = {}
+        self.boxes: list[tuple[int, int, int, int]] = []
+        self._flows: dict[tuple[int, int], np.ndarray | None] = {}
+        self.seam_grey: dict[tuple[int, int], float] = {}  # (source, box): its mean seam difference, unaligned
+        self.seam: _SeamCheck | None = None
 
     def luma(self, k: int) -> np.ndarray:
         """The (H, W) luma plane of ``chain[k]``."""
@@ -351,6 +373,52 @@ class _Frame:
             chroma = (a, b, (a * 0.5 + b * 0.5 + c - 0.5) / 2, d, e, (d * 0.5 + e * 0.5 + f - 0.5) / 2, 2)
             self._plane_maps[k] = [luma if sub == 1 else chroma for _, sub in self.views]
         return [np.array([[a, b, c - dx / sub], [d, e, f - dy / sub]]) for a, b, c, d, e, f, sub in self._plane_maps[k]]
+
+
+    def box_flow(self, k: int, b: int) -> fill_align.ResidualFlow | None:
+        """:meth:`residual` of ``chain[k]`` over box ``b``, measured once (None when not
+        aligning, or when the global map alone is kept)."""
+        if not self.align or k == 0:
+            return None
+        if (k, b) not in self._flows:
+            self._flows[k, b] = self.residual(k, *self.boxes[b])
+        return self._flows[k, b]
+
+    @property
+    def aligned(self) -> set:
+        """The (source, box) pairs whose residual flow was measured."""
+        return {key for key, flow in self._flows.items() if flow is not None}
+
+    def residual(self, k: int, x0: int, y0: int, x1: int, y1: int) -> fill_align.ResidualFlow | None:
+        """The residual flow of ``chain[k]`` over that output region
+        (:func:`pipeline.stabilizer.fill_align.residual_flow`), measured on the region
+        extended into the current frame, on a grid reduced to about
+        :data:`~pipeline.stabilizer.fill_align.WORK_SIDE`; None: the global map alone."""
+        m = int(round(fill_align.MARGIN_FEATHERS * self.feather))
+        ex0, ey0 = max(0, x0 - m), max(0, y0 - m)
+        ex1, ey1 = min(self.width, x1 + m), min(self.height, y1 + m)
+        r = fill_align.reduction(self.width, self.height)
+        size = ((ex1 - ex0) // r, (ey1 - ey0) // r)
+        if min(size) < fill_align.MIN_SIDE:
+            return None
+        # both images straight onto the reduced grid: its pixel c is output ex0 + r c + (r - 1) / 2
+        offset = (r - 1) / 2
+        reduce = np.array([[1.0 / r, 0.0, -(ex0 + offset) / r], [0.0, 1.0 / r, -(ey0 + offset) / r], [0, 0, 1]])
+        images = []
+        for j in (0, k):
+            to_grid = (reduce @ np.vstack([self.plane_maps(j, 0, 0)[0], [0.0, 0.0, 1.0]]))[:2]
+            luma = cv2.warpAffine(self.planes(j)[0], to_grid, size, flags=cv2.INTER_LINEAR,
+                                  borderMode=cv2.BORDER_REPLICATE)
+            images.append(luma if luma.dtype == np.uint8 else cv2.convertScaleAbs(luma, alpha=1.0 / self.scale))
+        xs = ex0 + r * np.arange(size[0]) + offset
+        ys = ey0 + r * np.arange(size[1]) + offset
+        overlap = (_weights_at(self.edges[0], xs, ys, self.toe) > 0.5) & (_weights_at(self.edges[k], xs, ys, self.toe) > 0.5)
+        flow = fill_align.residual_flow(*images, overlap, feather=self.feather / r,
+                                        limit=fill_align.MAX_RESIDUAL * min(self.width, self.height) / r)
+        if flow is None:
+            return None
+        flow *= np.float32(r)  # in output pixels
+        return fill_align.ResidualFlow(flow, ex0, ey0, r)
 
 
 def _decision_grid(feather: float) -> int:
@@ -384,7 +452,7 @@ def _select(frame: _Frame, boxes: list[tuple[int, int, int, int]]) -> list[list[
     k_all = len(frame.chain)
     own = (frame.edges.reshape(-1, 3).astype(np.float32) @ nodes).reshape(k_all, 4, -1).min(axis=1)
     _soften(own, frame.toe)  # (K, n) every source's weight at every open node
-    seam = _SeamCheck(frame, nodes, own, box_of)
+    seam = frame.seam = _SeamCheck(frame, nodes, own, box_of)
     bounds = np.searchsorted(box_of, np.arange(len(boxes) + 1))
     least = _MIN_GAIN_AREA * frame.width * frame.height / (g * g)
     picks = []
@@ -482,9 +550,45 @@ class _SeamCheck:
         if n * self.frame.grid ** 2 < 50:
             return False
         if k not in self.diffs:
-            q = self.frame.inverses[k].astype(np.float32) @ self.nodes
-            self.diffs[k] = np.abs(_sample(self.frame.luma(k), q[0], q[1]) - self.luma)
-        return float(self.diffs[k][mine].sum()) > REJECT_GREY * self.frame.scale * n
+            self.diffs[k] = self._differences(k, self.nodes, None)
+        mean = float(self.diffs[k][mine].sum()) / (self.frame.scale * n)
+        self.frame.seam_grey[k, b] = mean
+        if mean <= REJECT_GREY:
+            return False
+        # parallax the global map leaves, or a mismatch: judged again as the fill would
+        # place the neighbour, moved by its residual flow
+        flow = self.frame.box_flow(k, b)
+        if flow is None:
+            return True
+        if (k, b) not in self.diffs:
+            self.diffs[k, b] = self._differences(k, self.nodes, (flow, b))
+        return float(self.diffs[k, b][mine].sum()) > REJECT_GREY * self.frame.scale * n
+
+    def mean_grey(self, k: int, b: int) -> float:
+        """Neighbour ``k``'s mean difference from the current frame (8-bit grey levels) over
+        box ``b``'s seam band where it shows content, placed by its global map; 0 where too
+        little of the band is there to judge (nothing says the map misplaces it)."""
+        if (k, b) in self.frame.seam_grey:
+            return self.frame.seam_grey[k, b]
+        mine = (self.own[k, self.band] > 0.5) & (self.box_of == b)
+        n = int(np.count_nonzero(mine))
+        if n * self.frame.grid ** 2 < 50:
+            return 0.0
+        if k not in self.diffs:
+            self.diffs[k] = self._differences(k, self.nodes, None)
+        mean = self.frame.seam_grey[k, b] = float(self.diffs[k][mine].sum()) / (self.frame.scale * n)
+        return mean
+
+    def _differences(self, k: int, nodes: np.ndarray, moved) -> np.ndarray:
+        """|neighbour ``k`` - current frame| at the band nodes; ``moved``: (flow, box) to
+        move the nodes of that box by the box's residual flow first."""
+        if moved is not None:
+            flow, b = moved
+            inside = self.box_of == b
+            nodes = nodes.copy()
+            nodes[:2, inside] += flow.sample(nodes[0, inside], nodes[1, inside])
+        q = self.frame.inverses[k].astype(np.float32) @ nodes
+        return np.abs(_sample(self.frame.luma(k), q[0], q[1]) - self.luma)
 
 
 def _sample(plane: np.ndarray, qx: np.ndarray, qy: np.ndarray) -> np.ndarray:
@@ -499,7 +603,7 @@ def _sample(plane: np.ndarray, qx: np.ndarray, qy: np.ndarray) -> np.ndarray:
 
 
 def _composite(frame: _Frame, box: tuple[int, int, int, int],
-               picks: list[tuple[int, tuple[int, int, int, int]]]) -> tuple[set[int], float, float]:
+               picks: list[tuple[int, tuple[int, int, int, int]]], b: int = 0) -> tuple[set[int], float, float]:
     """Composite one border box of the output in place: the current frame (already there)
     weighted by its own weight, then each pick over its part, each getting the weight the
     earlier ones left, as a running normalised blend (``cv2.blendLinear``: 8-bit planes stay
@@ -522,15 +626,28 @@ def _composite(frame: _Frame, box: tuple[int, int, int, int],
     subs = [sub for _, sub in frame.views]
     halved = frame.chroma_sub == 2
     cover_c = _halve(cover) if halved else cover
-    for k, (bx0, by0, bx1, by1) in picks:
+    for rank, (k, (bx0, by0, bx1, by1)) in enumerate(picks):
         w = _ramp(frame.edge_rows[k], x0 + bx0, y0 + by0, bx1 - bx0, by1 - by0, frame.toe)
         c = cover[by0:by1, bx0:bx1]
         w *= 1.0 - c
         wc, cc = (_halve(w), cover_c[by0 // 2:by1 // 2, bx0 // 2:bx1 // 2]) if halved else (w, c)
+        # aligned: what the seam check aligned, and the first picks unless they already
+        # agree with the current frame about as well as noise allows
+        wanted = (k, b) in frame.aligned or (rank < fill_align.ALIGNED_PICKS
+                                             and frame.seam.mean_grey(k, b) > fill_align.ALIGN_GREY)
+        flow = frame.box_flow(k, b) if wanted else None
+        if flow is not None:
+            flow = flow.over(x0 + bx0, y0 + by0, x0 + bx1, y0 + by1)
+        flows = {1: flow}
         for src, sub, tgt, m in zip(frame.planes(k), subs, work, frame.plane_maps(k, x0 + bx0, y0 + by0)):
             region = tgt[by0 // sub:by1 // sub, bx0 // sub:bx1 // sub]
-            warped = cv2.warpAffine(src, m, (region.shape[1], region.shape[0]), flags=cv2.INTER_LINEAR,
-                                    borderMode=cv2.BORDER_REPLICATE)
+            if flow is None:
+                warped = cv2.warpAffine(src, m, (region.shape[1], region.shape[0]), flags=cv2.INTER_LINEAR,
+                                        borderMode=cv2.BORDER_REPLICATE)
+            else:
+                if sub not in flows:
+                    flows[sub] = fill_align.halve_flow(flow, *region.shape[:2])
+                warped = fill_align.sample_through(src, m, flows[sub], region.shape[:2])
             if not eight_bit:  # blended in float: cv2.blendLinear takes 8-bit or float only
                 warped = warped.astype(np.float32)
             cv2.blendLinear(region, warped, c if sub == 1 else cc, w if sub == 1 else wc, dst=region)

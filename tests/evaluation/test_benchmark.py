@@ -192,3 +192,12 @@ def test_the_timing_table_lists_failed_clips_and_the_median_ratio():
     assert lines[1].split()[:8] == ["a", "640x360", "10", "klt", "2.000", "3.000", "1.000", "1.500"]
     assert lines[2].endswith("floor: exit 1: no x264") and "cannot open 'c.mp4'" in lines[3]
     assert lines[4].split() == ["ALL", "klt", "1.000"]  # the median of 1.5 and 0.5
+
+
+def test_method_suffixes_name_the_stabilize_options():
+    from pipeline.evaluation.benchmark import split_method
+
+    assert split_method("learned") == ("learned", [])
+    assert split_method("learned+full") == ("learned", ["--fill", "neighbours"])
+    assert split_method("klt+fullfast") == ("klt", ["--fill", "neighbours-fast"])
+    assert split_method("learned+rs") == ("learned", ["--rolling-shutter", "auto"])

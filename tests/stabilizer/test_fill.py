@@ -122,6 +122,18 @@ def test_stabilize_full_frame_end_to_end(shaky_video, tmp_path):
     assert counts["video/output/filled"] == counts["video/output"] == result.n_frames
 
 
+def test_the_fast_fill_places_neighbours_by_the_global_motion_alone(shaky_video, tmp_path, monkeypatch):
+    from pipeline.stabilizer import fill_align, stabilize_video
+
+    def no_flow(*args, **kwargs):
+        raise AssertionError("the fast fill measured a residual flow")
+
+    monkeypatch.setattr(fill_align, "residual_flow", no_flow)
+    result = stabilize_video(shaky_video[0], tmp_path / "fast.mp4", fill_mode="neighbours-fast", lookahead=1.0)
+    assert result.summary()["crop"] == 1.0 and result.summary()["fill"] == "neighbours-fast"
+    assert 0 < result.summary()["filled_fraction"] < 0.25
+
+
 def test_an_unknown_fill_is_one_clear_error(shaky_video, tmp_path):
     from pipeline.core.errors import SynthstabError
     from pipeline.stabilizer import stabilize_video
