@@ -346,7 +346,7 @@ class _Frame:
         self._planes: dict[int, list[np.ndarray]] = {}
         self._plane_maps: dict[int, list[np.ndarray]] = {}
         self.boxes: list[tuple[int, int, int, int]] = []
-        self._flows: dict[tuple[int, int], np.ndarray | None] = {}
+        self._flows: dict[tuple[int, int], fill_align.ResidualFlow | None] = {}
         self.seam_grey: dict[tuple[int, int], float] = {}  # (source, box): its mean seam difference, unaligned
         self.seam: _SeamCheck | None = None
 
@@ -373,7 +373,6 @@ class _Frame:
             chroma = (a, b, (a * 0.5 + b * 0.5 + c - 0.5) / 2, d, e, (d * 0.5 + e * 0.5 + f - 0.5) / 2, 2)
             self._plane_maps[k] = [luma if sub == 1 else chroma for _, sub in self.views]
         return [np.array([[a, b, c - dx / sub], [d, e, f - dy / sub]]) for a, b, c, d, e, f, sub in self._plane_maps[k]]
-
 
     def box_flow(self, k: int, b: int) -> fill_align.ResidualFlow | None:
         """:meth:`residual` of ``chain[k]`` over box ``b``, measured once (None when not
@@ -633,8 +632,8 @@ def _composite(frame: _Frame, box: tuple[int, int, int, int],
         wc, cc = (_halve(w), cover_c[by0 // 2:by1 // 2, bx0 // 2:bx1 // 2]) if halved else (w, c)
         # aligned: what the seam check aligned, and the first picks unless they already
         # agree with the current frame about as well as noise allows
-        wanted = (k, b) in frame.aligned or (rank < fill_align.ALIGNED_PICKS
-                                             and frame.seam.mean_grey(k, b) > fill_align.ALIGN_GREY)
+        wanted = frame.align and ((k, b) in frame.aligned or (rank < fill_align.ALIGNED_PICKS
+                                                              and frame.seam.mean_grey(k, b) > fill_align.ALIGN_GREY))
         flow = frame.box_flow(k, b) if wanted else None
         if flow is not None:
             flow = flow.over(x0 + bx0, y0 + by0, x0 + bx1, y0 + by1)
