@@ -349,6 +349,7 @@ class _Frame:
         self._flows: dict[tuple[int, int], fill_align.ResidualFlow | None] = {}
         self.seam_grey: dict[tuple[int, int], float] = {}  # (source, box): its mean seam difference, unaligned
         self.seam: _SeamCheck | None = None
+        self._current: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # the current frame on a box's reduced grid
 
     def luma(self, k: int) -> np.ndarray:
         """The (H, W) luma plane of ``chain[k]``."""
@@ -403,15 +404,21 @@ class _Frame:
         # both images straight onto the reduced grid: its pixel c is output ex0 + r c + (r - 1) / 2
         offset = (r - 1) / 2
         reduce = np.array([[1.0 / r, 0.0, -(ex0 + offset) / r], [0.0, 1.0 / r, -(ey0 + offset) / r], [0, 0, 1]])
-        images = []
-        for j in (0, k):
+        xs = ex0 + r * np.arange(size[0]) + offset
+        ys = ey0 + r * np.arange(size[1]) + offset
+
+        def on_grid(j: int) -> tuple[np.ndarray, np.ndarray]:  # source j's 8-bit luma and where it shows
             to_grid = (reduce @ np.vstack([self.plane_maps(j, 0, 0)[0], [0.0, 0.0, 1.0]]))[:2]
             luma = cv2.warpAffine(self.planes(j)[0], to_grid, size, flags=cv2.INTER_LINEAR,
                                   borderMode=cv2.BORDER_REPLICATE)
-            images.append(luma if luma.dtype == np.uint8 else cv2.convertScaleAbs(luma, alpha=1.0 / self.scale))
-        xs = ex0 + r * np.arange(size[0]) + offset
-        ys = ey0 + r * np.arange(size[1]) + offset
-        overlap = (_weights_at(self.edges[0], xs, ys, self.toe) > 0.5) & (_weights_at(self.edges[k], xs, ys, self.toe) > 0.5)
+            luma = luma if luma.dtype == np.uint8 else cv2.convertScaleAbs(luma, alpha=1.0 / self.scale)
+            return luma, _weights_at(self.edges[j], xs, ys, self.toe) > 0.5
+
+        key = (ex0, ey0, ex1, ey1)
+        if key not in self._current:  # the current frame's side, the same for every neighbour of the box
+            self._current[key] = on_grid(0)
+        (current, shows), (luma, shows_k) = self._current[key], on_grid(k)
+        images, overlap = (current, luma), shows & shows_k
         flow = fill_align.residual_flow(*images, overlap, feather=self.feather / r,
                                         limit=fill_align.MAX_RESIDUAL * min(self.width, self.height) / r)
         if flow is None:
