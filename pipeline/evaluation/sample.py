@@ -182,7 +182,9 @@ def write_shaky_clip(path: str | os.PathLike, **kwargs) -> ShakyClip:
 
     clip = make_shaky_frames(**kwargs)
     h, w = clip.frames[0].shape[:2]
-    with VideoWriter(path, fps=clip.fps, width=w, height=h, crf=16) as writer:
+    # mbtree off: the same bytes on every run (as video_io.trim_video), so tests built on the
+    # clip repeat exactly
+    with VideoWriter(path, fps=clip.fps, width=w, height=h, crf=16, x264_params="mbtree=0") as writer:
         for frame in clip.frames:
             writer.write(frame)
     return clip

@@ -40,6 +40,10 @@ def _untagged_clip(path, frames):
     with av.open(str(path), "w") as out:
         stream = out.add_stream("libx264", rate=24)
         stream.width, stream.height, stream.pix_fmt = frames[0].shape[1], frames[0].shape[0], "yuv420p"
+        # the same bytes on every run (x264's frame threads and macroblock tree are not
+        # repeatable; see video_io.trim_video), so the comparison below is too
+        stream.options = {"x264-params": "mbtree=0"}
+        stream.codec_context.thread_count = 1
         for i, f in enumerate(frames):
             vf = av.VideoFrame.from_ndarray(f, format="bgr24").reformat(format="yuv420p")
             vf.pts = i
