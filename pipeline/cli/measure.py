@@ -228,7 +228,7 @@ def cmd_live_benchmark(args: argparse.Namespace) -> int:
 
 
 def cmd_fill_benchmark(args: argparse.Namespace) -> int:
-    from pipeline.evaluation import fill_quality
+    from pipeline.evaluation import fill_quality, fill_tables
     from pipeline.evaluation.shaky_clips import parse_size
 
     try:
@@ -253,7 +253,7 @@ def cmd_fill_benchmark(args: argparse.Namespace) -> int:
                                               motion_method=args.motion, weights=args.weights,
                                               oracle=not args.no_oracle, lookahead=args.lookahead,
                                               json_path=args.json, quiet=args.quiet)
-    print(fill_quality.format_tables(results, markdown=args.markdown))
+    print(fill_tables.format_tables(results, markdown=args.markdown))
     if args.json:
         print(f"json: {args.json}", file=sys.stderr)
     return 0

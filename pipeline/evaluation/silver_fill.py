@@ -32,6 +32,7 @@ import numpy as np
 
 from pipeline.core import motion
 from pipeline.evaluation import fill_quality as fq
+from pipeline.evaluation import fill_tables
 from pipeline.evaluation.yardstick.trajectory import full_maps
 
 __all__ = ["render_sensor_video", "measure_clip", "run_silver_fill", "SEED_BASE"]
@@ -107,8 +108,8 @@ def run_silver_fill(*, conditions: Sequence[str] = ("normal", "fog", "rain", "sn
                     width: int = 456, height: int = 256, complexity: float = 0.5, seed: int = 0,
                     markdown: bool = True, json_path=None) -> dict:
     """One held-out clip per condition: ``{"config", "rows", "summary", "table"}`` (the
-    yardstick benchmark's summary and tables, :func:`fill_quality.summarise` /
-    :func:`fill_quality.format_tables`); ``json_path``: also written there (strict JSON)."""
+    yardstick benchmark's summary and tables, :func:`fill_tables.summarise` /
+    :func:`fill_tables.format_tables`); ``json_path``: also written there (strict JSON)."""
     from pipeline.silver.recipe import sample_recipe
 
     pad = fq.pad_px(height)
@@ -123,7 +124,7 @@ def run_silver_fill(*, conditions: Sequence[str] = ("normal", "fog", "rain", "sn
             print(f"silver fill: {recipe.name} ({condition})", file=sys.stderr)
             row = measure_clip(recipe, work, pad=pad)
             rows.append(row)
-            print("  " + ", ".join(f"{name} {fq._num(v['psnr'], 1)} dB" for name, v in row["fills"].items()),
+            print("  " + ", ".join(f"{name} {fill_tables.number(v['psnr'], 1)} dB" for name, v in row["fills"].items()),
                   file=sys.stderr)
             shutil.rmtree(work, ignore_errors=True)
     finally:
@@ -133,9 +134,9 @@ def run_silver_fill(*, conditions: Sequence[str] = ("normal", "fog", "rain", "sn
     results = {"config": {"conditions": list(conditions), "frames": n_frames, "width": width, "height": height,
                           "pad_px": pad, "seed": seed, "motion": catalogue.DEFAULT_ESTIMATOR,
                           "fills": [fq.OURS, *fq.NAIVE]},
-               "rows": rows, "summary": fq.summarise(rows)}
+               "rows": rows, "summary": fill_tables.summarise(rows)}
     if json_path:
         from pipeline.core.atomic import atomic_write_json
 
         atomic_write_json(json_path, results)
-    return {**results, "table": fq.format_tables(results, markdown=markdown)}
+    return {**results, "table": fill_tables.format_tables(results, markdown=markdown)}

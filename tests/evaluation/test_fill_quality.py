@@ -10,6 +10,7 @@ import pytest
 from pipeline import cli
 from pipeline.core.atomic import strict_json_dumps
 from pipeline.evaluation import fill_quality as fq
+from pipeline.evaluation import fill_tables
 from pipeline.evaluation import yardstick as Y
 from pipeline.evaluation.sample import textured_canvas
 from pipeline.evaluation.yardstick.rendering import still_trajectory
@@ -177,11 +178,11 @@ def _fake_results():
 
 def test_the_tables_format_plain_and_markdown():
     results = _fake_results()
-    plain = fq.format_tables(results)
-    md = fq.format_tables(results, markdown=True)
+    plain = fill_tables.format_tables(results)
+    md = fill_tables.format_tables(results, markdown=True)
     for text in (plain, md):
         assert "38.50 (37.50)" in text and "0.040" in text and "keep (vid.stab)" in text
-        assert fq.MISSING in text  # the oracle's missing PSNR is a dash, never None or nan
+        assert fill_tables.MISSING in text  # the oracle's missing PSNR is a dash, never None or nan
         assert "None" not in text and "nan" not in text
         assert "normal: ours 38.50 dB, +18.50 dB over the best naive fill" in text
         assert "at least 32 dB on clean frames" in text
@@ -223,4 +224,4 @@ def test_end_to_end_reproduces_the_stabilizers_fill(tmp_path):
     f = row["fills"]
     assert f[fq.OURS]["psnr"] > f["black"]["psnr"] + 10
     assert json.loads(out.read_text())["summary"]["normal"]["scenes"] == 1
-    assert "normal" in fq.format_tables(results)
+    assert "normal" in fill_tables.format_tables(results)
