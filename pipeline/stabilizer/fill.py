@@ -190,22 +190,21 @@ def _ramp(edges: np.ndarray | list, x0: int, y0: int, w: int, h: int, toe: float
     if not binding:
         return np.ones((h, w), dtype=np.float32)
     xs = _AXIS[x0:x0 + w] if x0 + w <= len(_AXIS) else np.arange(x0, x0 + w, dtype=np.float32)
-    ys = (_AXIS[y0:y0 + h] if y0 + h <= len(_AXIS) else np.arange(y0, y0 + h, dtype=np.float32))[:, None]
+    ys = _AXIS[y0:y0 + h] if y0 + h <= len(_AXIS) else np.arange(y0, y0 + h, dtype=np.float32)
+    return _weights_at(binding, xs, ys, toe)
+
+
+def _weights_at(edges: np.ndarray | list, xs: np.ndarray, ys: np.ndarray, toe: float) -> np.ndarray:
+    """(len(ys), len(xs)) float32 weight of a source with edge rows ``edges`` (n, 3) at the
+    output pixels of the grid ``xs`` x ``ys``: :func:`_soften` of the nearest edge's distance."""
+    x = np.asarray(xs, dtype=np.float32)
+    y = np.asarray(ys, dtype=np.float32)[:, None]
+    rows = edges.tolist() if isinstance(edges, np.ndarray) else edges
     out = None
-    for a, b, c in binding:
-        d = np.add(a * xs + c, b * ys)
+    for a, b, c in rows:
+        d = np.add(a * x + c, b * y)
         out = d if out is None else np.minimum(out, d, out=out)
     return _soften(out, toe)
-
-
-def _weights_at(edges: np.ndarray, xs: np.ndarray, ys: np.ndarray, toe: float) -> np.ndarray:
-    """(len(ys), len(xs)) float32 weight of a source with (4, 3) ``edges`` at the output
-    pixels of the grid ``xs`` x ``ys`` (:func:`_ramp` on any grid)."""
-    d = None
-    for a, b, c in np.asarray(edges, dtype=np.float64).tolist():
-        e = (np.float32(a) * xs.astype(np.float32)[None, :] + np.float32(c)) + np.float32(b) * ys.astype(np.float32)[:, None]
-        d = e if d is None else np.minimum(d, e)
-    return _soften(d.astype(np.float32), toe)
 
 
 def _soften(dist: np.ndarray, toe: float) -> np.ndarray:
@@ -347,7 +346,6 @@ class _Frame:
         self._plane_maps: dict[int, list[np.ndarray]] = {}
         self.boxes: list[tuple[int, int, int, int]] = []
         self._flows: dict[tuple[int, int], fill_align.ResidualFlow | None] = {}
-        self.seam_grey: dict[tuple[int, int], float] = {}  # (source, box): its mean seam difference, unaligned
         self.seam: _SeamCheck | None = None
         self._current: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # the current frame on a box's reduced grid
 
@@ -384,10 +382,9 @@ class _Frame:
             self._flows[k, b] = self.residual(k, *self.boxes[b])
         return self._flows[k, b]
 
-    @property
-    def aligned(self) -> set:
-        """The (source, box) pairs whose residual flow was measured."""
-        return {key for key, flow in self._flows.items() if flow is not None}
+    def tried(self, k: int, b: int) -> bool:
+        """Whether :meth:`box_flow` of ``chain[k]`` over box ``b`` was asked for already."""
+        return (k, b) in self._flows
 
     def residual(self, k: int, x0: int, y0: int, x1: int, y1: int) -> fill_align.ResidualFlow | None:
         """The residual flow of ``chain[k]`` over that output region
@@ -545,6 +542,7 @@ class _SeamCheck:
         self.luma = frame.views[0][0][self.nodes[1].astype(np.intp), self.nodes[0].astype(np.intp)]
         self.luma = self.luma.astype(np.float32)
         self.diffs: dict[int, np.ndarray] = {}
+        self.means: dict[tuple[int, int], float] = {}  # (source, box): mean seam difference, placed by its map
 
     def __call__(self, k: int, b: int, open_box: tuple[float, float, float, float]) -> bool:
         """Whether neighbour ``k`` disagrees in box ``b`` within ``open_box`` (x0, y0, x1, y1,
@@ -558,7 +556,7 @@ class _SeamCheck:
         if k not in self.diffs:
             self.diffs[k] = self._differences(k, self.nodes, None)
         mean = float(self.diffs[k][mine].sum()) / (self.frame.scale * n)
-        self.frame.seam_grey[k, b] = mean
+        self.means[k, b] = mean
         if mean <= REJECT_GREY:
             return False
         # parallax the global map leaves, or a mismatch: judged again as the fill would
@@ -574,15 +572,15 @@ class _SeamCheck:
         """Neighbour ``k``'s mean difference from the current frame (8-bit grey levels) over
         box ``b``'s seam band where it shows content, placed by its global map; 0 where too
         little of the band is there to judge (nothing says the map misplaces it)."""
-        if (k, b) in self.frame.seam_grey:
-            return self.frame.seam_grey[k, b]
+        if (k, b) in self.means:
+            return self.means[k, b]
         mine = (self.own[k, self.band] > 0.5) & (self.box_of == b)
         n = int(np.count_nonzero(mine))
         if n * self.frame.grid ** 2 < 50:
             return 0.0
         if k not in self.diffs:
             self.diffs[k] = self._differences(k, self.nodes, None)
-        mean = self.frame.seam_grey[k, b] = float(self.diffs[k][mine].sum()) / (self.frame.scale * n)
+        mean = self.means[k, b] = float(self.diffs[k][mine].sum()) / (self.frame.scale * n)
         return mean
 
     def _differences(self, k: int, nodes: np.ndarray, moved) -> np.ndarray:
@@ -639,8 +637,8 @@ def _composite(frame: _Frame, box: tuple[int, int, int, int],
         wc, cc = (_halve(w), cover_c[by0 // 2:by1 // 2, bx0 // 2:bx1 // 2]) if halved else (w, c)
         # aligned: what the seam check aligned, and the first picks unless they already
         # agree with the current frame about as well as noise allows
-        wanted = frame.align and ((k, b) in frame.aligned or (rank < fill_align.ALIGNED_PICKS
-                                                              and frame.seam.mean_grey(k, b) > fill_align.ALIGN_GREY))
+        wanted = frame.align and (frame.tried(k, b) or (rank < fill_align.ALIGNED_PICKS
+                                                         and frame.seam.mean_grey(k, b) > fill_align.ALIGN_GREY))
         flow = frame.box_flow(k, b) if wanted else None
         if flow is not None:
             flow = flow.over(x0 + bx0, y0 + by0, x0 + bx1, y0 + by1)
@@ -652,7 +650,7 @@ def _composite(frame: _Frame, box: tuple[int, int, int, int],
                                         borderMode=cv2.BORDER_REPLICATE)
             else:
                 if sub not in flows:
-                    flows[sub] = fill_align.halve_flow(flow, *region.shape[:2])
+                    flows[sub] = np.stack([_halve(f) for f in flow]) * np.float32(0.5)  # chroma px
                 warped = fill_align.sample_through(src, m, flows[sub], region.shape[:2])
             if not eight_bit:  # blended in float: cv2.blendLinear takes 8-bit or float only
                 warped = warped.astype(np.float32)

@@ -155,9 +155,3 @@ def sample_through(plane: np.ndarray, matrix: np.ndarray, flow: np.ndarray, shap
     map_x = (np.float32(a) * gx + np.float32(b) * gy + np.float32(c)).astype(np.float32)
     map_y = (np.float32(d) * gx + np.float32(e) * gy + np.float32(f)).astype(np.float32)
     return cv2.remap(plane, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-
-
-def halve_flow(flow: np.ndarray, rows: int, cols: int) -> np.ndarray:
-    """A luma-pixel flow (2, 2 rows, 2 cols) on the 4:2:0 chroma grid: 2x2 means, halved."""
-    return np.stack([cv2.resize(np.ascontiguousarray(f), (cols, rows), interpolation=cv2.INTER_AREA) * np.float32(0.5)
-                     for f in flow])
