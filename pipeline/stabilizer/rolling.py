@@ -11,7 +11,8 @@ whole-clip plan (:func:`pipeline.stabilizer.plan.plan_stabilization`):
 - shot cuts from the similarity, each decided once enough pairs around it are known and
   never changed after; failed pairs bridged inside their shot, from both sides;
 - the smoother's target path over the last ``history`` frames and the lookahead (a shot
-  that started later starts there);
+  that started later starts there), the Savitzky-Golay window widened past the lookahead
+  (:func:`rolling_options`);
 - the planner (:func:`pipeline.stabilizer.planner.plan_path`) from the last frames already
   decided (held: the path continues with its value, velocity and acceleration) to the
   newest, inside the crop window;
@@ -70,6 +71,26 @@ CROP_RAMP_PER_S = 0.03
 RECHECK_FACTOR = 1.0 + planner.KNEE_TOLERANCE
 #: A new knee tightens the crop only when it is at least this much below the current one.
 CROP_HYSTERESIS = 0.005
+#: Rolling windows widen the Savitzky-Golay window (``envelope_savgol``) so that its half
+#: exceeds the lookahead by this many frames: every frame is then decided on the polynomial
+#: fitted to the window's newest samples, the same estimate from one window to the next.
+#: With the paper's 51 frames and a 1 s lookahead (30 frames), frames were decided partly by
+#: that end fit and partly by the centred kernel, and each switch was a step the output
+#: shook with. Measured on the 15 real clips' tracks (``RollingPlanner`` replayed, residual
+#: shake of the planned output): at 1 s the median ratio to the whole-clip plan fell from
+#: 1.16 to 1.00 (mean 1.08 -> 1.04), at 2 s the mean from 0.99 to 0.95; the gain starts at a
+#: half of lookahead + 2 frames and is flat beyond it.
+ROLLING_WINDOW_MARGIN = 5
+
+
+def rolling_options(smoothing: str, options: dict, lookahead: int) -> dict:
+    """The smoother's options for rolling windows of ``lookahead`` frames: ``envelope_savgol``'s
+    window widened to at least ``2 * (lookahead + ROLLING_WINDOW_MARGIN) + 1``
+    (:data:`ROLLING_WINDOW_MARGIN`); any other smoother's options unchanged."""
+    if smoothing != "envelope_savgol":
+        return dict(options)
+    window = int(options.get("window", 51))
+    return {**options, "window": max(window, 2 * (int(lookahead) + ROLLING_WINDOW_MARGIN) + 1)}
 
 
 def default_step(lookahead: int) -> int:
@@ -139,6 +160,14 @@ class RollingPlanner:
         self._plan: StabilizationPlan | None = None
         self._pair_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._cut_cache: tuple = (None, None)
+
+    @property
+    def window_options(self) -> dict:
+        """The smoother's options in the rolling windows (:func:`rolling_options`); the whole
+        clip's plan uses ``smoothing_options`` as given."""
+        if self.lookahead is None:
+            return dict(self.options)
+        return rolling_options(self.smoothing, self.options, self.lookahead)
 
     # -- input ---------------------------------------------------------------------------
     @property
@@ -264,7 +293,7 @@ class RollingPlanner:
                                  crop=float(self._crops.min()) if len(self._crops) else float(self.crop),
                                  crops=self._crops.copy() if varies else None,
                                  matrices=self._matrices, cuts=self._cuts[:max(self.decided - 1, 0)],
-                                 smoothing=self.smoothing, smoothing_options=self.options,
+                                 smoothing=self.smoothing, smoothing_options=self.window_options,
                                  layers={k: v[:self.decided] for k, v in self._layers.items()},
                                  crop_curve=self.crop_curve, similarity=np.array(self._similarity),
                                  repaired_frames=self.repaired, zoom_stabilized=bool(self.zoom))
@@ -389,7 +418,7 @@ class RollingPlanner:
     def _targets(self, raw: np.ndarray, cuts: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray | None]:
         if self.smoothing == "l1":
             return {}, None
-        layers = _target_layers(raw, cuts, self.smoothing, self.options)
+        layers = _target_layers(raw, cuts, self.smoothing, self.window_options)
         target = layers.pop("smooth")
         if not self.zoom:
             target[:, 3] = raw[:, 3]

@@ -5,9 +5,9 @@ import pytest
 
 from pipeline.core import motion
 from pipeline.estimation.protocol import MotionTrack, PairMotion
-from pipeline.stabilizer import planner, warp
+from pipeline.stabilizer import planner, rolling, warp
 from pipeline.stabilizer.plan import plan_stabilization
-from pipeline.stabilizer.rolling import CROP_RAMP_PER_S, RollingPlanner
+from pipeline.stabilizer.rolling import CROP_RAMP_PER_S, RollingPlanner, rolling_options
 
 W, H = 320, 180
 
@@ -58,6 +58,33 @@ def test_every_frame_is_decided_within_its_lookahead_and_shows_no_border():
     # steadier than the input, and its path continuous where windows meet
     assert planner.path_shake_px(plan.smooth_path, plan.crop, W, H) < 0.5 * planner.path_shake_px(plan.raw_path, 1.0, W, H)
     assert np.abs(np.diff(plan.smooth_path[:, :2], 3, axis=0)).max() < 0.01
+
+
+def test_rolling_windows_widen_the_savitzky_golay_window_past_the_lookahead():
+    assert rolling_options("envelope_savgol", {}, 30)["window"] == 2 * (30 + rolling.ROLLING_WINDOW_MARGIN) + 1
+    assert rolling_options("envelope_savgol", {"window": 151, "polyorder": 2}, 30) == {"window": 151, "polyorder": 2}
+    assert rolling_options("gaussian", {"sigma": 9.0}, 30) == {"sigma": 9.0}
+    rp, _ = feed(shaky_track(120), lookahead=30)
+    assert rp.plan().smoothing_options == {"window": 71}  # the record says what the windows used
+    whole, _ = feed(shaky_track(120), lookahead=None)
+    assert whole.plan().smoothing_options == {}  # the whole clip keeps the paper's window
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_one_second_lookahead_is_as_steady_as_the_whole_clip(seed, monkeypatch):
+    # The paper's 51-frame window with a 30-frame lookahead decided frames partly on the
+    # window's end fit and partly on its centred kernel: measurably shakier.
+    track = shaky_track(300, seed=seed)
+    whole = plan_stabilization(track, similarity=np.full(299, 0.95))
+
+    def felt(plan):
+        return planner.path_shake_px(plan.smooth_path, plan.crop, W, H)
+
+    widened = felt(feed(track, lookahead=30)[0].plan())
+    monkeypatch.setattr(rolling, "ROLLING_WINDOW_MARGIN", -30)  # no widening: the window stays 51
+    paper = felt(feed(track, lookahead=30)[0].plan())
+    assert widened < 0.8 * paper
+    assert widened < 1.2 * felt(whole)
 
 
 def test_a_crop_that_adapts_only_tightens_and_slowly():
