@@ -62,7 +62,8 @@ def test_every_frame_is_decided_within_its_lookahead_and_shows_no_border():
 
 def test_rolling_windows_widen_the_savitzky_golay_window_past_the_lookahead():
     assert rolling_options("envelope_savgol", {}, 30)["window"] == 2 * (30 + rolling.ROLLING_WINDOW_MARGIN) + 1
-    assert rolling_options("envelope_savgol", {"window": 151, "polyorder": 2}, 30) == {"window": 151, "polyorder": 2}
+    wide = {"window": 151, "polyorder": 2}
+    assert rolling_options("envelope_savgol", wide, 30) == wide
     assert rolling_options("gaussian", {"sigma": 9.0}, 30) == {"sigma": 9.0}
     rp, _ = feed(shaky_track(120), lookahead=30)
     assert rp.plan().smoothing_options == {"window": 71}  # the record says what the windows used
