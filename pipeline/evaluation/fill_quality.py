@@ -98,7 +98,7 @@ from pipeline.evaluation.yardstick import conditions as weather
 from pipeline.evaluation.yardstick.rendering import (Scene, pick_scenes, render_exact, render_views,
                                                      spline_coefficients, still_trajectory)
 from pipeline.evaluation.yardstick.trajectory import DEFAULT_FPS, MotionSpec, Trajectory, full_maps, make_trajectory
-from pipeline.evaluation.fill_tables import FILLS, NAIVE, ORACLE, OURS, summarise
+from pipeline.evaluation.fill_tables import FILLS, NAIVE, ORACLE, OURS, number, summarise
 from pipeline.stabilizer import fill, warp
 
 DEFAULT_SCENES = 2
@@ -644,7 +644,7 @@ def run_fill_benchmark(*, conditions: Sequence[str] = CONDITIONS, n_scenes: int 
                 if not quiet:
                     f = row["fills"]
                     print(f"fill-benchmark: {scene.key} / {condition}: filled {row['filled_fraction']:.3f}, "
-                          + ", ".join(f"{k} {_num(v['psnr'], 1)} dB" for k, v in f.items()), file=sys.stderr)
+                          + ", ".join(f"{k} {number(v['psnr'], 1)} dB" for k, v in f.items()), file=sys.stderr)
     finally:
         shutil.rmtree(work_root, ignore_errors=True)
     results = {"config": {"conditions": names, "scenes": n_scenes, "seed": seed, "width": width, "height": height,

@@ -212,12 +212,13 @@ def test_bad_options_are_one_line_errors(capsys):
 
 
 @pytest.mark.skipif(shutil.which("ffmpeg") is None, reason="the yardstick's input is encoded by the ffmpeg CLI")
-def test_end_to_end_reproduces_the_stabilizers_fill(tmp_path):
+def test_end_to_end_reproduces_the_stabilizers_fill(tmp_path, capsys):
     empty = tmp_path / "clips"
     empty.mkdir()  # no clips: textured canvases
     out = tmp_path / "fill.json"
     results = fq.run_fill_benchmark(conditions=["normal"], n_scenes=1, videos=empty, width=W, height=H, n_frames=24,
-                                    spec=SPEC, motion_method="klt", json_path=out, quiet=True)
+                                    spec=SPEC, motion_method="klt", json_path=out)
+    assert "fill-benchmark: canvas0 / normal: filled" in capsys.readouterr().err  # the progress line
     row = results["rows"][0]
     assert row["driver"]["frames"] == 24 and row["driver"]["max_diff"] == 0 and row["driver"]["sources_differ"] == 0
     assert row["filled_fraction"] > 0.01
