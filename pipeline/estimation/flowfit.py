@@ -9,6 +9,9 @@ Per frame (``prepare``, run one frame ahead in the decoder's thread):
 - the network image: the same frame at FlowFitNet's input size (shorter side 96), and its
   decluttered version, on which the flow is computed.
 
+A clip whose first frame shows a block codec's grid (:mod:`pipeline.estimation.blocking`)
+is tracked on its frames deblocked: the grid's steps are corners that do not move.
+
 Per pair (``estimate``):
 
 1. DIS flow between the derained network images, FlowFitNet's learned confidences and its
@@ -57,6 +60,7 @@ import numpy as np
 
 from pipeline.core import motion
 from pipeline.core.errors import SynthstabError
+from pipeline.estimation.blocking import BLOCKY, blockiness, deblocked
 from pipeline.estimation.classical import FlowTrackEstimator
 from pipeline.estimation.flowfit_numpy import FlowFitWeights, forward, load_inference_weights
 from pipeline.estimation.network_input import (
@@ -177,6 +181,7 @@ class FlowFitEstimator:
         self._tracks: tuple | None = None  # and its tracks (p0, p1)
         self._confirmed = False  # whether both tracking images agreed on the last refinement
         self._screen = ScreenFixedMap()  # structure fixed to the screen (drops on the lens)
+        self.blocky: bool | None = None  # a block codec's grid in the frames: track them deblocked
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, **options) -> "FlowFitEstimator":
@@ -191,12 +196,20 @@ class FlowFitEstimator:
             raise SynthstabError(f"{path} is a {head!r} network, not FlowFitNet (head 'fit')")
         return cls(model, **options)
 
+    def new_clip(self) -> None:
+        """The next frame prepared starts another clip: its block-codec check is made again."""
+        self.blocky = None
+
     def prepare(self, frame: np.ndarray) -> FlowFitFrame:
         gray = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
         h, w = gray.shape
         if max(h, w) > self.max_side:  # BGR input (not the decoder's fast path)
             k = self.max_side / max(h, w)
             gray = cv2.resize(gray, (max(2, round(w * k)), max(2, round(h * k))), interpolation=cv2.INTER_AREA)
+        if self.blocky is None:  # decided once, on the clip's first frame (its first keyframe)
+            self.blocky = blockiness(gray) >= BLOCKY
+        if self.blocky:
+            gray = deblocked(gray)
         net = to_network_gray(gray, self.size, full_frame=True)
         return FlowFitFrame(gray, find_corners(gray) if self.refine else None, net, declutter(net))
 

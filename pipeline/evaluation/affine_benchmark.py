@@ -101,6 +101,7 @@ def evaluate(pairs, methods, *, weights=None) -> dict[str, dict[str, list[float]
     for cond, a, b, true in pairs:
         h, w = a.shape[:2]
         for m, est in estimators.items():
+            getattr(est, "new_clip", lambda: None)()  # each pair is a clip of its own (its codec check too)
             res = est.estimate(est.prepare(a), est.prepare(b))
             failures[m] += 0 if res.ok else 1
             errors[m][cond].append(corner_distance_px(res.params, np.asarray(true, dtype=np.float64), w, h))
