@@ -114,8 +114,9 @@ def cmd_stabilize(args: argparse.Namespace) -> int:
             why = (f"its wobble {wobble:.2f} px is too small to correct" if wobble < MIN_WOBBLE_PX
                    else "rows are rectified only with the whole-clip plan: --lookahead clip")
             shutter = f", rolling shutter {summary['readout_ms']:.0f} ms left ({why})"
+        codec = ", a block codec's grid seen: motion tracked on deblocked frames" if summary["deblocked"] else ""
         print(f"wrote {where}: {frames} frames, {framing}, "
-              f"{summary['failed_pairs']} failed pair(s) bridged{shutter}", file=sys.stderr)
+              f"{summary['failed_pairs']} failed pair(s) bridged{shutter}{codec}", file=sys.stderr)
     return 0
 
 

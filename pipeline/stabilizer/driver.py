@@ -162,6 +162,7 @@ class StabilizationResult:
     wobble_px: float | None = None  # the wobble that readout would undo (tracking px; stabilizer.shutter)
     rolling_rows: bool = False  # whether frames were warped row by row (a rolling shutter corrected)
     row_corrections: tuple | None = None  # then ((N, K, 2, 3) input -> output maps, (K,) their input rows)
+    deblocked: bool = False  # whether the motion was tracked on deblocked frames (a block codec's grid)
 
     @property
     def n_frames(self) -> int:
@@ -185,7 +186,7 @@ class StabilizationResult:
                 "crop": round(self.output_crop, 4), **fill_summary, "zoom_stabilized": self.plan.zoom_stabilized,
                 "readout_ms": None if self.readout_ms is None else round(self.readout_ms, 2),
                 "rolling_shutter_wobble_px": None if self.wobble_px is None else round(self.wobble_px, 3),
-                "rolling_shutter_corrected": self.rolling_rows,
+                "rolling_shutter_corrected": self.rolling_rows, "deblocked": self.deblocked,
                 "limited_frames": int((self.plan.alpha < 0.999).sum()),
                 "repaired_frames": int(self.plan.repaired_frames), "lookahead_frames": self.lookahead,
                 **{f"{k}_s": round(v, 3) for k, v in self.timings.items()}}
@@ -498,7 +499,8 @@ def _run(job: StabilizationJob, progress: Progress | None) -> StabilizationResul
                                else 1000.0 * shutter.readout_s,
                                wobble_px=None if shutter is None else shutter.wobble_px,
                                rolling_rows=shutter is not None and shutter.corrected,
-                               row_corrections=shutter.row_corrections if shutter is not None else None)
+                               row_corrections=shutter.row_corrections if shutter is not None else None,
+                               deblocked=bool(getattr(estimator, "blocky", False)))
 
 
 def _is_closed_pipe(err: BaseException) -> bool:

@@ -71,3 +71,18 @@ def test_deblocked_tracking_recovers_the_motion_under_a_block_codec():
         est.blocky = False  # as before: the grid's corners tracked
         plain.append(np.mean(corner_distance_px(estimate_motion(iter(frames), est).params, shaky.pair_params, W, H)))
     assert np.mean(found) < 0.92 * np.mean(plain), (found, plain)
+
+
+def test_stabilize_says_when_it_tracked_deblocked_frames(clip, tmp_path, capsys):
+    from pipeline.cli import main
+    from pipeline.core import video_io
+
+    dark, coded = clip
+    for name, frames in (("night", dark), ("coded", coded)):
+        src = tmp_path / f"{name}.mp4"
+        with video_io.VideoWriter(src, fps=30.0, width=W, height=H, crf=12) as writer:
+            for f in np.concatenate([frames] * 3):
+                writer.write(f)
+        assert main(["stabilize", str(src), "-o", str(tmp_path / f"{name}_out.mp4")]) == 0
+        said = "block codec" in capsys.readouterr().err
+        assert said == (name == "coded"), name
