@@ -46,6 +46,8 @@ def blockiness(gray: np.ndarray) -> float:
     g = np.asarray(gray)
     if g.ndim != 2:
         raise ValueError(f"blockiness takes an (H, W) image, got shape {g.shape}")
+    if min(g.shape) < 2:
+        return 1.0
     g = g.astype(np.float32)
     profiles = [np.abs(np.diff(g, axis=1)).mean(axis=0), np.abs(np.diff(g, axis=0)).mean(axis=1)]
     best = 1.0

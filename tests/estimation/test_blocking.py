@@ -41,6 +41,8 @@ def test_a_block_codec_frame_is_blocky_and_a_natural_one_is_not(clip):
     assert deblocked(blocky).shape == blocky.shape and deblocked(blocky).dtype == np.uint8
     with pytest.raises(ValueError):
         blockiness(coded[0])
+    for tiny in (np.zeros((1, 40), np.uint8), np.zeros((9, 9), np.uint8), np.full((64, 64), 7, np.uint8)):
+        assert blockiness(tiny) == 1.0  # nothing to bin, or flat: not blocky
 
 
 def test_the_estimator_tracks_a_blocky_clip_deblocked_and_leaves_others_alone(clip):
