@@ -49,6 +49,20 @@ FLOW_CHECKPOINT = catalogue.FLOW_CHECKPOINT
 FLOW_TRAINING_DATASETS = ("vsnc35", "vsac65")
 
 
+def _cache_epe(files) -> float | None:
+    """Mean EPE (network-crop px) of a video's cached crop flow against the renderer's exact
+    static flow, on up to 8 pairs spread over the video."""
+    cam = generate.load_camera(files.folder)
+    depth = generate.load_depth(files.folder)
+    flows = np.load(FlowCache(files.flow_cache()).flows, mmap_mode="r")
+    epes = []
+    for i in np.linspace(0, len(flows) - 1, min(8, len(flows))).astype(int):
+        exact = training.flow_on_network_crop(exact_static_flow(depth[i], cam["poses"][i], cam["poses"][i + 1],
+                                                                cam["K"]))
+        epes.append(float(np.nanmean(np.hypot(*(flows[i].astype(np.float32) - exact)))))
+    return float(np.mean(epes)) if epes else None
+
+
 def build_learning_assets(profile: datasets.Profile | None = None):
     profile = profile or datasets.active_profile()
     partitions = video_partitions(profile)
@@ -77,17 +91,8 @@ def build_learning_assets(profile: datasets.Profile | None = None):
                                             name=key)
         full = training.build_flow_cache(frames, params, files.flow_cache(full_frame=True), flowfit=True, name=key)
         summary["bytes"] += full["bytes"]
-        # Score the flow estimator against the renderer's exact flow on a few pairs.
-        cam = generate.load_camera(files.folder)
-        depth = generate.load_depth(files.folder)
-        flows = np.load(FlowCache(files.flow_cache()).flows, mmap_mode="r")
-        epes = []
-        for i in np.linspace(0, len(flows) - 1, min(8, len(flows))).astype(int):
-            exact = training.flow_on_network_crop(exact_static_flow(depth[i], cam["poses"][i], cam["poses"][i + 1],
-                                                                    cam["K"]))
-            epes.append(float(np.nanmean(np.hypot(*(flows[i].astype(np.float32) - exact)))))
         return dg.MaterializeResult(metadata={**summary, "seconds": round(time.perf_counter() - t0, 2),
-                                              "epe_vs_exact_px": float(np.mean(epes)) if epes else None})
+                                              "epe_vs_exact_px": _cache_epe(files)})
 
     def train(spec: catalogue.Checkpoint, config: TrainingConfig, storage: StorageRoot) -> dg.MaterializeResult:
         keys = [k for d in spec.datasets for k in datasets.dataset_keys(d, profile)]
