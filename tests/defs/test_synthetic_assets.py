@@ -19,6 +19,8 @@ def test_tiny_synthetic_videos_materialize_with_passing_checks(tiny_location):
         checks = result.get_asset_check_evaluations()
         assert {c.check_name for c in checks} == {"fit_residual", "tracked_objects", "xml_count", "finite"}
         assert all(c.passed for c in checks), [(c.check_name, c.metadata) for c in checks if not c.passed]
+        cache = result.asset_materializations_for_node("flow_cache_synthetic")[0].metadata
+        assert 0.0 <= cache["epe_vs_exact_px"].value < 10.0  # the cached flow scored against the exact flow
         vdir = storage / "synthetic" / "tiny" / key
         recipe = json.loads((vdir / "recipe.json").read_text())
         assert len(list((vdir / "xml").glob("frame_*.xml"))) == recipe["n_frames"]
