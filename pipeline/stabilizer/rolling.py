@@ -12,7 +12,7 @@ whole-clip plan (:func:`pipeline.stabilizer.plan.plan_stabilization`):
   never changed after; failed pairs bridged inside their shot, from both sides;
 - the smoother's target path over the last ``history`` frames and the lookahead (a shot
   that started later starts there), the Savitzky-Golay window widened past the lookahead
-  (:func:`rolling_options`);
+  where frames would otherwise be decided at its half (:func:`rolling_options`);
 - the planner (:func:`pipeline.stabilizer.planner.plan_path`) from the last frames already
   decided (held: the path continues with its value, velocity and acceleration) to the
   newest, inside the crop window;
@@ -71,26 +71,34 @@ CROP_RAMP_PER_S = 0.03
 RECHECK_FACTOR = 1.0 + planner.KNEE_TOLERANCE
 #: A new knee tightens the crop only when it is at least this much below the current one.
 CROP_HYSTERESIS = 0.005
-#: Rolling windows widen the Savitzky-Golay window (``envelope_savgol``) so that its half
-#: exceeds the lookahead by this many frames: every frame is then decided on the polynomial
-#: fitted to the window's newest samples, the same estimate from one window to the next.
-#: With the paper's 51 frames and a 1 s lookahead (30 frames), frames were decided partly by
-#: that end fit and partly by the centred kernel, and each switch was a step the output
-#: shook with. Measured on the 15 real clips' tracks (``RollingPlanner`` replayed, residual
-#: shake of the planned output): at 1 s the median ratio to the whole-clip plan fell from
-#: 1.16 to 1.00 (mean 1.08 -> 1.04), at 2 s the mean from 0.99 to 0.95; the gain starts at a
-#: half of lookahead + 2 frames and is flat beyond it.
+#: A frame is decided with ``lookahead - step + 1`` to ``lookahead`` frames after it known.
+#: Where that span reaches the Savitzky-Golay window's half (``envelope_savgol``), some frames
+#: were decided by the polynomial fitted to the window's newest samples and some by the
+#: centred kernel, and each switch was a step the output shook with: the paper's 51 frames
+#: at a 1 s lookahead (30 frames at 30 fps). There the window is widened so that its half
+#: exceeds the lookahead by this many frames, and every frame is decided on the end fit.
+#: Measured on the 15 real clips' tracks (``RollingPlanner`` replayed, residual shake of the
+#: planned output): at 1 s the median ratio to the whole-clip plan fell from 1.16 to 1.00
+#: (mean 1.08 -> 1.04); the gain starts at a half of lookahead + 2 frames and is flat beyond.
+#: A longer lookahead decides every frame on the centred kernel, as the whole-clip plan
+#: does, and keeps the window (a long file planned with the buffer as its lookahead).
 ROLLING_WINDOW_MARGIN = 5
+#: Frames on either side of the window's half within which a decided frame counts as at the
+#: switch (the measured onset: a half of lookahead + 2).
+SWITCH_MARGIN = 2
 
 
-def rolling_options(smoothing: str, options: dict, lookahead: int) -> dict:
-    """The smoother's options for rolling windows of ``lookahead`` frames: ``envelope_savgol``'s
-    window widened to at least ``2 * (lookahead + ROLLING_WINDOW_MARGIN) + 1``
-    (:data:`ROLLING_WINDOW_MARGIN`); any other smoother's options unchanged."""
+def rolling_options(smoothing: str, options: dict, lookahead: int, step: int) -> dict:
+    """The smoother's options for rolling windows of ``lookahead`` frames decided ``step`` at a
+    time: ``envelope_savgol``'s window widened to ``2 * (lookahead + ROLLING_WINDOW_MARGIN) + 1``
+    when the frames would be decided at its half (:data:`ROLLING_WINDOW_MARGIN`); otherwise,
+    and for any other smoother, the options unchanged."""
     if smoothing != "envelope_savgol":
         return dict(options)
-    window = int(options.get("window", 51))
-    return {**options, "window": max(window, 2 * (int(lookahead) + ROLLING_WINDOW_MARGIN) + 1)}
+    window, lookahead = int(options.get("window", 51)), int(lookahead)
+    if lookahead - int(step) + 1 > window // 2 + SWITCH_MARGIN:
+        return dict(options)  # every frame decided on the centred kernel, as the whole clip's
+    return {**options, "window": max(window, 2 * (lookahead + ROLLING_WINDOW_MARGIN) + 1)}
 
 
 def default_step(lookahead: int) -> int:
@@ -167,7 +175,7 @@ class RollingPlanner:
         clip's plan uses ``smoothing_options`` as given."""
         if self.lookahead is None:
             return dict(self.options)
-        return rolling_options(self.smoothing, self.options, self.lookahead)
+        return rolling_options(self.smoothing, self.options, self.lookahead, self.step)
 
     # -- input ---------------------------------------------------------------------------
     @property

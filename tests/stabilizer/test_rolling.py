@@ -61,10 +61,14 @@ def test_every_frame_is_decided_within_its_lookahead_and_shows_no_border():
 
 
 def test_rolling_windows_widen_the_savitzky_golay_window_past_the_lookahead():
-    assert rolling_options("envelope_savgol", {}, 30)["window"] == 2 * (30 + rolling.ROLLING_WINDOW_MARGIN) + 1
+    assert rolling_options("envelope_savgol", {}, 30, 7)["window"] == 2 * (30 + rolling.ROLLING_WINDOW_MARGIN) + 1
     wide = {"window": 151, "polyorder": 2}
-    assert rolling_options("envelope_savgol", wide, 30) == wide
-    assert rolling_options("gaussian", {"sigma": 9.0}, 30) == {"sigma": 9.0}
+    assert rolling_options("envelope_savgol", wide, 30, 7) == wide
+    assert rolling_options("gaussian", {"sigma": 9.0}, 30, 7) == {"sigma": 9.0}
+    # past the window's half every frame is decided on the centred kernel: the paper's window
+    assert rolling_options("envelope_savgol", {}, 60, 15) == {}  # 2 s at 30 fps
+    assert rolling_options("envelope_savgol", {}, 172, 16) == {}  # a long 1080p file: the buffer's lookahead
+    assert rolling_options("envelope_savgol", {}, 15, 3) == {"window": 51}  # 0.5 s: already all on the end fit
     rp, _ = feed(shaky_track(120), lookahead=30)
     assert rp.plan().smoothing_options == {"window": 71}  # the record says what the windows used
     whole, _ = feed(shaky_track(120), lookahead=None)
