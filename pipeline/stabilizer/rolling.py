@@ -51,7 +51,7 @@ from pipeline.stabilizer.plan import (
     plan_stabilization,
     zoom_is_shake,
 )
-from pipeline.stabilizer.smoothing import SMOOTHERS
+from pipeline.stabilizer.smoothing import SAVGOL_WINDOW, SMOOTHERS
 
 #: Frames of smoothing context kept before the first undecided frame: twice the paper's
 #: Savitzky-Golay window (51), so the target there is the whole-clip target's.
@@ -95,7 +95,7 @@ def rolling_options(smoothing: str, options: dict, lookahead: int, step: int) ->
     and for any other smoother, the options unchanged."""
     if smoothing != "envelope_savgol":
         return dict(options)
-    window, lookahead = int(options.get("window", 51)), int(lookahead)
+    window, lookahead = int(options.get("window", SAVGOL_WINDOW)), int(lookahead)
     if lookahead - int(step) + 1 > window // 2 + SWITCH_MARGIN:
         return dict(options)  # every frame decided on the centred kernel, as the whole clip's
     return {**options, "window": max(window, 2 * (lookahead + ROLLING_WINDOW_MARGIN) + 1)}

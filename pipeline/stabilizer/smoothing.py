@@ -26,6 +26,9 @@ import numpy as np
 
 from pipeline.core import catalogue
 
+#: The paper's Savitzky-Golay window (frames) of the envelope smoother.
+SAVGOL_WINDOW = 51
+
 
 def _as_columns(path) -> tuple[np.ndarray, bool]:
     """``(N, D)`` float64 copy of ``path`` and whether the input was 1-D."""
@@ -175,7 +178,7 @@ def savgol(signal: np.ndarray, window: int, polyorder: int) -> np.ndarray:
     return out
 
 
-def envelope_savgol_details(path, *, window: int = 51, polyorder: int = 1) -> dict[str, np.ndarray]:
+def envelope_savgol_details(path, *, window: int = SAVGOL_WINDOW, polyorder: int = 1) -> dict[str, np.ndarray]:
     """The paper's smoother with its intermediate signals, for plots and recordings.
 
     Per column: envelopes (:func:`signal_envelopes`), average envelope
@@ -212,7 +215,7 @@ def envelope_savgol_details(path, *, window: int = 51, polyorder: int = 1) -> di
     return {k: _restore(v, was_1d) for k, v in out.items()}
 
 
-def envelope_savgol(path, *, window: int = 51, polyorder: int = 1) -> np.ndarray:
+def envelope_savgol(path, *, window: int = SAVGOL_WINDOW, polyorder: int = 1) -> np.ndarray:
     """Smooth trajectory ``T~`` of the paper: Savitzky-Golay of the average envelope.
 
     See :func:`envelope_savgol_details` for parameters and short clips.
