@@ -550,12 +550,9 @@ class _SeamCheck:
         x0, y0, x1, y1 = open_box
         nx, ny = self.nodes[0], self.nodes[1]
         mine = (self.own[k, self.band] > 0.5) & (self.box_of == b) & (nx >= x0) & (nx <= x1) & (ny >= y0) & (ny <= y1)
-        n = int(np.count_nonzero(mine))
-        if n * self.frame.grid ** 2 < 50:
+        mean = self._placed_mean(k, mine)
+        if mean is None:
             return False
-        if k not in self.diffs:
-            self.diffs[k] = self._differences(k, self.nodes, None)
-        mean = float(self.diffs[k][mine].sum()) / (self.frame.scale * n)
         self.means[k, b] = mean
         if mean <= REJECT_GREY:
             return False
@@ -566,7 +563,7 @@ class _SeamCheck:
             return True
         if (k, b) not in self.diffs:
             self.diffs[k, b] = self._differences(k, self.nodes, (flow, b))
-        return float(self.diffs[k, b][mine].sum()) > REJECT_GREY * self.frame.scale * n
+        return float(self.diffs[k, b][mine].sum()) > REJECT_GREY * self.frame.scale * int(np.count_nonzero(mine))
 
     def mean_grey(self, k: int, b: int) -> float:
         """Neighbour ``k``'s mean difference from the current frame (8-bit grey levels) over
@@ -574,14 +571,21 @@ class _SeamCheck:
         little of the band is there to judge (nothing says the map misplaces it)."""
         if (k, b) in self.means:
             return self.means[k, b]
-        mine = (self.own[k, self.band] > 0.5) & (self.box_of == b)
+        mean = self._placed_mean(k, (self.own[k, self.band] > 0.5) & (self.box_of == b))
+        if mean is None:
+            return 0.0
+        self.means[k, b] = mean
+        return mean
+
+    def _placed_mean(self, k: int, mine: np.ndarray) -> float | None:
+        """Neighbour ``k``'s mean difference (8-bit grey levels) at the band nodes ``mine``,
+        placed by its global map; None where too few nodes are there to judge."""
         n = int(np.count_nonzero(mine))
         if n * self.frame.grid ** 2 < 50:
-            return 0.0
+            return None
         if k not in self.diffs:
             self.diffs[k] = self._differences(k, self.nodes, None)
-        mean = self.means[k, b] = float(self.diffs[k][mine].sum()) / (self.frame.scale * n)
-        return mean
+        return float(self.diffs[k][mine].sum()) / (self.frame.scale * n)
 
     def _differences(self, k: int, nodes: np.ndarray, moved) -> np.ndarray:
         """|neighbour ``k`` - current frame| at the band nodes; ``moved``: (flow, box) to
