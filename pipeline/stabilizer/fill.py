@@ -308,9 +308,8 @@ def fill_frame(planes: np.ndarray, matrix: np.ndarray, sources: list[Source] = (
     boxes = _strips(edges, width, height)
     if not boxes:  # the frame covers the output: nothing to fill, no seam to hide
         return out, filled, FillStats(filled=0.0, interpolated=0.0, sources=1, mask=_box_mask(filled, []))
-    frame = _Frame(out, [Source(arr, matrix), *sources], edges, width, height, feather, filled,
+    frame = _Frame(out, [Source(arr, matrix), *sources], edges, width, height, feather, filled, boxes,
                    align=ALIGN if align is None else bool(align))
-    frame.boxes = boxes
     used: set[int] = set()
     interpolated = filled_sum = 0.0
     for b, (box, picks) in enumerate(zip(boxes, _select(frame, boxes))):  # disjoint boxes, composited in place
@@ -329,7 +328,8 @@ class _Frame:
     plane maps and views, made only for the sources a box uses."""
 
     def __init__(self, out: np.ndarray, chain: list[Source], current_edges: np.ndarray, width: int, height: int,
-                 feather: float, filled: np.ndarray, *, align: bool = False):
+                 feather: float, filled: np.ndarray, boxes: list[tuple[int, int, int, int]], *,
+                 align: bool = False):
         self.out, self.chain, self.filled, self.align = out, chain, filled, align
         self.width, self.height, self.feather = width, height, feather
         self.views = _plane_views(out)
@@ -344,7 +344,7 @@ class _Frame:
         self.scale = 1.0 if out.dtype == np.uint8 else 1023 / 255  # 16-bit planes carry 10-bit video
         self._planes: dict[int, list[np.ndarray]] = {}
         self._plane_maps: dict[int, list[np.ndarray]] = {}
-        self.boxes: list[tuple[int, int, int, int]] = []
+        self.boxes = boxes  # the border boxes to fill (residual flows are measured per box)
         self._flows: dict[tuple[int, int], fill_align.ResidualFlow | None] = {}
         self.seam: _SeamCheck | None = None
         self._current: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # the current frame on a box's reduced grid
