@@ -111,6 +111,10 @@ LAYER_PX, LAYER_SUPPORT = 3.0, 0.5
 #: A refinement that fewer than this fraction of the tracks agree with, of a coarse motion
 #: the network does not trust, is checked against the wide search too.
 FEW_AGREE = 0.4
+#: Pairs of a sequence remembered while the screen-fixed map holds nothing: when it first
+#: finds structure fixed to the screen (after its warm-up), they are estimated again past it
+#: and handed out as revisions (:meth:`FlowFitEstimator.take_revisions`).
+REVISE_PAIRS = 12
 
 
 @dataclass
@@ -181,6 +185,8 @@ class FlowFitEstimator:
         self._tracks: tuple | None = None  # and its tracks (p0, p1)
         self._confirmed = False  # whether both tracking images agreed on the last refinement
         self._screen = ScreenFixedMap()  # structure fixed to the screen (drops on the lens)
+        self._unmasked: deque = deque(maxlen=REVISE_PAIRS)  # (prev, curr, motion) estimated with no map
+        self._revisions: list[tuple[int, PairMotion]] = []
         self.blocky: bool | None = None  # a block codec's grid in the frames: track them deblocked
 
     @classmethod
@@ -252,6 +258,7 @@ class FlowFitEstimator:
             self._pairs, self._previous, self._images = 0, None, None
             self._screen.reset()
             self._screen.update(prev.track)
+            self._unmasked.clear()
         self._last, self._tracks = curr, None
         self._screen.update(curr.track)
         result = self._estimate(prev, curr)
@@ -261,7 +268,36 @@ class FlowFitEstimator:
             result = self._same_layer(result, self._images, self._previous)
         result = self._past_the_screen(result, prev, curr)
         self._previous = result.params if result.ok else None
+        if self._screen.mask is None:
+            self._unmasked.append((prev, curr, result))
+        elif self._unmasked:  # the map has just found structure fixed to the screen
+            self._revise_unmasked()
         return result
+
+    def take_revisions(self) -> list[tuple[int, PairMotion]]:
+        """Pair motions estimated again since the last call, as ``(back, motion)``: ``back``
+        pairs before the one :meth:`estimate` returned last (1: the pair before it). They
+        are the pairs of the screen-fixed map's warm-up, tracked past the structure it
+        found: before it, drops on the lens held the tracks still (measured on the yardstick
+        under fog plus drops: 2.0-2.5 px error on the first ten pairs, ~0.25 px after)."""
+        out, self._revisions = self._revisions, []
+        return out
+
+    def _revise_unmasked(self) -> None:
+        """Track the remembered pairs again past the map's structure: from the scene's own
+        motion (:func:`track_past`) when it holds, with corners off the structure."""
+        n = len(self._unmasked)
+        for back, (prev, curr, old) in zip(range(n, 0, -1), self._unmasked):
+            past = track_past(prev.track, curr.track, self._screen.mask)
+            start = past.params if past.ok else old.params
+            ref = refine_with_tracks(prev.track, curr.track, self._screen.scene_corners(prev.track), start)
+            if ref.ok:
+                revised = PairMotion(params=ref.params, ok=True, n_matches=ref.n_tracks, n_inliers=ref.n_agreeing)
+            else:
+                revised = past if past.ok else old
+            if revised is not old:
+                self._revisions.append((back, revised))
+        self._unmasked.clear()
 
     def _past_the_screen(self, result: PairMotion, prev: FlowFitFrame, curr: FlowFitFrame) -> PairMotion:
         """``result``, or the scene's motion tracked past the structure fixed to the screen
@@ -339,6 +375,11 @@ class FlowFitEstimator:
             return PairMotion(params=kept.params, ok=True, n_matches=kept.n_tracks, n_inliers=kept.n_agreeing)
         return result
 
+    def _scene_corners(self, image: np.ndarray, own) -> np.ndarray | None:
+        """The corners to track on ``image``: ``own()`` (its usual corners), or corners off the
+        structure fixed to the screen while the map holds some."""
+        return self._screen.scene_corners(image) if self._screen.mask is not None else own()
+
     def _refine(self, prev: FlowFitFrame, curr: FlowFitFrame, coarse: np.ndarray):
         """Track the image the recent comparisons trust; compare with the other when due.
 
@@ -349,8 +390,9 @@ class FlowFitEstimator:
         def track(images):
             return refine_with_tracks(*images, coarse), images
 
-        frame = lambda: track((prev.track, curr.track, prev.corners))  # noqa: E731
-        clear = lambda: track((prev.clear, curr.clear, prev.clear_corners()))  # noqa: E731  (corners when needed)
+        corners = self._scene_corners
+        frame = lambda: track((prev.track, curr.track, corners(prev.track, lambda: prev.corners)))  # noqa: E731
+        clear = lambda: track((prev.clear, curr.clear, corners(prev.clear, prev.clear_corners)))  # noqa: E731
         ref, images = clear() if particles else frame()
         self._confirmed = False
         due = self._pairs < WARMUP or self._pairs % CHECK_EVERY == 0

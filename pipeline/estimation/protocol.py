@@ -96,6 +96,13 @@ def prepare_pair(estimator, prev_state, curr_state) -> None:
         work(prev_state, curr_state)
 
 
+def take_revisions(estimator) -> list[tuple[int, PairMotion]]:
+    """The estimator's revised pair motions since it was last asked, ``(back, motion)``
+    (``back`` pairs before the one it estimated last); none if it makes none."""
+    take = getattr(estimator, "take_revisions", None)
+    return take() if take is not None else []
+
+
 def estimate_motion(frames: Iterable[np.ndarray], estimator, *,
                     on_frame: Callable[[int], None] | None = None,
                     frame_size: tuple[int, int] | None = None) -> MotionTrack:
@@ -128,6 +135,9 @@ def estimate_motion(frames: Iterable[np.ndarray], estimator, *,
     for i, ((height, width), state) in enumerate(prefetch(prepared(), depth=4)):
         if prev_state is not None:
             results.append(estimator.estimate(prev_state, state))
+            for back, revised in take_revisions(estimator):
+                if back < len(results):
+                    results[-1 - back] = revised
         prev_state = state
         if on_frame is not None:
             on_frame(i)

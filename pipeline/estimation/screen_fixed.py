@@ -17,6 +17,13 @@ only (pyramidal Lucas-Kanade with no prediction, RANSAC similarity): the scene b
 drops. The estimator uses it only where the mask is small (a few drops, not a tripod's
 whole still scene), the usual estimate stands still, and the scene's tracks agree with
 each other over most of the frame (a person walking past a still camera does not span it).
+
+While the mask holds, the estimator's own refinement also tracks only corners found off
+it (:meth:`ScreenFixedMap.scene_corners`, the mask widened by a Lucas-Kanade window), and
+the pairs of the map's warm-up are estimated again once it holds: a drop's rim among the
+corners pulls a fit towards standing still even when most tracks follow the scene (pair
+motions 4-8 % short on the yardstick under drops; 0.26-0.44 px pair error on clear scenes,
+0.06-0.14 px with the corners off the drops).
 """
 
 from __future__ import annotations
@@ -28,7 +35,7 @@ from pipeline.estimation.classical import robust_similarity
 from pipeline.estimation.protocol import PairMotion, failed_pair
 from pipeline.estimation.refine import corners_on_half
 
-__all__ = ["ScreenFixedMap", "track_past", "MEMORY_FRAMES", "STILL_PX"]
+__all__ = ["ScreenFixedMap", "track_past", "MEMORY_FRAMES", "STILL_PX", "OFF_SCREEN_MARGIN_PX"]
 
 #: Frames the statistics remember (an exponential average; the first ones are a plain mean).
 MEMORY_FRAMES = 16
@@ -53,6 +60,11 @@ MIN_INLIERS, MIN_INLIER_FRACTION, MIN_SPAN = 20, 0.5, 0.5
 #: and the Lucas-Kanade window and pyramid levels that track them with no prediction.
 N_CORNERS, QUALITY = 200, 0.001
 LK_WINDOW, LK_LEVELS = (11, 11), 3
+#: While the mask holds, the refinement's corners are found off it widened by this margin
+#: (px: a Lucas-Kanade window beside a drop's rim sees the rim), at this quality level
+#: relative to the strongest corner off the mask (the drops no longer set the bar), as many
+#: as :func:`pipeline.estimation.refine.find_corners` finds.
+OFF_SCREEN_MARGIN_PX, OFF_SCREEN_QUALITY, OFF_SCREEN_CORNERS = 8, 0.002, 300
 
 
 def _gradient(image: np.ndarray) -> np.ndarray:
@@ -80,6 +92,7 @@ class ScreenFixedMap:
         self._size: tuple[int, int] | None = None
         self.mask: np.ndarray | None = None
         self.area = 0.0
+        self._scene: np.ndarray | None = None
 
     def reset(self) -> None:
         """Forget the clip (a new sequence: its screen may hold other things)."""
@@ -105,7 +118,7 @@ class ScreenFixedMap:
             self._redraw()
 
     def _redraw(self) -> None:
-        self.mask, self.area = None, 0.0
+        self.mask, self.area, self._scene = None, 0.0, None
         std = np.sqrt(np.maximum(self._mean_sq - self._mean * self._mean, 0.0))
         grad = _gradient(self._mean)
         # at half size a full-size edge is as contrasted per pixel, its motion half as many pixels
@@ -117,6 +130,18 @@ class ScreenFixedMap:
         if MIN_AREA <= area <= MAX_AREA:
             self.mask = cv2.resize(mask, self._size, interpolation=cv2.INTER_NEAREST)
             self.area = area
+
+    def scene_corners(self, gray: np.ndarray) -> np.ndarray | None:
+        """Corners ``(K, 1, 2)`` float32 of a tracking image of this clip found off the
+        structure fixed to the screen (widened by :data:`OFF_SCREEN_MARGIN_PX`), for the
+        refinement while the mask holds; None when there is no mask or no corner."""
+        if self.mask is None:
+            return None
+        if self._scene is None:  # the widened complement, once per redraw
+            side = 2 * OFF_SCREEN_MARGIN_PX + 1
+            self._scene = cv2.bitwise_not(cv2.dilate(self.mask, np.ones((side, side), np.uint8)))
+        return corners_on_half(gray, max_corners=OFF_SCREEN_CORNERS, quality=OFF_SCREEN_QUALITY, spacing=80,
+                               mask=self._scene)
 
 
 def track_past(prev_gray: np.ndarray, curr_gray: np.ndarray, mask: np.ndarray) -> PairMotion:

@@ -52,7 +52,7 @@ from pipeline.core.errors import SynthstabError, VideoError
 from pipeline.core.prefetch import prefetch
 from pipeline.core.threads import single_threaded_libraries
 from pipeline.estimation.factory import DEFAULT_METHOD, make_estimator
-from pipeline.estimation.protocol import MotionTrack, prepare_pair
+from pipeline.estimation.protocol import MotionTrack, prepare_pair, take_revisions
 from pipeline.stabilizer import fill, warp
 from pipeline.stabilizer.cuts import pair_similarity, thumbnail
 from pipeline.stabilizer.plan import (
@@ -384,6 +384,8 @@ def _plan_stage(decoded, estimator, planner: RollingPlanner, held: dict, fill_mo
             if planner.shutter is not None:
                 planner.shutter.add(estimator, prev.state, item.state, pair)
             prev.state = None  # each state serves the pair before and the pair after it
+            for back, revised in take_revisions(estimator):  # pairs before this one, estimated again
+                planner.revise(planner.n_frames - 1 - back, revised)
             for i in planner.add(pair, item.similarity):
                 yield _handover(held, i, planner, fill_mode, past)
         prev = item

@@ -207,6 +207,17 @@ class RollingPlanner:
         # now (they wait no longer than the lookahead, and see at least lookahead - step + 1)
         return self._decide(min(self.decided + self.step, last + 1) if self.decided else last - self.lookahead + 1)
 
+    def revise(self, k: int, pair: PairMotion) -> bool:
+        """Replace pair ``k``'s motion (an estimator's revision), unless frame ``k + 1`` is
+        already decided; returns whether it was replaced."""
+        if not 0 <= k < len(self._params) or k + 1 < self.decided:
+            return False
+        self._params[k] = np.asarray(pair.params, dtype=np.float64).reshape(4)
+        self._ok[k] = bool(pair.ok) and self._similarity[k] >= INCOHERENT_SIMILARITY
+        self._inliers[k] = int(pair.n_inliers)
+        self._pair_cache.pop(k, None)
+        return True
+
     def finish(self) -> range:
         """Decide every frame left (the stream ended); returns them."""
         start = self.decided

@@ -8,7 +8,7 @@ from pipeline.core import degrade, motion
 from pipeline.estimation import make_estimator
 from pipeline.estimation.protocol import estimate_motion
 from pipeline.estimation.refine import corner_distance_px
-from pipeline.estimation.screen_fixed import MAX_AREA, ScreenFixedMap, track_past
+from pipeline.estimation.screen_fixed import MAX_AREA, OFF_SCREEN_MARGIN_PX, ScreenFixedMap, track_past
 from pipeline.evaluation.sample import make_shaky_frames
 
 W, H = 480, 270
@@ -83,3 +83,31 @@ def test_the_default_sees_past_drops_in_dense_fog(shaky):
     moves = np.array([corner_distance_px(t, motion.IDENTITY, W, H) for t in truth])
     after = slice(12, None)  # the map needs a few frames
     assert np.median(errors[after]) < 0.2 * np.median(moves[after]), (errors, moves)
+
+
+def test_scene_corners_keep_off_the_fixed_structure_and_its_margin(shaky):
+    frames = degrade.fog_drops(shaky.frames, np.random.default_rng(7))
+    fixed = ScreenFixedMap()
+    grays = _gray(frames)
+    assert fixed.scene_corners(grays[0]) is None  # no map yet
+    for g in grays[:20]:
+        fixed.update(g)
+    corners = fixed.scene_corners(grays[19]).reshape(-1, 2)
+    assert len(corners) >= 50
+    near = _near(fixed.mask > 0, OFF_SCREEN_MARGIN_PX - 2)  # the corners sit on the half image: 1 px slack
+    x, y = np.rint(corners).astype(int).T
+    assert not near[y, x].any()
+
+
+def test_the_pairs_before_the_map_are_revised_past_the_drops(shaky):
+    """The map needs its warm-up (8 frames); the pairs estimated before it are estimated
+    again once it holds, so the clip's first motions follow the camera too."""
+    frames = degrade.fog_drops(shaky.frames, np.random.default_rng(7))
+    estimator = make_estimator("learned")
+    track = estimate_motion(iter(frames), estimator)
+    truth = shaky.pair_params
+    errors = np.array([corner_distance_px(p, t, W, H) for p, t in zip(track.params, truth)])
+    moves = np.array([corner_distance_px(t, motion.IDENTITY, W, H) for t in truth])
+    first = slice(0, 8)
+    assert np.median(errors[first]) < 0.2 * np.median(moves[first]), (errors[first], moves[first])
+    assert estimator.take_revisions() == []  # handed out as they were made

@@ -152,3 +152,16 @@ def test_fill_neighbours_never_cross_a_cut_or_a_failed_pair(lookahead):
     assert reach[34][0, 2] == pytest.approx(-2 * 0.01 * min(W, H))  # frame 34 -> 32: two steps back
     assert reach[31][0, 2] == pytest.approx(0.01 * min(W, H))
     assert set(dict(rp.neighbour_maps(43, [1, 2, 3]))) == {44}  # not across the failed pair
+
+
+def test_a_pair_is_revised_until_the_frame_after_it_is_decided():
+    track = shaky_track(120, seed=3)
+    rp = RollingPlanner(W, H, lookahead=20)
+    for p in track.params[:60]:
+        list(rp.add(PairMotion(p, True), 0.95))
+    assert 0 < rp.decided < 59
+    moved = PairMotion(track.params[rp.decided] * np.array([1.0, 1.0, 1.0, 1.001]), True, n_inliers=7)
+    assert not rp.revise(rp.decided - 2, moved)  # its later frame is decided: too late
+    assert rp.revise(rp.decided, moved)
+    assert rp.track().params[rp.decided][3] == moved.params[3]
+    assert not rp.revise(len(track.params), moved)  # not a pair yet
