@@ -115,6 +115,13 @@ FEW_AGREE = 0.4
 #: finds structure fixed to the screen (after its warm-up), they are estimated again past it
 #: and handed out as revisions (:meth:`FlowFitEstimator.take_revisions`).
 REVISE_PAIRS = 12
+#: While the screen-fixed map holds, the fit of the corners off its structure replaces the
+#: usual one when its RMS residual is under this fraction of the usual fit's. Measured:
+#: always taking it cut the yardstick's lens-drops pair error 0.39 / 0.43 / 0.25 -> 0.06 /
+#: 0.12 / 0.15 px but moved real clips whose calm start or misty horizon the map took for
+#: fixed (one 150-frame trim 0.33 -> 0.55 px); at 0.6 lens-drops reads 0.07 / 0.13 / 0.16
+#: and those clips are as before (0.75: 0.37).
+SCENE_TIGHTER = 0.6
 
 
 @dataclass
@@ -285,7 +292,10 @@ class FlowFitEstimator:
 
     def _revise_unmasked(self) -> None:
         """Track the remembered pairs again past the map's structure: from the scene's own
-        motion (:func:`track_past`) when it holds, with corners off the structure."""
+        motion (:func:`track_past`) when it holds, with corners off the structure. A pair is
+        revised only where its first motion sat nearer standing still than the revision (as
+        :meth:`_past_the_screen` decides): a map that a calm start mistook for fixed
+        structure then changes nothing."""
         n = len(self._unmasked)
         for back, (prev, curr, old) in zip(range(n, 0, -1), self._unmasked):
             past = track_past(prev.track, curr.track, self._screen.mask)
@@ -295,9 +305,18 @@ class FlowFitEstimator:
                 revised = PairMotion(params=ref.params, ok=True, n_matches=ref.n_tracks, n_inliers=ref.n_agreeing)
             else:
                 revised = past if past.ok else old
-            if revised is not old:
+            if revised is not old and (not old.ok or self._held_still(old, revised, prev.track.shape)):
                 self._revisions.append((back, revised))
         self._unmasked.clear()
+
+    @staticmethod
+    def _held_still(estimate: PairMotion, scene: PairMotion, shape: tuple[int, int]) -> bool:
+        """Whether ``estimate`` differs from the ``scene``'s motion by more than STILL_PX and
+        sits nearer standing still than it (the structure fixed to the screen held it)."""
+        h, w = shape
+        base = estimate.params if estimate.ok else motion.IDENTITY
+        to_scene = corner_distance_px(base, scene.params, w, h)
+        return to_scene > STILL_PX and corner_distance_px(base, motion.IDENTITY, w, h) < to_scene
 
     def _past_the_screen(self, result: PairMotion, prev: FlowFitFrame, curr: FlowFitFrame) -> PairMotion:
         """``result``, or the scene's motion tracked past the structure fixed to the screen
@@ -312,12 +331,7 @@ class FlowFitEstimator:
         past = track_past(prev.track, curr.track, mask)
         if not past.ok:
             return result
-        h, w = prev.track.shape
-        base = result.params if result.ok else motion.IDENTITY
-        to_scene = corner_distance_px(base, past.params, w, h)
-        if to_scene > STILL_PX and corner_distance_px(base, motion.IDENTITY, w, h) < to_scene:
-            return past
-        return result
+        return past if self._held_still(result, past, prev.track.shape) else result
 
     def _estimate(self, prev: FlowFitFrame, curr: FlowFitFrame) -> PairMotion:
         ahead = curr._coarse if curr._coarse_from is prev else None
@@ -375,10 +389,19 @@ class FlowFitEstimator:
             return PairMotion(params=kept.params, ok=True, n_matches=kept.n_tracks, n_inliers=kept.n_agreeing)
         return result
 
-    def _scene_corners(self, image: np.ndarray, own) -> np.ndarray | None:
-        """The corners to track on ``image``: ``own()`` (its usual corners), or corners off the
-        structure fixed to the screen while the map holds some."""
-        return self._screen.scene_corners(image) if self._screen.mask is not None else own()
+    def _tracked(self, track, prev_image: np.ndarray, curr_image: np.ndarray, own):
+        """``track`` of the image pair with ``own()`` (its usual corners); while the
+        screen-fixed map holds, also with corners found off its structure, and that fit kept
+        when it leaves clearly less residual (:data:`SCENE_TIGHTER`): rims the map found that
+        held some tracks still. A calm start the map mistook for fixed structure leaves both
+        fits alike, and the usual one stands."""
+        mine = track((prev_image, curr_image, own()))
+        if self._screen.mask is None:
+            return mine
+        scene = track((prev_image, curr_image, self._screen.scene_corners(prev_image)))
+        if scene[0].ok and (not mine[0].ok or scene[0].rms_px < SCENE_TIGHTER * mine[0].rms_px):
+            return scene
+        return mine
 
     def _refine(self, prev: FlowFitFrame, curr: FlowFitFrame, coarse: np.ndarray):
         """Track the image the recent comparisons trust; compare with the other when due.
@@ -390,9 +413,8 @@ class FlowFitEstimator:
         def track(images):
             return refine_with_tracks(*images, coarse), images
 
-        corners = self._scene_corners
-        frame = lambda: track((prev.track, curr.track, corners(prev.track, lambda: prev.corners)))  # noqa: E731
-        clear = lambda: track((prev.clear, curr.clear, corners(prev.clear, prev.clear_corners)))  # noqa: E731
+        frame = lambda: self._tracked(track, prev.track, curr.track, lambda: prev.corners)  # noqa: E731
+        clear = lambda: self._tracked(track, prev.clear, curr.clear, prev.clear_corners)  # noqa: E731
         ref, images = clear() if particles else frame()
         self._confirmed = False
         due = self._pairs < WARMUP or self._pairs % CHECK_EVERY == 0
