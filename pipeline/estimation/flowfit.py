@@ -292,20 +292,20 @@ class FlowFitEstimator:
 
     def _revise_unmasked(self) -> None:
         """Track the remembered pairs again past the map's structure: from the scene's own
-        motion (:func:`track_past`) when it holds, with corners off the structure. A pair is
-        revised only where its first motion sat nearer standing still than the revision (as
-        :meth:`_past_the_screen` decides): a map that a calm start mistook for fixed
-        structure then changes nothing."""
+        motion (:func:`track_past`), with corners off the structure. A pair is revised only
+        where that scene motion was found and its first motion sat nearer standing still
+        than the revision (as :meth:`_past_the_screen` decides): a map that a calm start
+        mistook for fixed structure then changes nothing (a dashcam's pairs are nearly
+        still, so the second test alone let poor revisions in)."""
         n = len(self._unmasked)
         for back, (prev, curr, old) in zip(range(n, 0, -1), self._unmasked):
             past = track_past(prev.track, curr.track, self._screen.mask)
-            start = past.params if past.ok else old.params
-            ref = refine_with_tracks(prev.track, curr.track, self._screen.scene_corners(prev.track), start)
-            if ref.ok:
-                revised = PairMotion(params=ref.params, ok=True, n_matches=ref.n_tracks, n_inliers=ref.n_agreeing)
-            else:
-                revised = past if past.ok else old
-            if revised is not old and (not old.ok or self._held_still(old, revised, prev.track.shape)):
+            if not past.ok:  # the scene past the structure was not found: nothing to revise with
+                continue
+            ref = refine_with_tracks(prev.track, curr.track, self._screen.scene_corners(prev.track), past.params)
+            revised = PairMotion(params=ref.params, ok=True, n_matches=ref.n_tracks,
+                                 n_inliers=ref.n_agreeing) if ref.ok else past
+            if not old.ok or self._held_still(old, revised, prev.track.shape):
                 self._revisions.append((back, revised))
         self._unmasked.clear()
 

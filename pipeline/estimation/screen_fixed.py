@@ -18,12 +18,12 @@ drops. The estimator uses it only where the mask is small (a few drops, not a tr
 whole still scene), the usual estimate stands still, and the scene's tracks agree with
 each other over most of the frame (a person walking past a still camera does not span it).
 
-While the mask holds, the estimator's own refinement also tracks only corners found off
-it (:meth:`ScreenFixedMap.scene_corners`, the mask widened by a Lucas-Kanade window), and
-the pairs of the map's warm-up are estimated again once it holds: a drop's rim among the
-corners pulls a fit towards standing still even when most tracks follow the scene (pair
-motions 4-8 % short on the yardstick under drops; 0.26-0.44 px pair error on clear scenes,
-0.06-0.14 px with the corners off the drops).
+While the mask holds, the estimator's refinement also tracks corners found off it
+(:meth:`ScreenFixedMap.scene_corners`, the mask widened by a Lucas-Kanade window) and keeps
+that fit where it is clearly tighter, and the pairs of the map's warm-up are estimated
+again once it holds: a drop's rim among the corners pulls a fit towards standing still
+even when most tracks follow the scene (pair motions 4-8 % short on the yardstick under
+drops; 0.25-0.43 px pair error on clear scenes, 0.07-0.20 px with the corners off them).
 """
 
 from __future__ import annotations
