@@ -303,8 +303,7 @@ class FlowFitEstimator:
             if not past.ok:  # the scene past the structure was not found: nothing to revise with
                 continue
             ref = refine_with_tracks(prev.track, curr.track, self._screen.scene_corners(prev.track), past.params)
-            revised = PairMotion(params=ref.params, ok=True, n_matches=ref.n_tracks,
-                                 n_inliers=ref.n_agreeing) if ref.ok else past
+            revised = _motion_of(ref) if ref.ok else past
             if not old.ok or self._held_still(old, revised, prev.track.shape):
                 self._revisions.append((back, revised))
         self._unmasked.clear()
@@ -351,7 +350,7 @@ class FlowFitEstimator:
         # (which would follow coherent snow) is not consulted.
         if ref.ok and (self._confirmed or not (trust < self.min_confidence
                                                and ref.n_agreeing < FEW_AGREE * ref.n_tracks)):
-            return PairMotion(params=ref.params, ok=True, n_matches=ref.n_tracks, n_inliers=ref.n_agreeing)
+            return _motion_of(ref)
         # Too few tracks agreed with the coarse motion (a dark, nearly textureless frame: a
         # dozen corners, and a coarse flow that saw nothing). A wide search with no
         # prediction (pyramidal KLT + RANSAC) is tried; it is believed when the network
@@ -360,7 +359,7 @@ class FlowFitEstimator:
         if ref.ok:  # a few tracks agreed with an estimate the network does not trust
             if wide.ok and wide.n_inliers / max(wide.n_matches, 1) > ref.n_agreeing / max(ref.n_tracks, 1):
                 return wide  # the more self-consistent of the two
-            return PairMotion(params=ref.params, ok=True, n_matches=ref.n_tracks, n_inliers=ref.n_agreeing)
+            return _motion_of(ref)
         if wide.ok:
             h, w = prev.track.shape
             if trust < self.min_confidence or corner_distance_px(wide.params, coarse, w, h) <= WIDE_REACH_PX:
@@ -386,7 +385,7 @@ class FlowFitEstimator:
         kept = refine_with_tracks(prev_img, curr_img, corners, previous)
         if (kept.ok and kept.n_agreeing >= LAYER_SUPPORT * result.n_inliers
                 and corner_distance_px(kept.params, result.params, w, h) > LAYER_PX):
-            return PairMotion(params=kept.params, ok=True, n_matches=kept.n_tracks, n_inliers=kept.n_agreeing)
+            return _motion_of(kept)
         return result
 
     def _tracked(self, track, prev_image: np.ndarray, curr_image: np.ndarray, own):
@@ -442,3 +441,8 @@ class FlowFitEstimator:
             return (framed, on_frame) if looser and not strays else (cleared, on_clear)
         self._confirmed = True
         return (cleared, on_clear) if cleared.standard_error < framed.standard_error else (framed, on_frame)
+
+
+def _motion_of(ref) -> PairMotion:
+    """A refinement that held (``ref.ok``) as the pair's motion, with its track counts."""
+    return PairMotion(params=ref.params, ok=True, n_matches=ref.n_tracks, n_inliers=ref.n_agreeing)

@@ -191,10 +191,11 @@ class RollingPlanner:
     def add(self, pair: PairMotion, similarity: float = 1.0) -> range:
         """The next pair motion (frame ``n_frames - 1`` -> ``n_frames``); returns the frames
         decided by it (often none)."""
-        self._params.append(np.asarray(pair.params, dtype=np.float64).reshape(4))
-        self._ok.append(bool(pair.ok) and float(similarity) >= INCOHERENT_SIMILARITY)
-        self._inliers.append(int(pair.n_inliers))
+        self._params.append(np.zeros(4))
+        self._ok.append(False)
+        self._inliers.append(0)
         self._similarity.append(float(similarity))
+        self._store(len(self._params) - 1, pair)
         if self.lookahead is None:
             if self.cap is None or self.n_frames <= self.cap:
                 return range(0)
@@ -212,11 +213,15 @@ class RollingPlanner:
         already decided; returns whether it was replaced."""
         if not 0 <= k < len(self._params) or k + 1 < self.decided:
             return False
+        self._store(k, pair)
+        self._pair_cache.pop(k, None)
+        return True
+
+    def _store(self, k: int, pair: PairMotion) -> None:
+        """Pair ``k``'s motion; it counts as valid only across a coherent pair of frames."""
         self._params[k] = np.asarray(pair.params, dtype=np.float64).reshape(4)
         self._ok[k] = bool(pair.ok) and self._similarity[k] >= INCOHERENT_SIMILARITY
         self._inliers[k] = int(pair.n_inliers)
-        self._pair_cache.pop(k, None)
-        return True
 
     def finish(self) -> range:
         """Decide every frame left (the stream ended); returns them."""
