@@ -139,9 +139,9 @@ def run_silver_rolling_shutter(*, conditions: Sequence[str] = ("normal", "fog", 
     rows: list[dict] = []
     work = Path(tempfile.mkdtemp(prefix="synthstab-silver-rs-"))
     try:
-        for k, condition in enumerate(conditions):
+        for condition in conditions:  # each condition's own clip, whichever others are asked for
             recipe = held_out_recipe(condition, n_frames=n_frames, width=width, height=height, complexity=complexity,
-                                     seed=seed, index=k)
+                                     seed=seed)
             route = build_world(recipe).route
             for readout in readouts_ms:
                 print(f"silver rolling shutter: {recipe.name} ({condition}) / {readout:g} ms", file=sys.stderr)

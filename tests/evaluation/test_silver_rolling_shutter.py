@@ -48,3 +48,21 @@ def test_the_default_rectifies_the_rows(clips, tmp_path):
     assert result.rolling_rows and abs(result.readout_ms - 30.0) < 8.0
     assert ours["wobble_px"] < 0.5 * similarity["wobble_px"]
     assert np.isfinite(ours["shake_px"])
+
+
+def test_a_condition_gets_its_own_clip_whichever_others_are_asked_for(monkeypatch):
+    import types
+
+    import pipeline.silver.rolling_shutter as silver_rs
+    import pipeline.silver.scene as scene
+
+    rendered = {}  # condition -> the clip rendered for it, per call
+    monkeypatch.setattr(scene, "build_world", lambda recipe: types.SimpleNamespace(route=None))
+    monkeypatch.setattr(silver_rs, "shutter_timeline", lambda recipe, route, readout: None)
+    monkeypatch.setattr(silver_rs, "render_rolling_video",
+                        lambda recipe, folder, readout: rendered.setdefault(recipe.condition, []).append(recipe.name))
+    monkeypatch.setattr(srs, "measure_video", lambda folder, recipe, timeline: {})
+    for conditions in (["snow"], ["normal", "fog", "rain", "snow"]):
+        srs.run_silver_rolling_shutter(conditions=conditions, readouts_ms=[0.0], n_frames=8, width=W, height=H)
+    assert len(rendered["snow"]) == 2 and rendered["snow"][0] == rendered["snow"][1]
+    assert len({names[0] for names in rendered.values()}) == 4  # and each condition a clip of its own
