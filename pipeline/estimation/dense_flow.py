@@ -60,6 +60,9 @@ _local = threading.local()
 
 
 def _dis(preset: str) -> cv2.DISOpticalFlow:
+    # Shared per thread: call ``calc(prev, next, None)`` only. An instance once given an
+    # initial flow keeps starting from one (measured with OpenCV 4: the same pair afterwards
+    # read up to 6 px apart), so every later caller of the thread would be changed.
     cache = getattr(_local, "dis", None)
     if cache is None:
         cache = _local.dis = {}
