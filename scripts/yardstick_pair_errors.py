@@ -3,7 +3,9 @@
 The yardstick scores a whole stabilization; this looks one step earlier, at the pair
 motions the estimator hands the planner, run over each degraded clip (encoded as the
 yardstick encodes it) in sequence as ``stabilize`` runs it (``estimate_motion``, revisions
-included). Per scene and condition:
+included). The yardstick's scenes and conditions, but every scene moved along the one shake
+path of ``seed`` (``synthstab yardstick`` gives each scene a shake of its own), so these
+clips are not the yardstick run's inputs. Per scene and condition:
 the mean and 90th percentile of the corner error (px) and the slope of the estimated
 against the true horizontal translation (1: unbiased; below 1: motions read short, as when
 something fixed to the screen holds the tracks).
