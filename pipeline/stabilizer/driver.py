@@ -5,16 +5,17 @@ small bounded queues:
 
 1. **read**: demux and decode (audio and subtitle packets kept for the writer): the planes
    and the estimator's image (the small grayscale frame);
-2. **prepare**: the estimator's per-frame work (``prepare``: features, network image), the
-   part of its per-pair work that needs no sequence state (``prepare_pair``: the default's
-   flow and network) and the appearance thumbnail that finds shot cuts;
-3. **motion and plan**: the pair motion (``estimate``), fed to the
-   :class:`~pipeline.stabilizer.rolling.RollingPlanner`, which decides each frame's
-   correction once ``lookahead`` frames after it are known; frames wait here until then;
-4. **warp**: the decided frames warped plane by plane as decoded
+2. **motion and plan**: the estimator's per-frame work (``prepare``: features, network
+   image), the part of its per-pair work that needs no sequence state (``prepare_pair``:
+   the default's flow and network), the appearance thumbnail that finds shot cuts, then the
+   pair motion (``estimate``), fed to the :class:`~pipeline.stabilizer.rolling.RollingPlanner`,
+   which decides each frame's correction once ``lookahead`` frames after it are known;
+   frames wait here until then. One thread: a second Python-heavy stage thread cost more CPU
+   in interpreter-lock hand-overs than it overlapped;
+3. **warp**: the decided frames warped plane by plane as decoded
    (:func:`pipeline.stabilizer.warp.warp_planes`: no colour conversion, the input's levels
    and colour tags kept);
-5. **encode** (this thread): x264 and the muxer, with the input's timestamps, pixel aspect
+4. **encode** (this thread): x264 and the muxer, with the input's timestamps, pixel aspect
    ratio, audio, subtitles, title and chapters.
 
 OpenCV, PyAV and x264 release the GIL in their C code, so the stages overlap on two cores.
@@ -359,7 +360,7 @@ def _read_stage(reader: video_io.VideoReader, estimator):
 
 def _prepare_stage(decoded, estimator):
     """The estimator's per-frame and stateless per-pair work, and the appearance similarity
-    (its own thread, so decoding, this and the tracking share the cores)."""
+    (in the motion stage's thread, ahead of each pair's ``estimate``)."""
     previous = previous_state = None
     for item in decoded:
         image = item.state
@@ -452,10 +453,11 @@ def _run(job: StabilizationJob, progress: Progress | None) -> StabilizationResul
         halt = threading.Event()  # stops every stage at once (an error, a signal, a closed pipe)
         cpu: dict[str, float] = {}  # CPU seconds of each stage's own thread (not the codecs' threads)
         decoded = prefetch(_timed(_read_stage(reader, estimator), "read_cpu", cpu), depth=QUEUE_DEPTH, halt=halt)
-        prepared = prefetch(_timed(_prepare_stage(decoded, estimator), "prepare_cpu", cpu), depth=QUEUE_DEPTH,
-                            halt=halt)
-        decided = prefetch(_timed(_plan_stage(prepared, estimator, planner, held, job.fill), "plan_cpu", cpu),
-                           depth=QUEUE_DEPTH, halt=halt)
+        # prepare and motion share one thread: two Python-heavy threads cost more CPU in GIL
+        # hand-overs (the interpreter's shared state moving between cores) than they overlap
+        # (docs/streaming.md, "The stages")
+        decided = prefetch(_timed(_plan_stage(_prepare_stage(decoded, estimator), estimator, planner, held, job.fill),
+                                  "motion_cpu", cpu), depth=QUEUE_DEPTH, halt=halt)
         fill_stats: list = []
         warped = prefetch(_timed(_warp_stage(decided, fill_stats, shutter, job.fill), "warp_cpu", cpu), depth=QUEUE_DEPTH,
                           halt=halt)
@@ -475,7 +477,7 @@ def _run(job: StabilizationJob, progress: Progress | None) -> StabilizationResul
             encode_cpu = time.thread_time() - encode_start  # the main thread: the writer (and progress)
         finally:
             halt.set()
-            for stage in (warped, decided, prepared, decoded):  # each close joins its thread
+            for stage in (warped, decided, decoded):  # each close joins its thread
                 stage.close()
         if planner.n_frames < 2 and not closed_early:
             raise SynthstabError(f"'{job.input_path}' has {planner.n_frames} decodable frame(s); need at least 2")
