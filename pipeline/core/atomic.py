@@ -30,7 +30,6 @@ import json
 import math
 import os
 import re
-import secrets
 import threading
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
@@ -220,7 +219,7 @@ def temp_path(path: PathLike, *, mkdir: bool = False) -> Path:
     remove_stale_partials(target)
     stem = _temp_stem(target)
     while True:
-        tmp = target.with_name(f".{stem}.partial-{secrets.token_hex(_TOKEN_HEX // 2)}{target.suffix}")
+        tmp = target.with_name(f".{stem}.partial-{os.urandom(_TOKEN_HEX // 2).hex()}{target.suffix}")
         try:
             fd = os.open(tmp, os.O_RDWR | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o666)
         except FileExistsError:  # 1 in 4 billion: draw another name

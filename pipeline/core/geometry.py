@@ -12,7 +12,9 @@ One home for three small ideas that several layers need:
 - the k-th forward difference as a sparse matrix (:func:`difference_matrix`), the
   smoothness terms of the path planner;
 - the centre rows of equal horizontal bands of a frame (:func:`band_centres`), where a
-  rolling shutter's row-band motions are measured and rendered.
+  rolling shutter's row-band motions are measured and rendered;
+- the median of residuals and similarities (:func:`median`): ``np.median``'s number
+  without its first call's import of ``numpy.ma`` (35 ms, in the middle of a stabilization).
 
 Conventions: pixel maps are affine ``(..., 2, 3)`` or ``(..., 3, 3)`` arrays acting on
 column vectors ``(x, y, 1)`` of OpenCV pixel coordinates (pixel centres at integers, origin
@@ -120,3 +122,24 @@ def difference_matrix(n: int, k: int):
 def band_centres(height: int, n_bands: int) -> np.ndarray:
     """(n_bands,) centre rows (px) of ``n_bands`` equal horizontal bands of a frame ``height`` tall."""
     return (np.arange(n_bands) + 0.5) * height / n_bands - 0.5
+
+
+def median(values) -> float:
+    """The median of ``values`` (flattened), bit for bit as ``np.median`` gives it: the
+    middle value, or the mean of the middle two of an even count; NaN if any is NaN.
+
+    ``np.median`` checks for NaN through ``numpy.ma``, which it imports on its first call
+    (35 ms holding the interpreter lock, mid-stream in a stabilization); the same partition
+    and mean here need no import.
+    """
+    a = np.asarray(values).ravel()
+    n = a.size
+    if n == 0:
+        raise ValueError("median of an empty array")
+    half = n // 2
+    kth = [half - 1, half] if n % 2 == 0 else [half]
+    inexact = np.issubdtype(a.dtype, np.inexact)
+    part = np.partition(a, kth + [-1] if inexact else kth)
+    if inexact and np.isnan(part[-1]):
+        return float("nan")
+    return float(np.mean(part[half - 1:half + 1] if n % 2 == 0 else part[half:half + 1]))

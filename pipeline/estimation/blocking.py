@@ -22,6 +22,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from pipeline.core.geometry import median
+
 __all__ = ["BLOCKY", "DEBLOCK_SIGMA", "PERIODS", "blockiness", "deblocked"]
 
 #: Block periods (tracking-image pixels) looked for: an 8-pixel grid at full size, at 3/4
@@ -59,7 +61,7 @@ def blockiness(gray: np.ndarray) -> float:
                 scores.append(1.0)
                 continue
             bins = profile[:n].reshape(-1, period).mean(axis=0)
-            middle = float(np.median(bins))
+            middle = median(bins)
             scores.append(float(bins.max()) / middle if middle > 1e-6 else 1.0)
         best = max(best, min(scores))
     return best

@@ -220,7 +220,7 @@ def refine_with_tracks(prev_gray: np.ndarray, curr_gray: np.ndarray, corners: np
             src, dst = pts[near2], moved[near2]
             prior = np.ones(len(src))
             params, residual = weighted_similarity(src, dst, prior + 1e-3, w, h)
-    keep = residual < max(1.0, 3.0 * float(np.median(residual)))  # drop what the Huber fit still leans on
+    keep = residual < max(1.0, 3.0 * geometry.median(residual))  # drop what the Huber fit still leans on
     if min_tracks <= keep.sum() < len(keep):
         src, dst, prior = src[keep], dst[keep], prior[keep]
         params, residual = weighted_similarity(src, dst, prior + 1e-3, w, h, steps=0)

@@ -25,6 +25,8 @@ from collections.abc import Iterable, Iterator
 import cv2
 import numpy as np
 
+from pipeline.core.geometry import median
+
 #: Longer side of the thumbnails, pixels.
 THUMB_SIDE = 96
 #: Gaussian sigmas (thumbnail pixels) of the band-pass: fine noise and rain off, shading off.
@@ -132,6 +134,6 @@ def find_cuts(similarity: np.ndarray, *, threshold: float = CUT_SIMILARITY, rela
     cuts = np.zeros(n, dtype=bool)
     for i in np.flatnonzero(low):
         around = np.r_[sim[max(0, i - neighbourhood):i], sim[i + 1:i + 1 + neighbourhood]]
-        ref = float(np.median(around)) if len(around) else 1.0
+        ref = median(around) if len(around) else 1.0
         cuts[i] = sim[i] < relative * ref
     return cuts

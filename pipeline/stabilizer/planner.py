@@ -577,7 +577,9 @@ def crop_candidates(min_crop: float, step: float = CROP_STEP) -> np.ndarray:
     lo = float(np.clip(min_crop, 0.05, 1.0))
     k = int(np.floor((1.0 - lo) / step + 1e-9))
     out = 1.0 - step * np.arange(k + 1)
-    return np.unique(np.round(np.r_[out, lo], 6))[::-1]
+    ratios = np.sort(np.round(np.r_[out, lo], 6))
+    # np.unique's own steps: it checks for a masked array, which imports numpy.ma (35 ms) mid-run
+    return ratios[np.r_[True, ratios[1:] != ratios[:-1]]][::-1]
 
 
 def choose_crop(raw: np.ndarray, target: np.ndarray | None, segments: list[tuple[int, int]], width: int,

@@ -68,3 +68,29 @@ def test_difference_matrix_is_numpys_diff():
     assert geometry.difference_coefficients(3) == [-1.0, 3.0, -3.0, 1.0]
     with pytest.raises(ValueError, match="k < n"):
         geometry.difference_matrix(3, 3)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32, np.int64, np.uint8])
+def test_median_is_numpys_bit_for_bit(dtype):
+    rng = np.random.default_rng(3)
+    for n in [*range(1, 24), 299, 300]:
+        values = (rng.standard_normal(n) * 100).astype(dtype) if dtype != np.uint8 else rng.integers(0, 256, n, dtype)
+        assert geometry.median(values) == float(np.median(values)), n
+        assert geometry.median(values.reshape(1, -1)) == float(np.median(values))
+
+
+def test_median_is_nan_when_any_value_is_and_refuses_nothing():
+    values = np.array([3.0, 1.0, np.nan, 2.0])
+    assert np.isnan(geometry.median(values)) and np.isnan(np.median(values))
+    with pytest.raises(ValueError, match="empty"):
+        geometry.median(np.array([]))
+
+
+def test_median_imports_nothing():
+    import subprocess
+    import sys
+
+    code = ("import sys, numpy as np; from pipeline.core.geometry import median; median(np.arange(5.0)); "
+            "print('numpy.ma' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"
