@@ -117,3 +117,17 @@ def test_a_shot_cut_is_detected_and_each_shot_is_smoothed_alone(shaky_clip):
     by_itself = plan_stabilization(dataclasses.replace(track, params=track.params[30:], ok=track.ok[30:],
                                                        n_inliers=track.n_inliers[30:]), crop=0.8)
     np.testing.assert_allclose(plan.smooth_path[30:] - plan.raw_path[30:], by_itself.smooth_path - alone, atol=1e-9)
+
+
+def test_a_default_stabilization_imports_nothing_heavy_mid_run(shaky_video, tmp_path):
+    """What a run imports it pays for holding the interpreter lock in a stage thread: the
+    default path needs neither numpy.ma (np.median's and np.unique's first call), scipy nor torch."""
+    import subprocess
+    import sys
+
+    path, _ = shaky_video
+    code = ("import sys; from pipeline.stabilizer.driver import stabilize_video; "
+            f"stabilize_video({str(path)!r}, {str(tmp_path / 'out.mp4')!r}); "
+            "print(sorted(m for m in ('numpy.ma', 'scipy', 'torch') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip().splitlines()[-1] == "[]"
