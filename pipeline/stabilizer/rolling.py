@@ -63,12 +63,17 @@ HEAD = 3
 #: scores 0.07-0.16, a hard cut 0.20-0.39, pairs within a shot of the real clips 0.57 and more
 #: (night, rain, fast pans). Its estimate is dropped and bridged like a failed pair.
 INCOHERENT_SIMILARITY = 0.3
-#: How fast an adapting crop tightens (ratio per second of video): 0.03 s^-1 is a 3 % zoom-in
-#: over a second, slow enough to read as a camera move, not a jump.
-CROP_RAMP_PER_S = 0.03
+#: How fast an adapting crop tightens (ratio per second of video): 0.06 s^-1 is a 6 % zoom-in
+#: over a second, still read as a camera move, not a jump. With RECHECK_EVERY_S, measured on
+#: the 15 real clips' tracks (the planner replayed, predicted residual shake against the
+#: whole-clip plan's): at a 1 s lookahead mean 1.26 -> 1.13x, worst 3.49 -> 2.03x; at 2 s
+#: 1.04 -> 1.02x, worst 1.51 -> 1.41x; at 0.5 s 2.39 -> 2.05x (0.03 s^-1 and once a second before).
+CROP_RAMP_PER_S = 0.06
 #: A window whose planned path's felt shake exceeds its target's by this factor looks for
-#: the knee again (:func:`pipeline.stabilizer.planner.choose_crop`), at most once a second.
+#: the knee again (:func:`pipeline.stabilizer.planner.choose_crop`), at most every
+#: RECHECK_EVERY_S seconds of video.
 RECHECK_FACTOR = 1.0 + planner.KNEE_TOLERANCE
+RECHECK_EVERY_S = 0.5
 #: A new knee tightens the crop only when it is at least this much below the current one.
 CROP_HYSTERESIS = 0.005
 #: A frame is decided with ``lookahead - step + 1`` to ``lookahead`` frames after it known.
@@ -373,8 +378,8 @@ class RollingPlanner:
 
     def _should_recheck(self, raw, target, path, crops, s: int, c: int, n: int) -> bool:
         """Whether this window's planned path leaks clearly more shake than its target (the
-        crop binds), and a second has passed since the last look for the knee."""
-        if self.crop_option != "auto" or target is None or n - self._last_check < self.fps:
+        crop binds), and RECHECK_EVERY_S has passed since the last look for the knee."""
+        if self.crop_option != "auto" or target is None or n - self._last_check < RECHECK_EVERY_S * self.fps:
             return False
         if self.crop <= self.min_crop + 1e-9:
             return False
