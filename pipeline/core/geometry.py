@@ -1,6 +1,6 @@
 """Frame geometry shared by the stabilizer, the metrics and the test beds.
 
-One home for three small ideas that several layers need:
+One home for the small ideas that several layers need:
 
 - where two pixel maps send the four frame corners (:func:`corner_distances`): the
   currency of every motion error in pixels (the affine benchmark's mean corner error, the

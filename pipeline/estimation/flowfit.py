@@ -1,6 +1,6 @@
 """The default learned estimator: FlowFitNet at low resolution, refined by guided tracks.
 
-Per frame (``prepare``, run one frame ahead in the decoder's thread):
+Per frame (``prepare``, run in the motion stage's thread as each frame arrives):
 
 - two tracking images of the small grayscale frame the decoder yields (longer side
   ``max_side``): the frame itself, and the frame decluttered (every bright structure
@@ -229,8 +229,8 @@ class FlowFitEstimator:
     def prepare_pair(self, prev: FlowFitFrame, curr: FlowFitFrame) -> None:
         """The pair's work that needs no sequence state (DIS flow, FlowFitNet), done ahead.
 
-        The streaming pass calls it in the reading thread as each frame arrives, so the
-        network runs beside the tracking of earlier pairs; :meth:`estimate` uses the result.
+        The streaming pass calls it as each frame arrives, before the pair's
+        :meth:`estimate`, which uses the result.
         """
         curr._coarse_from, curr._coarse = prev, self.coarse(prev, curr)
 

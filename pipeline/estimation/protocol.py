@@ -9,8 +9,8 @@ has two methods, so the stabilizer, the benchmarks and the evaluation treat them
   the current one in :mod:`pipeline.core.motion`'s convention, or a failure (``ok=False``).
 
 Optionally ``prepare_pair(prev_state, curr_state)``: the part of a pair's work that needs no
-sequence state (a dense flow, a network's forward pass), run ahead beside ``prepare`` on the
-reading thread, its result kept on ``curr_state`` for ``estimate``; the results are the same
+sequence state (a dense flow, a network's forward pass), run right after ``prepare`` as each
+frame arrives, its result kept on ``curr_state`` for ``estimate``; the results are the same
 with or without it (:func:`prepare_pair`).
 
 An estimator with ``accepts_gray = True`` takes small grayscale frames (``max_side``) from
