@@ -79,7 +79,7 @@ def test_median_is_numpys_bit_for_bit(dtype):
         assert geometry.median(values.reshape(1, -1)) == float(np.median(values))
 
 
-def test_median_is_nan_when_any_value_is_and_refuses_nothing():
+def test_median_is_nan_when_any_value_is_and_refuses_an_empty_array():
     values = np.array([3.0, 1.0, np.nan, 2.0])
     assert np.isnan(geometry.median(values)) and np.isnan(np.median(values))
     with pytest.raises(ValueError, match="empty"):
