@@ -34,7 +34,11 @@ Per pair (``estimate``):
    also tracked from the previous pair's motion; a distinct, well-supported layer found
    there is kept. Confirmed pairs are exempt: in falling snow the layer "kept" that way
    can be the flakes';
-4. a wide search when the guided tracks are lost (a dark, nearly textureless pair whose
+4. longer baselines in falling snow: while the decluttered frames are tracked and the pair
+   moves less than 10 px, the frames two and three back are tracked straight into this one
+   and the pair motions they imply are averaged in (:data:`MULTI_FRAME_BASELINES`): over one
+   frame the coherent flakes pull the tracks, and the motions read ~3 % short;
+5. a wide search when the guided tracks are lost (a dark, nearly textureless pair whose
    coarse flow saw nothing): KLT on the tracking images with no prediction, believed when
    the network does not trust its own estimate or when it lands near it;
 5. a per-pair confidence: when too little of the frame is trusted (the network's mean
@@ -122,6 +126,22 @@ REVISE_PAIRS = 12
 #: fixed (one 150-frame trim 0.33 -> 0.55 px); at 0.6 lens-drops reads 0.07 / 0.13 / 0.16
 #: and those clips are as before (0.75: 0.37).
 SCENE_TIGHTER = 0.6
+#: In falling snow (the decluttered frames tracked), each pair's motion is the mean of its own
+#: and of those that the baselines two and three frames long imply (the earlier frame tracked
+#: straight into this one, less the motions chained between). Coherent flakes and the codec's
+#: blocks around them pull one-frame tracks towards the flakes' motion: on the yardstick's
+#: snow the pair motions read ~3 % short (slope 0.96-0.97), over two or three frames the
+#: flakes have moved farther and the pull nearly goes (slope 0.99-1.00).
+MULTI_FRAME_BASELINES = 3
+#: A longer baseline's implied pair motion farther than this (corner px) from the pair's own
+#: is not averaged in: it lost the scene, or the frames changed too much between (1 px let
+#: a fast pan in heavy rain through, and its real clip came out shakier).
+MULTI_FRAME_AGREE_PX = 0.5
+#: Only pairs moving less than this (corner px of the tracking image) take the longer
+#: baselines: a scene that moves faster outruns the flakes anyway, and over three frames of
+#: fast motion (a fast pan in heavy rain: 15 px a frame) blur and parallax cost more than the
+#: flakes' pull.
+MULTI_FRAME_MAX_PX = 10.0
 
 
 @dataclass
@@ -195,6 +215,9 @@ class FlowFitEstimator:
         self._unmasked: deque = deque(maxlen=REVISE_PAIRS)  # (prev, curr, motion) estimated with no map
         self._revisions: list[tuple[int, PairMotion]] = []
         self.blocky: bool | None = None  # a block codec's grid in the frames: track them deblocked
+        # (first frame, its pair's motion as a 3x3 matrix) of the last pairs that tracked the
+        # decluttered frames, oldest first (falling snow: the longer baselines' frames)
+        self._clear_history: deque[tuple[FlowFitFrame, np.ndarray]] = deque(maxlen=MULTI_FRAME_BASELINES - 1)
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, **options) -> "FlowFitEstimator":
@@ -263,6 +286,7 @@ class FlowFitEstimator:
         if prev is not self._last:  # not the continuation of the last pair: a new sequence
             self._checks.clear()
             self._pairs, self._previous, self._images = 0, None, None
+            self._clear_history.clear()
             self._screen.reset()
             self._screen.update(prev.track)
             self._unmasked.clear()
@@ -274,11 +298,44 @@ class FlowFitEstimator:
         if result.ok and not self._confirmed and self._previous is not None and self._images is not None:
             result = self._same_layer(result, self._images, self._previous)
         result = self._past_the_screen(result, prev, curr)
+        result = self._multi_frame(result, prev, curr)
         self._previous = result.params if result.ok else None
         if self._screen.mask is None:
             self._unmasked.append((prev, curr, result))
         elif self._unmasked:  # the map has just found structure fixed to the screen
             self._revise_unmasked()
+        return result
+
+    def _multi_frame(self, result: PairMotion, prev: FlowFitFrame, curr: FlowFitFrame) -> PairMotion:
+        """``result`` averaged with the pair motions the longer baselines imply, while this pair
+        and the ones before it tracked the decluttered frames (falling snow; see
+        :data:`MULTI_FRAME_BASELINES`). Each earlier frame kept is tracked straight into
+        ``curr`` from the chained motions as prediction; the pair motion it implies (that
+        motion less the chain) counts when it lies within :data:`MULTI_FRAME_AGREE_PX` of
+        ``result``."""
+        # (``_clear``, not ``clear``: a pair that tracked the frame makes no decluttered image here)
+        clear = result.ok and self._images is not None and prev._clear is not None and self._images[0] is prev._clear
+        h, w = prev.track.shape
+        if (not clear or MULTI_FRAME_BASELINES < 2 or self._screen.mask is not None
+                or corner_distance_px(result.params, motion.IDENTITY, w, h) > MULTI_FRAME_MAX_PX):
+            self._clear_history.clear()
+            return result
+        pair = _homogeneous(motion.params_to_matrix(result.params, w, h))
+        estimates, chain = [result.params], np.eye(3)
+        for before, step in reversed(self._clear_history):  # the frame two back, then three back
+            chain = chain @ step
+            ref = refine_with_tracks(before.clear, curr.clear, before.clear_corners(),
+                                     motion.matrix_to_params((pair @ chain)[:2], w, h))
+            if not ref.ok:
+                break
+            long = _homogeneous(motion.params_to_matrix(ref.params, w, h))
+            implied = motion.matrix_to_params((long @ np.linalg.inv(chain))[:2], w, h)
+            if corner_distance_px(implied, result.params, w, h) <= MULTI_FRAME_AGREE_PX:
+                estimates.append(implied)
+        if len(estimates) > 1:
+            result = PairMotion(params=np.mean(estimates, axis=0), ok=True, n_matches=result.n_matches,
+                                n_inliers=result.n_inliers)
+        self._clear_history.append((prev, _homogeneous(motion.params_to_matrix(result.params, w, h))))
         return result
 
     def take_revisions(self) -> list[tuple[int, PairMotion]]:
@@ -441,6 +498,11 @@ class FlowFitEstimator:
             return (framed, on_frame) if looser and not strays else (cleared, on_clear)
         self._confirmed = True
         return (cleared, on_clear) if cleared.standard_error < framed.standard_error else (framed, on_frame)
+
+
+def _homogeneous(matrix: np.ndarray) -> np.ndarray:
+    """A 2x3 affine matrix as 3x3."""
+    return np.vstack([matrix, [0.0, 0.0, 1.0]])
 
 
 def _motion_of(ref) -> PairMotion:

@@ -167,3 +167,32 @@ def test_the_default_estimator_stays_on_one_layer_when_the_wide_search_flips(mon
                                                                            n_inliers=150))
     tx_px = np.array([est.estimate(p, c).params[0] for p, c in zip(states, states[1:])]) * -min(W, H)
     assert np.all(np.abs(tx_px - 2.0) < 0.5), tx_px
+
+
+def test_snow_mode_averages_in_the_longer_baselines():
+    """In particles mode a pair motion read short (as coherent flakes and the codec make it)
+    is pulled back towards the truth by the two- and three-frame baselines; a pair that
+    tracked the frame itself is left alone and breaks the chain."""
+    from pipeline.estimation.flowfit import _homogeneous
+    from pipeline.estimation.protocol import PairMotion
+
+    clip = make_shaky_frames(width=W, height=H, n_frames=4, seed=2, shake_px=3.0)
+    est = make_estimator("learned")
+    states = [est.prepare(f) for f in clip.frames]
+    truth = clip.pair_params
+    short = truth[2].copy()
+    short[:2] *= 0.9  # translation 10 % short
+    assert 0.1 < corner_distance_px(short, truth[2], W, H) < 0.5
+
+    def snow_pair(images_of):
+        est._clear_history.clear()
+        for k in (0, 1):  # the two pairs before, tracked on the decluttered frames
+            est._clear_history.append((states[k], _homogeneous(motion.params_to_matrix(truth[k], W, H))))
+        est._images = (images_of(states[2]), images_of(states[3]), None)
+        return est._multi_frame(PairMotion(params=short, ok=True), states[2], states[3])
+
+    got = snow_pair(lambda s: s.clear)
+    assert got.ok and corner_distance_px(got.params, truth[2], W, H) < 0.5 * corner_distance_px(short, truth[2], W, H)
+    assert [f for f, _ in est._clear_history] == [states[1], states[2]]
+    framed = snow_pair(lambda s: s.track)
+    assert np.array_equal(framed.params, short) and not est._clear_history
