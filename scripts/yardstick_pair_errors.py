@@ -11,6 +11,7 @@ against the true horizontal translation (1: unbiased; below 1: motions read shor
 something fixed to the screen holds the tracks).
 
     SYNTHSTAB_REAL_VIDEOS=/path/to/clips python scripts/yardstick_pair_errors.py fog-drops lens-drops
+    SYNTHSTAB_REAL_VIDEOS=/path/to/clips python scripts/yardstick_pair_errors.py snow --crf 0   # lossless inputs
 """
 
 from __future__ import annotations
@@ -26,10 +27,11 @@ from pipeline.estimation.factory import make_estimator
 from pipeline.estimation.protocol import estimate_motion
 from pipeline.evaluation.yardstick import fit_scene, make_trajectory, pick_scenes, render_condition
 from pipeline.evaluation.yardstick.rendering import still_trajectory
-from pipeline.evaluation.yardstick.run import write_input
+from pipeline.evaluation.yardstick.run import INPUT_CRF, write_input
 
 
-def pair_errors(condition: str, *, method: str = "learned", scenes: int = 3, seed: int = 0) -> list[dict]:
+def pair_errors(condition: str, *, method: str = "learned", scenes: int = 3, seed: int = 0,
+                crf: int = INPUT_CRF) -> list[dict]:
     traj = make_trajectory(seed=seed)
     w, h = traj.width, traj.height
     rows = []
@@ -38,7 +40,7 @@ def pair_errors(condition: str, *, method: str = "learned", scenes: int = 3, see
         frames_at = still_trajectory(scene.image, traj).frames_at(np.arange(traj.n_frames))
         true = np.array([b @ np.linalg.inv(a) for a, b in zip(frames_at, frames_at[1:])])[:, :2]
         with tempfile.TemporaryDirectory() as work:
-            video = write_input(render_condition(scene, traj, condition, seed=seed), Path(work) / "input.mp4")
+            video = write_input(render_condition(scene, traj, condition, seed=seed), Path(work) / "input.mp4", crf=crf)
             track = estimate_motion(video_io.iter_frames(video), make_estimator(method))
         est = motion.params_to_matrix(track.params, w, h)
         err = geometry.corner_distances(est, true, w, h).mean(axis=-1)
@@ -53,11 +55,12 @@ def main() -> None:
     parser.add_argument("conditions", nargs="+")
     parser.add_argument("--method", default="learned")
     parser.add_argument("--scenes", type=int, default=3)
+    parser.add_argument("--crf", type=int, default=INPUT_CRF, help="x264 crf of the inputs (0: lossless)")
     args = parser.parse_args()
     print("| scene | condition | mean px | p90 px | first 10 pairs px | slope |")
     print("|---|---|---|---|---|---|")
     for condition in args.conditions:
-        for r in pair_errors(condition, method=args.method, scenes=args.scenes):
+        for r in pair_errors(condition, method=args.method, scenes=args.scenes, crf=args.crf):
             print(f"| {r['scene']} | {r['condition']} | {r['mean_px']:.3f} | {r['p90_px']:.3f} | "
                   f"{r['first10_px']:.3f} | {r['slope']:.3f} |")
 
