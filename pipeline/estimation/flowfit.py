@@ -34,10 +34,11 @@ Per pair (``estimate``):
    also tracked from the previous pair's motion; a distinct, well-supported layer found
    there is kept. Confirmed pairs are exempt: in falling snow the layer "kept" that way
    can be the flakes';
-4. longer baselines in falling snow: while the decluttered frames are tracked and the pair
-   moves less than 10 px, the frames two and three back are tracked straight into this one
-   and the pair motions they imply are averaged in (:data:`MULTI_FRAME_BASELINES`): over one
-   frame the coherent flakes pull the tracks, and the motions read ~3 % short;
+4. a longer baseline in falling snow: while the decluttered frames are tracked, the
+   decluttering removes something and the pair moves less than 10 px, the frame two back is
+   tracked straight into this one and the pair motion it implies is averaged in
+   (:data:`MULTI_FRAME_BASELINES`): over one frame the coherent flakes pull the tracks, and
+   the motions read ~3 % short;
 5. a wide search when the guided tracks are lost (a dark, nearly textureless pair whose
    coarse flow saw nothing): KLT on the tracking images with no prediction, believed when
    the network does not trust its own estimate or when it lands near it;
@@ -127,12 +128,20 @@ REVISE_PAIRS = 12
 #: and those clips are as before (0.75: 0.37).
 SCENE_TIGHTER = 0.6
 #: In falling snow (the decluttered frames tracked), each pair's motion is the mean of its own
-#: and of those that the baselines two and three frames long imply (the earlier frame tracked
-#: straight into this one, less the motions chained between). Coherent flakes and the codec's
-#: blocks around them pull one-frame tracks towards the flakes' motion: on the yardstick's
-#: snow the pair motions read ~3 % short (slope 0.96-0.97), over two or three frames the
-#: flakes have moved farther and the pull nearly goes (slope 0.99-1.00).
-MULTI_FRAME_BASELINES = 3
+#: and of the one that the baseline two frames long implies (the frame before tracked
+#: straight into this one, less the previous pair's motion); the loop takes more (3: two
+#: and three frames). Coherent flakes and the codec's blocks around them pull one-frame
+#: tracks towards the flakes' motion: on the yardstick's snow the pair motions read ~3 %
+#: short (slope 0.96-0.97), over two or three frames the flakes have moved farther and the
+#: pull nearly goes (slope 0.99-1.00). Three baselines gained 0.01 px more (snow 0.45
+#: against 0.46) for twice the extra tracking (~0.9 CPU ms a pair each).
+MULTI_FRAME_BASELINES = 2
+#: ... and only where the decluttering removes something: at least this fraction of the
+#: tracking image's pixels more than CLUTTER_GREY grey levels above their decluttered value
+#: (snow and rain on the yardstick 0.26-0.28, real rain 0.18-0.40; a night dashcam whose
+#: dark noise sends the estimator into particles mode 0.01, and no flakes pull there).
+MULTI_FRAME_MIN_CLUTTER = 0.05
+CLUTTER_GREY = 16
 #: A longer baseline's implied pair motion farther than this (corner px) from the pair's own
 #: is not averaged in: it lost the scene, or the frames changed too much between (1 px let
 #: a fast pan in heavy rain through, and its real clip came out shakier).
@@ -155,6 +164,7 @@ class FlowFitFrame:
     _clear: np.ndarray | None = None
     _clear_corners: np.ndarray | None = None
     _has_clear_corners: bool = False
+    _clutter: float | None = None
     # the coarse motion of the pair ending here, computed ahead by ``prepare_pair``: the
     # previous frame's state it was computed from, and ``coarse``'s (params, confidence)
     _coarse_from: "FlowFitFrame | None" = None
@@ -167,6 +177,14 @@ class FlowFitFrame:
         if self._clear is None:
             self._clear = declutter(self.track)
         return self._clear
+
+    def clutter(self) -> float:
+        """Fraction of the tracking image's pixels that decluttering lowers by more than
+        :data:`CLUTTER_GREY` grey levels (flakes, streaks), computed once."""
+        if self._clutter is None:
+            lowered = cv2.subtract(self.track, self.clear) > CLUTTER_GREY
+            self._clutter = float(np.count_nonzero(lowered)) / self.track.size
+        return self._clutter
 
     def clear_corners(self) -> np.ndarray | None:
         """Corners of the decluttered frame (scene, not flakes), found when first needed."""
@@ -317,7 +335,8 @@ class FlowFitEstimator:
         clear = result.ok and self._images is not None and prev._clear is not None and self._images[0] is prev._clear
         h, w = prev.track.shape
         if (not clear or MULTI_FRAME_BASELINES < 2 or self._screen.mask is not None
-                or corner_distance_px(result.params, motion.IDENTITY, w, h) > MULTI_FRAME_MAX_PX):
+                or corner_distance_px(result.params, motion.IDENTITY, w, h) > MULTI_FRAME_MAX_PX
+                or curr.clutter() < MULTI_FRAME_MIN_CLUTTER):
             self._clear_history.clear()
             return result
         pair = _homogeneous(motion.params_to_matrix(result.params, w, h))

@@ -170,29 +170,40 @@ def test_the_default_estimator_stays_on_one_layer_when_the_wide_search_flips(mon
 
 
 def test_snow_mode_averages_in_the_longer_baselines():
-    """In particles mode a pair motion read short (as coherent flakes and the codec make it)
-    is pulled back towards the truth by the two- and three-frame baselines; a pair that
-    tracked the frame itself is left alone and breaks the chain."""
-    from pipeline.estimation.flowfit import _homogeneous
+    """In particles mode, with flakes on the frames, a pair motion read short (as coherent
+    flakes and the codec make it) is pulled back towards the truth by the longer baseline;
+    a pair that tracked the frame itself, or frames with nothing to declutter, are left alone."""
+    from pipeline.estimation.flowfit import MULTI_FRAME_BASELINES, _homogeneous
     from pipeline.estimation.protocol import PairMotion
 
     clip = make_shaky_frames(width=W, height=H, n_frames=4, seed=2, shake_px=3.0)
+    rng = np.random.default_rng(1)
+    xy, r = rng.uniform([0, 0], [W, H], (500, 2)), rng.integers(1, 4, 500)
+    snowy = []
+    for k, frame in enumerate(clip.frames):  # flakes falling 6 px a frame
+        frame = frame.copy()
+        for (x, y), rr in zip(xy + [0, 6 * k], r):
+            cv2.circle(frame, (int(x), int(y) % H), int(rr), (255, 255, 255), -1, cv2.LINE_AA)
+        snowy.append(frame)
     est = make_estimator("learned")
-    states = [est.prepare(f) for f in clip.frames]
     truth = clip.pair_params
     short = truth[2].copy()
     short[:2] *= 0.9  # translation 10 % short
     assert 0.1 < corner_distance_px(short, truth[2], W, H) < 0.5
 
-    def snow_pair(images_of):
+    def snow_pair(frames, images_of):
+        states = [est.prepare(f) for f in frames]
         est._clear_history.clear()
-        for k in (0, 1):  # the two pairs before, tracked on the decluttered frames
+        for k in range(2 - (MULTI_FRAME_BASELINES - 1), 2):  # the pairs before, tracked on the decluttered frames
             est._clear_history.append((states[k], _homogeneous(motion.params_to_matrix(truth[k], W, H))))
         est._images = (images_of(states[2]), images_of(states[3]), None)
-        return est._multi_frame(PairMotion(params=short, ok=True), states[2], states[3])
+        return est._multi_frame(PairMotion(params=short, ok=True), states[2], states[3]), states
 
-    got = snow_pair(lambda s: s.clear)
-    assert got.ok and corner_distance_px(got.params, truth[2], W, H) < 0.5 * corner_distance_px(short, truth[2], W, H)
-    assert [f for f, _ in est._clear_history] == [states[1], states[2]]
-    framed = snow_pair(lambda s: s.track)
+    got, states = snow_pair(snowy, lambda s: s.clear)
+    assert states[3].clutter() > 0.05
+    assert got.ok and corner_distance_px(got.params, truth[2], W, H) < 0.7 * corner_distance_px(short, truth[2], W, H)
+    assert est._clear_history[-1][0] is states[2]
+    framed, _ = snow_pair(snowy, lambda s: s.track)
     assert np.array_equal(framed.params, short) and not est._clear_history
+    clean, states = snow_pair(clip.frames, lambda s: s.clear)
+    assert states[3].clutter() < 0.05 and np.array_equal(clean.params, short)
