@@ -42,7 +42,7 @@ Per pair (``estimate``):
 5. a wide search when the guided tracks are lost (a dark, nearly textureless pair whose
    coarse flow saw nothing): KLT on the tracking images with no prediction, believed when
    the network does not trust its own estimate or when it lands near it;
-5. a per-pair confidence: when too little of the frame is trusted (the network's mean
+6. a per-pair confidence: when too little of the frame is trusted (the network's mean
    confidence collapses) and neither the guided tracks nor the wide search hold, the pair
    is reported as failed, so the stabilizer bridges it instead of following a wrong
    motion.
@@ -147,9 +147,9 @@ CLUTTER_GREY = 16
 #: a fast pan in heavy rain through, and its real clip came out shakier).
 MULTI_FRAME_AGREE_PX = 0.5
 #: Only pairs moving less than this (corner px of the tracking image) take the longer
-#: baselines: a scene that moves faster outruns the flakes anyway, and over three frames of
-#: fast motion (a fast pan in heavy rain: 15 px a frame) blur and parallax cost more than the
-#: flakes' pull.
+#: baselines: a scene that moves faster outruns the flakes anyway, and over two or three
+#: frames of fast motion (a fast pan in heavy rain: 15 px a frame) blur and parallax cost
+#: more than the flakes' pull.
 MULTI_FRAME_MAX_PX = 10.0
 
 
@@ -332,7 +332,7 @@ class FlowFitEstimator:
         motion less the chain) counts when it lies within :data:`MULTI_FRAME_AGREE_PX` of
         ``result``."""
         # (``_clear``, not ``clear``: a pair that tracked the frame makes no decluttered image here)
-        clear = result.ok and self._images is not None and prev._clear is not None and self._images[0] is prev._clear
+        clear = result.ok and self._images is not None and self._images[0] is prev._clear
         h, w = prev.track.shape
         if (not clear or MULTI_FRAME_BASELINES < 2 or self._screen.mask is not None
                 or corner_distance_px(result.params, motion.IDENTITY, w, h) > MULTI_FRAME_MAX_PX
