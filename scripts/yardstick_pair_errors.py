@@ -6,7 +6,8 @@ yardstick encodes it) in sequence as ``stabilize`` runs it (``estimate_motion``,
 included). The yardstick's scenes and conditions, but every scene moved along the one shake
 path of ``seed`` (``synthstab yardstick`` gives each scene a shake of its own), so these
 clips are not the yardstick run's inputs. Per scene and condition:
-the mean and 90th percentile of the corner error (px) and the slope of the estimated
+the mean and 90th percentile of the corner error (px) against what the frames show (a
+motion-blurred night frame: the mean pose of its exposure) and the slope of the estimated
 against the true horizontal translation (1: unbiased; below 1: motions read short, as when
 something fixed to the screen holds the tracks).
 
@@ -25,8 +26,7 @@ import numpy as np
 from pipeline.core import geometry, motion, video_io
 from pipeline.estimation.factory import make_estimator
 from pipeline.estimation.protocol import estimate_motion
-from pipeline.evaluation.yardstick import fit_scene, make_trajectory, pick_scenes, render_condition
-from pipeline.evaluation.yardstick.rendering import still_trajectory
+from pipeline.evaluation.yardstick import fit_scene, make_trajectory, pick_scenes, render_condition, seen_shake
 from pipeline.evaluation.yardstick.run import INPUT_CRF, write_input
 
 
@@ -37,7 +37,8 @@ def pair_errors(condition: str, *, method: str = "learned", scenes: int = 3, see
     rows = []
     for scene in pick_scenes(traj, seed=seed)[:scenes]:
         scene = fit_scene(scene, traj)
-        frames_at = still_trajectory(scene.image, traj).frames_at(np.arange(traj.n_frames))
+        # what each frame shows (a night frame: its exposure's mean pose); the still's centre cancels
+        frames_at = seen_shake(traj, condition) @ traj.intended
         true = np.array([b @ np.linalg.inv(a) for a, b in zip(frames_at, frames_at[1:])])[:, :2]
         with tempfile.TemporaryDirectory() as work:
             video = write_input(render_condition(scene, traj, condition, seed=seed), Path(work) / "input.mp4", crf=crf)

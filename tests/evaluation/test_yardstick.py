@@ -12,7 +12,7 @@ from pipeline.core import geometry, motion, video_io
 from pipeline.evaluation import baselines
 from pipeline.evaluation import yardstick as Y
 from pipeline.evaluation.sample import textured_canvas
-from pipeline.evaluation.yardstick import registration, rendering, trajectory
+from pipeline.evaluation.yardstick import conditions, registration, rendering, trajectory
 
 W, H, N = 160, 90, 30
 
@@ -154,3 +154,26 @@ def test_the_degraded_input_is_encoded_reproducibly(tiny, tmp_path):
     assert a.read_bytes() == b.read_bytes()
     decoded = np.stack(list(video_io.iter_frames(a)))
     assert decoded.shape == clean.shape and np.abs(decoded.astype(int) - clean).mean() < 6
+
+
+def test_a_motion_blurred_frame_registers_at_its_exposures_mean_pose():
+    """The night's truth: a frame averaged over its exposure shows the mean of the exposure's
+    poses (what registration finds), not the pose at mid-exposure; sharp frames keep theirs."""
+    w, h = 320, 180  # the yardstick's shake at this size: the two truths ~0.1 px apart
+    traj = Y.make_trajectory(w, h, N, seed=5)
+    scene = Y.fit_scene(Y.Scene("canvas", textured_canvas(*[s + 8 for s in Y.required_still_size(traj)], seed=2),
+                                "test"), traj)
+    offsets = conditions.exposure_offsets("night")
+    assert conditions.motion_blurred("night-codec") and not conditions.motion_blurred("rain")
+    assert conditions.exposure_offsets("fog").tolist() == [0.0]
+    assert np.array_equal(Y.seen_shake(traj, "rain"), traj.shake)
+    still = rendering.still_trajectory(scene.image, traj)
+    gray = cv2.cvtColor(scene.image, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    blurred = np.stack([Y.render_views(gray, still.frames_at(i + offsets), w, h).mean(axis=0) for i in range(N)])
+    registered = Y.register_outputs(Y.render_intended(scene, traj), blurred)
+
+    def rms(a, b):
+        return np.sqrt(np.mean(geometry.corner_distances(a, b, w, h) ** 2, axis=1)).mean()
+
+    to_seen, to_instant = rms(registered, Y.seen_shake(traj, "night")), rms(registered, traj.shake)
+    assert to_seen < 0.03 and to_instant > 4 * to_seen

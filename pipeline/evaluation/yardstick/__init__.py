@@ -77,7 +77,7 @@ Modules: :mod:`~pipeline.evaluation.yardstick.trajectory` (the known camera),
 re-exported here.
 """
 
-from pipeline.evaluation.yardstick.conditions import CONDITIONS, render_condition, render_night
+from pipeline.evaluation.yardstick.conditions import CONDITIONS, render_condition, render_night, seen_shake
 from pipeline.evaluation.yardstick.measures import (BORDER_TOLERANCE_PX, HP_WINDOW, VIDSTAB_OPTIONS,
                                                     border_from_matrices, measure_ours, measure_vidstab,
                                                     residual_measures)
@@ -91,7 +91,7 @@ from pipeline.evaluation.yardstick.trajectory import (DEFAULT_FPS, DEFAULT_FRAME
                                                       Trajectory, make_trajectory)
 
 __all__ = [
-    "CONDITIONS", "render_condition", "render_night",
+    "CONDITIONS", "render_condition", "render_night", "seen_shake",
     "BORDER_TOLERANCE_PX", "HP_WINDOW", "VIDSTAB_OPTIONS", "border_from_matrices", "measure_ours",
     "measure_vidstab", "residual_measures",
     "MIN_CORRELATION", "register_outputs", "register_similarity",

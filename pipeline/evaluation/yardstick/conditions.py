@@ -5,6 +5,11 @@ Night is rendered rather than painted: the still in linear light with street lam
 filmed through a 1/30 s exposure (motion-blurred sub-frames along the known camera path),
 then recorded by the night camera (:func:`pipeline.core.degrade.night_sensor`). Every
 condition is seeded per ``(seed, condition)``.
+
+What a frame shows (:func:`seen_shake`) is the truth the measures are taken against. A
+sharp frame shows the camera at its own instant; a motion-blurred night frame shows the
+camera's mean pose over its exposure: registering the blurred frames (no noise) to the
+still finds that pose to 0.03 px, and the mid-exposure pose only to 0.16 px, on this shake.
 """
 
 from __future__ import annotations
@@ -80,6 +85,33 @@ def render_night(scene: Scene, traj: Trajectory, rng: np.random.Generator) -> np
         views = render_views(linear, t.frames_at(i + NIGHT_OFFSETS), t.width, t.height, interpolation=cv2.INTER_CUBIC)
         out[i] = degrade.night_sensor(views.mean(axis=0), rng)
     return out
+
+
+def exposure_offsets(condition: str) -> np.ndarray:
+    """The sub-frame times (frames, about the frame's own) one frame of ``condition`` averages:
+    :data:`NIGHT_OFFSETS` for the rendered nights, ``[0.0]`` for a sharp frame."""
+    return NIGHT_OFFSETS if canonical(condition) in ("night", "night-codec") else np.zeros(1)
+
+
+def motion_blurred(condition: str) -> bool:
+    """Whether a frame of ``condition`` averages several instants (:func:`exposure_offsets`)."""
+    return len(exposure_offsets(condition)) > 1
+
+
+def seen_shake(traj: Trajectory, condition: str) -> np.ndarray:
+    """(N, 3, 3) intended view -> what frame ``i`` of ``condition`` shows.
+
+    A sharp frame: ``traj.shake`` (the shake at the frame's instant). A motion-blurred one:
+    the mean of the still -> frame maps over its exposure (:func:`exposure_offsets`), the
+    pose at which the blur's content registers (to first order in the motion within the
+    exposure), times the inverse of the instant's intended view.
+    """
+    if not motion_blurred(condition):
+        return traj.shake
+    offsets = exposure_offsets(condition)
+    n = traj.n_frames
+    mean_maps = np.stack([traj.frames_at(i + offsets).mean(axis=0) for i in range(n)])
+    return mean_maps @ np.linalg.inv(traj.intended_at(np.arange(n)))
 
 
 def render_condition(scene: Scene, traj: Trajectory, condition: str, *, seed: int = 0,

@@ -63,10 +63,14 @@ def border_from_matrices(input_to_output: np.ndarray, width: int, height: int, *
 
 def measure_ours(method: str, degraded_video: Path, work: Path, traj: Trajectory, *, weights=None,
                  clean: np.ndarray | None = None, references: np.ndarray | None = None,
-                 check_output: bool = False, keep_output: bool = False, lookahead="auto") -> tuple[dict, dict]:
+                 check_output: bool = False, keep_output: bool = False, lookahead="auto",
+                 seen: np.ndarray | None = None) -> tuple[dict, dict]:
     """Stabilize ``degraded_video`` with estimator ``method``; (measures, extras).
 
-    The measures come from ``plan.matrices`` (exact). With ``clean`` and ``references`` the
+    The measures come from ``plan.matrices`` (exact), against ``seen`` (N, 3, 3), what each
+    motion-blurred input frame shows (:func:`~pipeline.evaluation.yardstick.conditions.seen_shake`;
+    then ``mid_exposure_shake_px`` is the figure against ``traj.shake`` too); None: sharp
+    frames, ``traj.shake``. With ``clean`` and ``references`` the
     clean frames warped by ``plan.matrices`` are also registered like vid.stab's outputs and
     compared with the analytic maps (``registration_check_px``). With ``check_output`` (for
     a clean input) the encoded output itself is decoded and registered
@@ -79,11 +83,13 @@ def measure_ours(method: str, degraded_video: Path, work: Path, traj: Trajectory
     result = stabilize_video(degraded_video, out, motion_method=method, weights=weights, lookahead=lookahead)
     w, h = traj.width, traj.height
     m = full_maps(result.plan.matrices)
-    view_to_output = m @ traj.shake
-    measures = residual_measures(view_to_output, w, h)
+    measures = residual_measures(m @ (traj.shake if seen is None else seen), w, h)
+    view_to_output = m @ traj.shake  # the clean frames' maps, which the checks below register
     extra = {"border": float(np.mean(border_from_matrices(m, w, h))), "crop": float(result.plan.crop),
              "crop_first": float(result.plan.crops[0] if result.plan.crops is not None else result.plan.crop),
              "failed_pairs": int(result.track.n_failed)}
+    if seen is not None:  # a blurred input: the mid-exposure truth's figure too
+        extra["mid_exposure_shake_px"] = residual_measures(view_to_output, w, h)["shake_px"]
     if references is not None:
         masks = np.stack([valid_mask(mi, w, h) for mi in m])
         if clean is not None:
@@ -113,8 +119,13 @@ def _agreement(measured: np.ndarray, analytic: np.ndarray, width: int, height: i
 
 
 def measure_vidstab(degraded_video: Path, work: Path, traj: Trajectory, clean: np.ndarray,
-                    references: np.ndarray, *, keep_output: bool = False) -> tuple[dict, dict]:
-    """vid.stab on ``degraded_video``: detect there, replay on the clean frames, register."""
+                    references: np.ndarray, *, keep_output: bool = False,
+                    seen: np.ndarray | None = None) -> tuple[dict, dict]:
+    """vid.stab on ``degraded_video``: detect there, replay on the clean frames, register.
+
+    The clean frames show ``traj.shake``; the measures are of vid.stab's maps applied to
+    ``seen`` (as :func:`measure_ours`): the registered maps times ``shake^-1 seen``.
+    """
     w, h, n = traj.width, traj.height, traj.n_frames
     opts = VIDSTAB_OPTIONS
     trf = baselines.vidstab_detect(degraded_video, work / "vidstab.trf", shakiness=opts["shakiness"],
@@ -124,13 +135,15 @@ def measure_vidstab(degraded_video: Path, work: Path, traj: Trajectory, clean: n
     border = baselines.vidstab_border_mask(trf, n, w, h, **replay)
     valid = np.stack([cv2.erode((~b).astype(np.uint8) * 255, np.ones((5, 5), np.uint8)) for b in border])
     measured = register_outputs(references, outputs, valid)
-    measures = residual_measures(measured, w, h)
+    measures = residual_measures(measured if seen is None else measured @ np.linalg.inv(traj.shake) @ seen, w, h)
     # vid.stab's input -> output map is T_i S_i^-1: its border by the same rule as ours (the
     # table's number); the rim mask flags a superset (conservative by under a pixel).
     ok = np.isfinite(measured).all(axis=(1, 2))
     analytic_border = border_from_matrices(measured[ok] @ np.linalg.inv(traj.shake[ok]), w, h)
     extra = {"border": float(analytic_border.mean()) if ok.any() else None,
              "border_mask": float(border.any(axis=(1, 2)).mean())}
+    if seen is not None:
+        extra["mid_exposure_shake_px"] = residual_measures(measured, w, h)["shake_px"]
     if keep_output:
         baselines.run_vidstab(degraded_video, work / "vid.stab.mp4", smoothing=opts["smoothing"],
                               optzoom=opts["optzoom"], shakiness=opts["shakiness"], accuracy=opts["accuracy"])

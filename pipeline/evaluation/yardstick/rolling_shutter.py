@@ -135,19 +135,24 @@ def _row_sources(row_maps: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarr
     return sx, sy
 
 
-def render_rolling(coeffs: np.ndarray, traj: RollingShutterTrajectory) -> np.ndarray:
+def render_rolling(coeffs: np.ndarray, traj: RollingShutterTrajectory, offsets=(0.0,)) -> np.ndarray:
     """(N, H, W, C) float64 rolling-shutter frames at exact sub-pixel positions: each row of
-    frame i samples the still's B-spline ``coeffs`` through its own map at its own time."""
-    out = np.empty((traj.n_frames, traj.height, traj.width, coeffs.shape[2]))
+    frame i samples the still's B-spline ``coeffs`` through its own map at its own time
+    (averaged over the sub-frame times ``offsets``: a motion-blurred exposure)."""
+    out = np.zeros((traj.n_frames, traj.height, traj.width, coeffs.shape[2]))
+    sub = np.empty(out.shape[1:])
     for i in range(traj.n_frames):
-        sample_spline(coeffs, *_row_sources(traj.row_maps(i), traj.width), out[i])
-    return out
+        for o in offsets:
+            sample_spline(coeffs, *_row_sources(traj.row_maps(i + o), traj.width), sub)
+            out[i] += sub
+    return out / len(offsets)
 
 
-def render_rolling_clean(scene: Scene, traj: RollingShutterTrajectory) -> np.ndarray:
-    """(N, H, W, 3) uint8 rolling-shutter shaky frames, no weather."""
+def render_rolling_clean(scene: Scene, traj: RollingShutterTrajectory, offsets=(0.0,)) -> np.ndarray:
+    """(N, H, W, 3) uint8 rolling-shutter shaky frames, no weather (``offsets``: as
+    :func:`render_rolling`; a night's exposure gives its blur without its darkness and noise)."""
     t = still_trajectory(scene.image, traj)
-    return np.clip(render_rolling(spline_coefficients(scene.image), t) + 0.5, 0, 255).astype(np.uint8)
+    return np.clip(render_rolling(spline_coefficients(scene.image), t, offsets) + 0.5, 0, 255).astype(np.uint8)
 
 
 def render_rolling_night(scene: Scene, traj: RollingShutterTrajectory, rng: np.random.Generator) -> np.ndarray:
@@ -185,8 +190,8 @@ def output_grid(width: int, height: int, *, row_step: int = GRID_ROW_STEP, colum
     return np.column_stack([xx.ravel(), yy.ravel()])
 
 
-def view_correspondences(traj: RollingShutterTrajectory, backward, *, grid: np.ndarray | None = None
-                         ) -> tuple[np.ndarray, np.ndarray]:
+def view_correspondences(traj: RollingShutterTrajectory, backward, *, grid: np.ndarray | None = None,
+                         offsets=(0.0,)) -> tuple[np.ndarray, np.ndarray]:
     """Where the intended view shows what each output grid pixel shows.
 
     Parameters
@@ -194,6 +199,9 @@ def view_correspondences(traj: RollingShutterTrajectory, backward, *, grid: np.n
     traj : the clip's camera (about the still's centre or not: maps are relative).
     backward : callable ``(frame index, (G, 2) output px) -> (G, 2) input px``.
     grid : (G, 2) output pixels (default :func:`output_grid`).
+    offsets : sub-frame times a frame averages (a motion-blurred night,
+        :func:`~pipeline.evaluation.yardstick.conditions.exposure_offsets`): each input
+        pixel shows the mean of its row's still -> frame maps over them.
 
     Returns
     -------
@@ -204,7 +212,8 @@ def view_correspondences(traj: RollingShutterTrajectory, backward, *, grid: np.n
     intended = traj.intended
     for i in range(traj.n_frames):
         p = np.asarray(backward(i, q), dtype=np.float64)
-        inv = np.linalg.inv(traj.frames_at(traj.row_times(i, p[:, 1])))    # (G, 3, 3) view -> still
+        seen = np.mean([traj.frames_at(traj.row_times(i + o, p[:, 1])) for o in offsets], axis=0)
+        inv = np.linalg.inv(seen)                                          # (G, 3, 3) view -> still
         still = np.einsum("gij,gj->gi", inv[:, :2, :2], p) + inv[:, :2, 2]
         v[i] = still @ intended[i][:2, :2].T + intended[i][:2, 2]
     return q, v
@@ -243,9 +252,10 @@ def wobble_px(bands: np.ndarray) -> float | None:
     return float(np.sqrt(np.mean(np.sum(b ** 2, axis=-1))))
 
 
-def analytic_measures(traj: RollingShutterTrajectory, backward) -> dict:
-    """``wobble_px``, ``shake_px``, ``roll_deg``, ``zoom`` of a method known by its backward map."""
-    q, v = view_correspondences(traj, backward)
+def analytic_measures(traj: RollingShutterTrajectory, backward, offsets=(0.0,)) -> dict:
+    """``wobble_px``, ``shake_px``, ``roll_deg``, ``zoom`` of a method known by its backward map
+    (``offsets``: as :func:`view_correspondences`)."""
+    q, v = view_correspondences(traj, backward, offsets=offsets)
     maps, bands = band_displacements(q, v, traj.width, traj.height)
     out = residual_measures(maps, traj.width, traj.height)
     out["wobble_px"] = wobble_px(bands)

@@ -35,7 +35,7 @@ from pipeline.estimation.protocol import MotionTrack
 from pipeline.estimation.refine import find_corners
 from pipeline.evaluation import baselines
 from pipeline.evaluation.yardstick import rolling_shutter as bed
-from pipeline.evaluation.yardstick.conditions import CONDITIONS, canonical
+from pipeline.evaluation.yardstick.conditions import CONDITIONS, canonical, exposure_offsets, motion_blurred
 from pipeline.evaluation.yardstick.measures import VIDSTAB_OPTIONS, residual_measures
 from pipeline.evaluation.yardstick.registration import gray_frames, register_outputs, valid_mask
 from pipeline.evaluation.yardstick.rendering import fit_scene, pick_scenes, render_intended
@@ -184,18 +184,20 @@ def registered_measures(references: np.ndarray, outputs: np.ndarray, valid: np.n
 
 
 def _measure_all(methods: Sequence[str], video: Path, work: Path, traj, clean: np.ndarray, references: np.ndarray,
-                 *, weights, check: bool) -> dict[str, dict]:
-    """{method: measures} of one degraded input."""
+                 *, weights, check: bool, offsets=(0.0,), replay=None) -> dict[str, dict]:
+    """{method: measures} of one degraded input, against what its frames show (``offsets``:
+    the sub-frame times a motion-blurred frame averages; ``replay``: vid.stab's replay frames,
+    the clean frames blurred alike; default ``clean``)."""
     from pipeline.stabilizer.driver import stabilize_video
 
     rows: dict[str, dict] = {}
     if INPUT in methods:
-        rows[INPUT] = bed.analytic_measures(traj, lambda i, q: q)
+        rows[INPUT] = bed.analytic_measures(traj, lambda i, q: q, offsets)
     if STREAMING_METHOD in methods:
         result = stabilize_video(video, work / "default.mp4", motion_method="learned", weights=weights,
                                  rolling_shutter="auto")
         (work / "default.mp4").unlink(missing_ok=True)
-        rows[STREAMING_METHOD] = bed.analytic_measures(traj, bed.run_backward(result))
+        rows[STREAMING_METHOD] = bed.analytic_measures(traj, bed.run_backward(result), offsets)
         border = 0.0
         if result.row_corrections is not None:
             matrices, at_rows = result.row_corrections
@@ -208,7 +210,7 @@ def _measure_all(methods: Sequence[str], video: Path, work: Path, traj, clean: n
                                  rolling_shutter="off")
         (work / "learned.mp4").unlink(missing_ok=True)
         if "learned" in methods:
-            rows["learned"] = bed.analytic_measures(traj, bed.similarity_backward(result.plan.matrices))
+            rows["learned"] = bed.analytic_measures(traj, bed.similarity_backward(result.plan.matrices), offsets)
             if check:  # the registration agrees with the analytic measure on our own output
                 m = full_maps(result.plan.matrices)
                 warped = np.stack([cv2.warpAffine(f, mi[:2], (traj.width, traj.height), flags=cv2.INTER_CUBIC,
@@ -220,12 +222,12 @@ def _measure_all(methods: Sequence[str], video: Path, work: Path, traj, clean: n
                 rows["learned"]["registered_shake_px"] = reg["shake_px"]
         if RS_METHOD in methods:
             ours = stabilize_rolling_shutter(video, track=result.track, weights=weights)
-            rows[RS_METHOD] = bed.analytic_measures(traj, ours.backward)
+            rows[RS_METHOD] = bed.analytic_measures(traj, ours.backward, offsets)
             rows[RS_METHOD]["readout_ms"] = ours.readout_ms(traj.fps)
             rows[RS_METHOD]["border"] = float(np.mean([rs_warp.border_rows(m, ours.rows, traj.width, traj.height)
                                                        for m in ours.matrices]))
     if VIDSTAB in methods:
-        rows[VIDSTAB] = _vidstab_measures(video, work, traj, clean, references)
+        rows[VIDSTAB] = _vidstab_measures(video, work, traj, clean if replay is None else replay, references)
     return rows
 
 
@@ -311,8 +313,12 @@ def run_rolling_shutter_yardstick(*, readouts_ms: Sequence[float] = (0, 15, 30),
                     work = work_root / f"{scene.key}-{readout:g}-{condition}"
                     work.mkdir(parents=True, exist_ok=True)
                     video = write_input(frames, work / "input.mp4", fps=fps)
+                    # a night frame shows its exposure's mean: vid.stab is replayed on the clean frames blurred alike
+                    offsets = exposure_offsets(condition)
+                    replay = (bed.render_rolling_clean(scene, traj, offsets)
+                              if motion_blurred(condition) and VIDSTAB in methods else None)
                     measured = _measure_all(methods, video, work, traj, clean, references, weights=weights,
-                                            check=check and condition == "normal")
+                                            check=check and condition == "normal", offsets=offsets, replay=replay)
                     for method, m in measured.items():
                         est = m.pop("readout_ms", None)
                         rows.append({"scene": scene.key, "readout_ms": readout, "condition": condition,

@@ -23,7 +23,7 @@ from pipeline.core import catalogue, video_io
 from pipeline.core.atomic import atomic_write_json
 from pipeline.core.errors import SynthstabError
 from pipeline.evaluation import baselines
-from pipeline.evaluation.yardstick.conditions import CONDITIONS, canonical, render_condition
+from pipeline.evaluation.yardstick.conditions import CONDITIONS, canonical, motion_blurred, render_condition, seen_shake
 from pipeline.evaluation.yardstick.measures import (HP_WINDOW, VIDSTAB_OPTIONS, measure_ours, measure_vidstab,
                                                     residual_measures)
 from pipeline.evaluation.yardstick.rendering import (DEFAULT_SCENES, Scene, fit_scene, pick_scenes, render_clean,
@@ -112,10 +112,11 @@ def summarise(rows: list[dict]) -> dict:
             def vals(key):
                 return [r[key] for r in rs if r.get(key) is not None and math.isfinite(r[key])]
 
-            for key in ("shake_px", "roll_deg"):
+            for key in ("shake_px", "roll_deg", "mid_exposure_shake_px"):
                 v = vals(key)
-                cell[key] = float(np.mean(v)) if v else None
-                cell[f"{key}_worst"] = float(np.max(v)) if v else None
+                if v or key != "mid_exposure_shake_px":
+                    cell[key] = float(np.mean(v)) if v else None
+                    cell[f"{key}_worst"] = float(np.max(v)) if v else None
             for key in ("zoom", "border"):
                 v = vals(key)
                 cell[key] = float(np.mean(v)) if v else None
@@ -132,16 +133,21 @@ def _cell(value, worst=None, digits: int = 2) -> str:
 
 def format_tables(summary: dict, conditions: Sequence[str]) -> str:
     """Markdown tables: shake (mean over scenes, worst in brackets), roll, zoom, border."""
-    head = "| method | " + " | ".join(conditions) + " |\n|---|" + "---|" * len(conditions) + "\n"
     parts = []
-    for title, key, worst, digits in (("Residual shake, px (mean over scenes, worst in brackets)", "shake_px", True, 2),
-                                      ("Residual roll, deg (mean, worst)", "roll_deg", True, 3),
-                                      ("Zoom (mean scale of the output)", "zoom", False, 3),
-                                      ("Border (fraction of frames showing one)", "border", False, 2)):
+    blurred = [c for c in conditions if any("mid_exposure_shake_px" in cells.get(c, {}) for cells in summary.values())]
+    tables = [("Residual shake, px (mean over scenes, worst in brackets)", "shake_px", True, 2, conditions)]
+    if blurred:  # the same outputs against the older truth: the pose at mid-exposure
+        tables.append(("Residual shake against the mid-exposure pose, px (mean, worst)", "mid_exposure_shake_px",
+                       True, 2, blurred))
+    tables += [("Residual roll, deg (mean, worst)", "roll_deg", True, 3, conditions),
+               ("Zoom (mean scale of the output)", "zoom", False, 3, conditions),
+               ("Border (fraction of frames showing one)", "border", False, 2, conditions)]
+    for title, key, worst, digits, columns in tables:
+        head = "| method | " + " | ".join(columns) + " |\n|---|" + "---|" * len(columns) + "\n"
         lines = [f"**{title}**\n", head.rstrip("\n")]
         for method, cells in summary.items():
             row = [_cell(cells.get(c, {}).get(key), cells.get(c, {}).get(f"{key}_worst") if worst else None, digits)
-                   for c in conditions]
+                   for c in columns]
             lines.append(f"| {method} | " + " | ".join(row) + " |")
         parts.append("\n".join(lines))
     return "\n\n".join(parts)
@@ -149,14 +155,14 @@ def format_tables(summary: dict, conditions: Sequence[str]) -> str:
 
 def _measure_method(method: str, video: Path, work: Path, traj: Trajectory, clean: np.ndarray,
                     references: np.ndarray, *, check_output: bool, weights, verify: bool,
-                    keep_videos: bool, lookahead="auto") -> tuple[dict, dict]:
+                    keep_videos: bool, lookahead="auto", seen: np.ndarray | None = None) -> tuple[dict, dict]:
     """(measures, extras) of one method on one degraded input; a failure is a row of Nones."""
     try:
         if method == VIDSTAB:
-            return measure_vidstab(video, work, traj, clean, references, keep_output=keep_videos)
+            return measure_vidstab(video, work, traj, clean, references, keep_output=keep_videos, seen=seen)
         return measure_ours(method, video, work, traj, weights=weights, clean=clean if verify else None,
                             references=references if verify else None, check_output=verify and check_output,
-                            keep_output=keep_videos, lookahead=lookahead)
+                            keep_output=keep_videos, lookahead=lookahead, seen=seen)
     except SynthstabError as err:
         print(f"  {method} failed: {err}", file=sys.stderr)
         return {"shake_px": None, "roll_deg": None, "zoom": None}, {"error": str(err)}
@@ -174,11 +180,16 @@ def _scene_rows(scene: Scene, traj: Trajectory, conditions: Sequence[str], metho
         work = work_root / scene.key / condition
         work.mkdir(parents=True, exist_ok=True)
         video = write_input(frames, work / "input.mp4", fps=traj.fps)
-        rows.append(_row(scene, condition, INPUT, residual_measures(traj.shake, traj.width, traj.height), 0.0))
+        # a night frame shows the camera's mean pose over its exposure; a sharp one its instant's
+        seen = seen_shake(traj, condition) if motion_blurred(condition) else None
+        extra = {} if seen is None else {
+            "mid_exposure_shake_px": residual_measures(traj.shake, traj.width, traj.height)["shake_px"]}
+        rows.append(_row(scene, condition, INPUT, residual_measures(traj.shake if seen is None else seen,
+                                                                    traj.width, traj.height), 0.0, **extra))
         for method in methods:
             # the encoded output is checked on the clean input only (H.264 noise aside, nothing else differs)
             measures, extra = _measure_method(method, video, work, traj, clean, references,
-                                              check_output=condition == "normal", **options)
+                                              check_output=condition == "normal", seen=seen, **options)
             rows.append(_row(scene, condition, method, measures, extra.pop("border", None), **extra))
             r = rows[-1]
             print(f"  {method}: shake {_cell(r['shake_px'])} px, roll {_cell(r['roll_deg'], digits=3)} deg,"
@@ -248,7 +259,9 @@ def run_yardstick(*, methods: Sequence[str] = DEFAULT_METHODS, conditions: Seque
         "config": {"methods": [INPUT, *methods], "conditions": conditions, "seed": seed, "width": width,
                    "height": height, "frames": n_frames, "fps": fps, "hp_window": HP_WINDOW,
                    "motion": vars(spec or MotionSpec()), "vidstab": VIDSTAB_OPTIONS, "input_crf": INPUT_CRF,
-                   "lookahead": lookahead},
+                   "lookahead": lookahead,
+                   "truth": "what each frame shows: the shake at its instant; a night frame's mean pose over "
+                            "its exposure (rows give mid_exposure_shake_px beside)"},
         "scenes": [{"key": s.key, "source": s.source, "frame": s.frame_index, "scale": s.scale} for s in chosen],
         "rows": rows, "summary": summarise(rows), "registration_check": _pooled([r.get("registration_check_px")
                                                                                   for r in rows]),
