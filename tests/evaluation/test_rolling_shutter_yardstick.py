@@ -8,6 +8,8 @@ from pipeline.core import video_io
 from pipeline.evaluation.sample import textured_canvas
 from pipeline.evaluation.yardstick import rolling_shutter as bed
 from pipeline.evaluation.yardstick import rolling_shutter_run as run
+from pipeline.evaluation.yardstick.conditions import exposure_offsets, seen_shake
+from pipeline.evaluation.yardstick.measures import residual_measures
 from pipeline.evaluation.yardstick.registration import gray_frames, register_outputs
 from pipeline.evaluation.yardstick.rendering import Scene, fit_scene, render_clean, render_intended, required_still_size
 
@@ -55,6 +57,18 @@ def test_a_per_frame_similarity_leaves_the_wobble():
     # the zoom magnifies each row's offset by 1.1 but shows rows exposed over 1 / 1.1 of the
     # readout: the wobble stays, nothing of it is removed
     assert after == pytest.approx(before, rel=0.05)
+
+
+def test_a_blurred_frames_truth_is_its_exposures_mean_in_both_beds():
+    """A night frame (sub-frames averaged) shows its exposure's mean pose: the rolling bed's
+    analytic measure with the exposure's offsets reads what the yardstick's does."""
+    traj = bed.make_rolling_trajectory(W, H, 40, readout_s=0.0, seed=2)
+    offsets = exposure_offsets("night")
+    blurred = bed.analytic_measures(traj, lambda i, q: q, offsets)
+    assert blurred["shake_px"] == pytest.approx(residual_measures(seen_shake(traj, "night"), W, H)["shake_px"],
+                                                rel=0.02)
+    assert blurred["shake_px"] < 0.99 * bed.analytic_measures(traj, lambda i, q: q)["shake_px"]  # fast shake averaged
+    assert blurred["wobble_px"] < 1e-6  # a mean of similarities is one: no wobble from the blur
 
 
 def test_registered_band_displacements_match_the_analytic_ones():

@@ -135,24 +135,19 @@ def _row_sources(row_maps: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarr
     return sx, sy
 
 
-def render_rolling(coeffs: np.ndarray, traj: RollingShutterTrajectory, offsets=(0.0,)) -> np.ndarray:
+def render_rolling(coeffs: np.ndarray, traj: RollingShutterTrajectory) -> np.ndarray:
     """(N, H, W, C) float64 rolling-shutter frames at exact sub-pixel positions: each row of
-    frame i samples the still's B-spline ``coeffs`` through its own map at its own time
-    (averaged over the sub-frame times ``offsets``: a motion-blurred exposure)."""
-    out = np.zeros((traj.n_frames, traj.height, traj.width, coeffs.shape[2]))
-    sub = np.empty(out.shape[1:])
+    frame i samples the still's B-spline ``coeffs`` through its own map at its own time."""
+    out = np.empty((traj.n_frames, traj.height, traj.width, coeffs.shape[2]))
     for i in range(traj.n_frames):
-        for o in offsets:
-            sample_spline(coeffs, *_row_sources(traj.row_maps(i + o), traj.width), sub)
-            out[i] += sub
-    return out / len(offsets)
+        sample_spline(coeffs, *_row_sources(traj.row_maps(i), traj.width), out[i])
+    return out
 
 
-def render_rolling_clean(scene: Scene, traj: RollingShutterTrajectory, offsets=(0.0,)) -> np.ndarray:
-    """(N, H, W, 3) uint8 rolling-shutter shaky frames, no weather (``offsets``: as
-    :func:`render_rolling`; a night's exposure gives its blur without its darkness and noise)."""
+def render_rolling_clean(scene: Scene, traj: RollingShutterTrajectory) -> np.ndarray:
+    """(N, H, W, 3) uint8 rolling-shutter shaky frames, no weather."""
     t = still_trajectory(scene.image, traj)
-    return np.clip(render_rolling(spline_coefficients(scene.image), t, offsets) + 0.5, 0, 255).astype(np.uint8)
+    return np.clip(render_rolling(spline_coefficients(scene.image), t) + 0.5, 0, 255).astype(np.uint8)
 
 
 def render_rolling_night(scene: Scene, traj: RollingShutterTrajectory, rng: np.random.Generator) -> np.ndarray:

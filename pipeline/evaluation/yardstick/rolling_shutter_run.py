@@ -35,7 +35,7 @@ from pipeline.estimation.protocol import MotionTrack
 from pipeline.estimation.refine import find_corners
 from pipeline.evaluation import baselines
 from pipeline.evaluation.yardstick import rolling_shutter as bed
-from pipeline.evaluation.yardstick.conditions import CONDITIONS, canonical, exposure_offsets, motion_blurred
+from pipeline.evaluation.yardstick.conditions import CONDITIONS, canonical, exposure_offsets
 from pipeline.evaluation.yardstick.measures import VIDSTAB_OPTIONS, residual_measures
 from pipeline.evaluation.yardstick.registration import gray_frames, register_outputs, valid_mask
 from pipeline.evaluation.yardstick.rendering import fit_scene, pick_scenes, render_intended
@@ -171,6 +171,16 @@ def _vidstab_measures(video: Path, work: Path, traj, clean: np.ndarray, referenc
     return registered_measures(references, outputs, valid, w, h)
 
 
+def _vidstab_backward(video: Path, work: Path, traj):
+    """vid.stab's backward map on ``video``, from its transforms replayed on coded probes
+    (:func:`pipeline.evaluation.baselines.vidstab_maps`)."""
+    opts = VIDSTAB_OPTIONS
+    trf = baselines.vidstab_detect(video, work / "vidstab.trf", shakiness=opts["shakiness"], accuracy=opts["accuracy"])
+    maps = baselines.vidstab_maps(trf, traj.n_frames, traj.width, traj.height, fps=traj.fps,
+                                  smoothing=opts["smoothing"], optzoom=opts["optzoom"])
+    return lambda i, q: q @ maps[i][:, :2].T + maps[i][:, 2]
+
+
 def registered_measures(references: np.ndarray, outputs: np.ndarray, valid: np.ndarray | None,
                         width: int, height: int) -> dict:
     """Shake and wobble of output frames registered to their intended views (per frame, then per band)."""
@@ -184,10 +194,9 @@ def registered_measures(references: np.ndarray, outputs: np.ndarray, valid: np.n
 
 
 def _measure_all(methods: Sequence[str], video: Path, work: Path, traj, clean: np.ndarray, references: np.ndarray,
-                 *, weights, check: bool, offsets=(0.0,), replay=None) -> dict[str, dict]:
+                 *, weights, check: bool, offsets=(0.0,)) -> dict[str, dict]:
     """{method: measures} of one degraded input, against what its frames show (``offsets``:
-    the sub-frame times a motion-blurred frame averages; ``replay``: vid.stab's replay frames,
-    the clean frames blurred alike; default ``clean``)."""
+    the sub-frame times a motion-blurred frame averages)."""
     from pipeline.stabilizer.driver import stabilize_video
 
     rows: dict[str, dict] = {}
@@ -227,7 +236,10 @@ def _measure_all(methods: Sequence[str], video: Path, work: Path, traj, clean: n
             rows[RS_METHOD]["border"] = float(np.mean([rs_warp.border_rows(m, ours.rows, traj.width, traj.height)
                                                        for m in ours.matrices]))
     if VIDSTAB in methods:
-        rows[VIDSTAB] = _vidstab_measures(video, work, traj, clean if replay is None else replay, references)
+        if len(offsets) > 1:  # blurred frames: its exact maps (registering ghosted bands reads ~0.06 px of wobble)
+            rows[VIDSTAB] = bed.analytic_measures(traj, _vidstab_backward(video, work, traj), offsets)
+        else:
+            rows[VIDSTAB] = _vidstab_measures(video, work, traj, clean, references)
     return rows
 
 
@@ -313,12 +325,9 @@ def run_rolling_shutter_yardstick(*, readouts_ms: Sequence[float] = (0, 15, 30),
                     work = work_root / f"{scene.key}-{readout:g}-{condition}"
                     work.mkdir(parents=True, exist_ok=True)
                     video = write_input(frames, work / "input.mp4", fps=fps)
-                    # a night frame shows its exposure's mean: vid.stab is replayed on the clean frames blurred alike
-                    offsets = exposure_offsets(condition)
-                    replay = (bed.render_rolling_clean(scene, traj, offsets)
-                              if motion_blurred(condition) and VIDSTAB in methods else None)
                     measured = _measure_all(methods, video, work, traj, clean, references, weights=weights,
-                                            check=check and condition == "normal", offsets=offsets, replay=replay)
+                                            check=check and condition == "normal",
+                                            offsets=exposure_offsets(condition))  # a night frame: its exposure's mean
                     for method, m in measured.items():
                         est = m.pop("readout_ms", None)
                         rows.append({"scene": scene.key, "readout_ms": readout, "condition": condition,
