@@ -42,7 +42,7 @@ def _progress_factory(enabled: bool):
 
 
 def cmd_stabilize(args: argparse.Namespace) -> int:
-    from pipeline.core.threads import one_blas_thread_from_start
+    from pipeline.core.threads import keep_freed_memory, one_blas_thread_from_start
 
     one_blas_thread_from_start()  # before numpy is imported
     from pipeline import stabilizer
@@ -84,6 +84,7 @@ def cmd_stabilize(args: argparse.Namespace) -> int:
                                            crf=args.crf, stabilize_zoom=args.stabilize_zoom,
                                            lookahead=args.lookahead, fill_mode=args.fill,
                                            rolling_shutter=args.rolling_shutter)
+    keep_freed_memory(job.info.width * job.info.height)  # every frame allocates the same sizes again
     result = stabilizer.run_stabilization(job, progress=_progress_factory(not args.quiet))
     for option, path in (("--transforms", args.transforms), ("--rrd", args.rrd)):
         if not path:

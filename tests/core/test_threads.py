@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 import cv2
+import pytest
 
 from pipeline.core import threads
 
@@ -40,3 +41,30 @@ def test_one_blas_thread_is_asked_for_only_before_numpy_is_imported():
     call = "from pipeline.core.threads import one_blas_thread_from_start; one_blas_thread_from_start()"
     assert _blas_env_after(call) == "1"
     assert _blas_env_after("import numpy\n" + call) == "None"  # too late: nothing is changed
+
+
+_FAULTS = """
+import resource, sys
+import numpy as np
+from pipeline.core import threads
+kept = threads.keep_freed_memory() if sys.argv[1] == "keep" else None
+np.ones(1 << 19)  # a 4 MB block first, allocated and freed
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for size in [3 << 17, 5 << 17] * 20:  # 3 and 5 MB blocks in turn, as a frame's temporaries come and go
+    a = np.ones(size)
+    del a
+print(kept, resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's allocator")
+def test_keeping_freed_memory_spares_the_page_faults_of_reallocating_a_frame():
+    def faults(mode: str) -> tuple[str, int]:
+        out = subprocess.run([sys.executable, "-c", _FAULTS, mode], capture_output=True, text=True, check=True)
+        kept, n = out.stdout.split()
+        return kept, int(n)
+
+    (_, default), (kept, keeping) = faults("default"), faults("keep")
+    assert kept == "True"
+    assert threads.keep_freed_memory(1920 * 1080) is False  # 1080p keeps glibc's adaptive default
+    assert keeping < 0.3 * default  # each 5 MB block was mapped and zero-filled again, page by page
