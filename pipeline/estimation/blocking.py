@@ -10,6 +10,13 @@ no corner (pair error 0.76-1.11 -> 0.58-0.64 px on three stills), but costs clea
 some precision (0.05 -> 0.06 px), so it is done only for a clip whose first frame is
 clearly blocky (:func:`blockiness` at least :data:`BLOCKY`).
 
+The same codec also freezes: a block it does not code is copied from the previous frame,
+so its pixels are identical in the two decoded frames whatever the camera did, and a track
+on it reads standing still (on the yardstick's ``night-codec`` 50-90 % of a pair's pixels;
+tracks whose window holds such pixels err twice as much). In a blocky clip each track is
+weighted by how little of its window the codec froze (:func:`frozen_fraction`,
+:func:`live_weights`).
+
 The measure (after Wang, Bovik and Evans 2000, "Blind measurement of blocking artifacts in
 images"): the mean absolute difference between neighbouring columns, binned by the column's
 position modulo the block period; a blocky frame has one bin (the block edge) far above the
@@ -24,7 +31,8 @@ import numpy as np
 
 from pipeline.core.geometry import median
 
-__all__ = ["BLOCKY", "DEBLOCK_SIGMA", "PERIODS", "blockiness", "deblocked"]
+__all__ = ["BLOCKY", "DEBLOCK_SIGMA", "FROZEN_POWER", "FROZEN_WINDOW", "PERIODS", "blockiness", "deblocked",
+           "frozen_fraction", "live_weights"]
 
 #: Block periods (tracking-image pixels) looked for: an 8-pixel grid at full size, at 3/4
 #: (a 640-px frame tracked at 480) and at 1/2.
@@ -36,6 +44,23 @@ BLOCKY = 2.5
 #: Gaussian sigma (tracking pixels) of the deblocked image: 2 px left 0.63-0.66 px of pair
 #: error on the night-codec stills, 3 px 0.58-0.64, 4 px 0.58-0.66.
 DEBLOCK_SIGMA = 3.0
+#: Side (tracking pixels) of the window around a track whose frozen pixels count, and the
+#: power of the weight ``(1 - frozen fraction) ** FROZEN_POWER``: a few frozen pixels in the
+#: window already cost much of the weight (ten of 169: 0.69, forty: 0.20). Measured on five
+#: night-codec clips of the yardstick's stills (three stills on one shake path, two on
+#: their own), mean pair error 0.46 / 0.48 / 0.52 / 0.50 / 0.63 px unweighted (95th
+#: percentile 0.93 on average): power 6 0.37 / 0.35 / 0.37 / 0.41 / 0.55 (0.80), 8 0.36 /
+#: 0.34 / 0.36 / 0.41 / 0.57 (0.81), 20 0.33 / 0.31 / 0.31 / 0.38 but 0.63 on the darkest
+#: clip, whose 95th percentile it raised (1.13 -> 1.26); windows of 11 and 17 px about as
+#: 13. Power 6 is the highest that leaves no clip worse.
+FROZEN_WINDOW, FROZEN_POWER = 13, 6
+#: Fewer tracks than this (a similarity's two points) with half their weight or more: the
+#: frame is frozen nearly everywhere (a camera at rest), and every track counts alike. A
+#: dark blocky pair keeps few live tracks (a median of 10 of 27 on the night-codec stills);
+#: at power 20, falling back to uniform weights below 12 of them lost most of the gain
+#: (0.44 / 0.43 / 0.47 px on the three stills), below 6 some (0.36 / 0.33 / 0.40), below 2
+#: or 1 none (0.33 / 0.31 / 0.38).
+MIN_LIVE_TRACKS = 2
 
 
 def blockiness(gray: np.ndarray) -> float:
@@ -70,3 +95,25 @@ def blockiness(gray: np.ndarray) -> float:
 def deblocked(gray: np.ndarray) -> np.ndarray:
     """``gray`` (H, W) uint8 blurred by :data:`DEBLOCK_SIGMA`: block steps become gradients."""
     return cv2.GaussianBlur(np.asarray(gray), (0, 0), DEBLOCK_SIGMA)
+
+
+def frozen_fraction(prev: np.ndarray, curr: np.ndarray, *, window: int = FROZEN_WINDOW) -> np.ndarray:
+    """(H, W) float32: the fraction of the ``window`` x ``window`` pixels around each pixel
+    that are identical in two decoded (H, W) uint8 frames (not deblocked)."""
+    a, b = np.asarray(prev), np.asarray(curr)
+    if a.shape != b.shape or a.ndim != 2:
+        raise ValueError(f"frozen_fraction takes two (H, W) images of one shape, got {a.shape} and {b.shape}")
+    return cv2.blur((a == b).astype(np.float32), (window, window), borderType=cv2.BORDER_REPLICATE)
+
+
+def live_weights(frozen: np.ndarray, points: np.ndarray, *, power: float = FROZEN_POWER,
+                 min_live: int = MIN_LIVE_TRACKS) -> np.ndarray:
+    """(K,) weights in [0, 1] of tracks starting at ``points`` (K, 2) px: ``(1 - f) ** power``,
+    ``f`` the :func:`frozen_fraction` at the point; all ones when fewer than ``min_live``
+    weigh half or more (a frame frozen nearly everywhere)."""
+    h, w = frozen.shape
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    xs = np.clip(np.rint(pts[:, 0]).astype(int), 0, w - 1)
+    ys = np.clip(np.rint(pts[:, 1]).astype(int), 0, h - 1)
+    weights = (1.0 - frozen[ys, xs].astype(np.float64)) ** power
+    return weights if int((weights >= 0.5).sum()) >= min_live else np.ones(len(pts))

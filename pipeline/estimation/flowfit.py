@@ -10,7 +10,9 @@ Per frame (``prepare``, run in the motion stage's thread as each frame arrives):
   decluttered version, on which the flow is computed.
 
 A clip whose first frame shows a block codec's grid (:mod:`pipeline.estimation.blocking`)
-is tracked on its frames deblocked: the grid's steps are corners that do not move.
+is tracked on its frames deblocked: the grid's steps are corners that do not move; and its
+tracks are weighted by how little of their window the codec froze (copied unchanged from
+the frame before).
 
 Per pair (``estimate``):
 
@@ -65,7 +67,7 @@ import numpy as np
 
 from pipeline.core import motion
 from pipeline.core.errors import SynthstabError
-from pipeline.estimation.blocking import BLOCKY, blockiness, deblocked
+from pipeline.estimation.blocking import BLOCKY, blockiness, deblocked, frozen_fraction, live_weights
 from pipeline.estimation.classical import FlowTrackEstimator
 from pipeline.estimation.flowfit_numpy import FlowFitWeights, forward, load_inference_weights
 from pipeline.estimation.network_input import (
@@ -161,6 +163,7 @@ class FlowFitFrame:
     corners: np.ndarray | None     # (K, 1, 2) float32 corners of ``track``
     net: np.ndarray                # (S, W') uint8 network image
     net_flow: np.ndarray           # (S, W') uint8 decluttered network image (the flow's input)
+    raw: np.ndarray | None = None  # a blocky clip's tracking image before deblocking (its frozen blocks)
     _clear: np.ndarray | None = None
     _clear_corners: np.ndarray | None = None
     _has_clear_corners: bool = False
@@ -227,6 +230,7 @@ class FlowFitEstimator:
         self._pairs, self._last = 0, None
         self._previous: np.ndarray | None = None  # the last pair motion of this sequence
         self._images: tuple | None = None  # what the last refinement tracked
+        self._weights = None  # and the weights of its tracks (a block codec's frozen blocks), or None
         self._tracks: tuple | None = None  # and its tracks (p0, p1)
         self._confirmed = False  # whether both tracking images agreed on the last refinement
         self._screen = ScreenFixedMap()  # structure fixed to the screen (drops on the lens)
@@ -262,10 +266,11 @@ class FlowFitEstimator:
             gray = cv2.resize(gray, (max(2, round(w * k)), max(2, round(h * k))), interpolation=cv2.INTER_AREA)
         if self.blocky is None:  # decided once, on the clip's first frame (its first keyframe)
             self.blocky = blockiness(gray) >= BLOCKY
+        raw = gray if self.blocky else None
         if self.blocky:
             gray = deblocked(gray)
         net = to_network_gray(gray, self.size, full_frame=True)
-        return FlowFitFrame(gray, find_corners(gray) if self.refine else None, net, declutter(net))
+        return FlowFitFrame(gray, find_corners(gray) if self.refine else None, net, declutter(net), raw)
 
     def prepare_pair(self, prev: FlowFitFrame, curr: FlowFitFrame) -> None:
         """The pair's work that needs no sequence state (DIS flow, FlowFitNet), done ahead.
@@ -314,7 +319,7 @@ class FlowFitEstimator:
         # a refinement both tracking images agree on is not second-guessed: in falling snow the
         # layer "kept" from the previous motion can be the flakes'
         if result.ok and not self._confirmed and self._previous is not None and self._images is not None:
-            result = self._same_layer(result, self._images, self._previous)
+            result = self._same_layer(result, self._images, self._previous, self._weights)
         result = self._past_the_screen(result, prev, curr)
         result = self._multi_frame(result, prev, curr)
         self._previous = result.params if result.ok else None
@@ -344,7 +349,8 @@ class FlowFitEstimator:
         for before, step in reversed(self._clear_history):  # the frame two back, then three back
             chain = chain @ step
             ref = refine_with_tracks(before.clear, curr.clear, before.clear_corners(),
-                                     motion.matrix_to_params((pair @ chain)[:2], w, h))
+                                     motion.matrix_to_params((pair @ chain)[:2], w, h),
+                                     confidence=_frozen_weights(before, curr))
             if not ref.ok:
                 break
             long = _homogeneous(motion.params_to_matrix(ref.params, w, h))
@@ -378,7 +384,8 @@ class FlowFitEstimator:
             past = track_past(prev.track, curr.track, self._screen.mask)
             if not past.ok:  # the scene past the structure was not found: nothing to revise with
                 continue
-            ref = refine_with_tracks(prev.track, curr.track, self._screen.scene_corners(prev.track), past.params)
+            ref = refine_with_tracks(prev.track, curr.track, self._screen.scene_corners(prev.track), past.params,
+                                     confidence=_frozen_weights(prev, curr))
             revised = _motion_of(ref) if ref.ok else past
             if not old.ok or self._held_still(old, revised, prev.track.shape):
                 self._revisions.append((back, revised))
@@ -449,16 +456,17 @@ class FlowFitEstimator:
         return self._klt.estimate(self._klt.prepare(prev.track), self._klt.prepare(curr.track))
 
     @staticmethod
-    def _same_layer(result: PairMotion, images: tuple, previous: np.ndarray) -> PairMotion:
+    def _same_layer(result: PairMotion, images: tuple, previous: np.ndarray, live=None) -> PairMotion:
         """``result``, or the layer the previous pair was on when ``result`` switched layers.
 
-        ``images``: the ``(prev, curr, corners)`` the refinement tracked.
+        ``images``: the ``(prev, curr, corners)`` the refinement tracked; ``live``: its tracks'
+        weights (a block codec's frozen blocks would otherwise be a "layer" standing still).
         """
         prev_img, curr_img, corners = images
         h, w = prev_img.shape
         if corner_distance_px(result.params, previous, w, h) <= LAYER_PX:
             return result
-        kept = refine_with_tracks(prev_img, curr_img, corners, previous)
+        kept = refine_with_tracks(prev_img, curr_img, corners, previous, confidence=live)
         if (kept.ok and kept.n_agreeing >= LAYER_SUPPORT * result.n_inliers
                 and corner_distance_px(kept.params, result.params, w, h) > LAYER_PX):
             return _motion_of(kept)
@@ -484,9 +492,10 @@ class FlowFitEstimator:
         Returns the refinement and the ``(prev image, curr image, corners)`` it tracked.
         """
         particles = sum(self._checks) > 0 and sum(self._checks) >= PARTICLE_FRACTION * len(self._checks)
+        live = self._weights = _frozen_weights(prev, curr)
 
         def track(images):
-            return refine_with_tracks(*images, coarse), images
+            return refine_with_tracks(*images, coarse, confidence=live), images
 
         frame = lambda: self._tracked(track, prev.track, curr.track, lambda: prev.corners)  # noqa: E731
         clear = lambda: self._tracked(track, prev.clear, curr.clear, prev.clear_corners)  # noqa: E731
@@ -517,6 +526,16 @@ class FlowFitEstimator:
             return (framed, on_frame) if looser and not strays else (cleared, on_clear)
         self._confirmed = True
         return (cleared, on_clear) if cleared.standard_error < framed.standard_error else (framed, on_frame)
+
+
+def _frozen_weights(prev: FlowFitFrame, curr: FlowFitFrame):
+    """The weights of tracks from ``prev`` into ``curr`` of a blocky clip, against the blocks
+    its codec froze (:func:`~pipeline.estimation.blocking.live_weights`), as the
+    ``confidence`` of :func:`refine_with_tracks`; None for any other clip."""
+    if prev.raw is None or curr.raw is None:
+        return None
+    frozen = frozen_fraction(prev.raw, curr.raw)
+    return lambda points: live_weights(frozen, points)
 
 
 def _homogeneous(matrix: np.ndarray) -> np.ndarray:

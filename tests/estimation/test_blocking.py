@@ -6,7 +6,7 @@ import pytest
 
 from pipeline.core import degrade
 from pipeline.estimation import make_estimator
-from pipeline.estimation.blocking import BLOCKY, blockiness, deblocked
+from pipeline.estimation.blocking import BLOCKY, blockiness, deblocked, frozen_fraction, live_weights
 from pipeline.estimation.protocol import estimate_motion
 from pipeline.estimation.refine import corner_distance_px
 from pipeline.evaluation.sample import make_shaky_frames
@@ -88,3 +88,38 @@ def test_stabilize_says_when_it_tracked_deblocked_frames(clip, tmp_path, capsys)
         assert main(["stabilize", str(src), "-o", str(tmp_path / f"{name}_out.mp4")]) == 0
         said = "block codec" in capsys.readouterr().err
         assert said == (name == "coded"), name
+
+
+def test_frozen_blocks_are_found_and_the_tracks_on_them_weigh_little():
+    rng = np.random.default_rng(3)
+    prev = rng.integers(0, 256, (120, 160), dtype=np.uint8)
+    curr = np.roll(prev, 2, axis=1)  # the scene moved 2 px ...
+    curr[40:88, 48:112] = prev[40:88, 48:112]  # ... but the codec copied these blocks in place
+    frozen = frozen_fraction(prev, curr)
+    assert frozen.shape == prev.shape and frozen.dtype == np.float32
+    assert frozen[64, 80] == pytest.approx(1.0) and frozen[10, 10] < 0.05
+    points = np.array([[80.0, 64.0], [10.0, 10.0], [150.0, 110.0], [47.0, 64.0]])
+    w = live_weights(frozen, points)
+    assert w[0] < 1e-6 and w[1] > 0.4 and w[2] > 0.4 and 1e-6 < w[3] < w[1]  # the block's rim: in between
+    # frozen everywhere (a camera at rest): every track counts alike
+    np.testing.assert_array_equal(live_weights(frozen_fraction(prev, prev), points), np.ones(4))
+    with pytest.raises(ValueError):
+        frozen_fraction(prev, curr[:, :100])
+
+
+def test_weighting_off_the_frozen_blocks_recovers_more_of_the_motion(monkeypatch):
+    from pipeline.estimation import flowfit
+
+    def errors():
+        out = []
+        for seed in (5, 6, 7):
+            shaky = make_shaky_frames(width=W, height=H, n_frames=24, seed=seed, shake_px=3.0)
+            frames = list(_gray(degrade.block_codec(degrade.night(np.stack(shaky.frames), np.random.default_rng(0)))))
+            out.append(np.mean(corner_distance_px(estimate_motion(iter(frames), make_estimator("learned")).params,
+                                                  shaky.pair_params, W, H)))
+        return np.mean(out)
+
+    weighted = errors()
+    monkeypatch.setattr(flowfit, "_frozen_weights", lambda prev, curr: None)  # every track alike, as before
+    plain = errors()
+    assert weighted < 0.9 * plain
