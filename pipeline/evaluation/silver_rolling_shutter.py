@@ -38,7 +38,7 @@ import numpy as np
 from pipeline.core.layout import SyntheticVideo
 from pipeline.evaluation import baselines
 from pipeline.evaluation.yardstick import rolling_shutter as bed
-from pipeline.evaluation.yardstick.measures import VIDSTAB_OPTIONS, residual_measures
+from pipeline.evaluation.yardstick.measures import residual_measures
 from pipeline.evaluation.yardstick.run import VIDSTAB
 
 __all__ = ["silver_measures", "measure_video", "run_silver_rolling_shutter", "vibrating", "held_out_recipe", "SEED_BASE"]
@@ -110,18 +110,9 @@ def measure_video(folder: Path, recipe, timeline) -> dict[str, dict]:
         if method == "default":
             measured[method].update(est_readout_ms=result.readout_ms, rectified=result.rolling_rows)
     if baselines.has_vidstab():
-        backward = _vidstab_backward(video, folder, recipe.fps, len(depth), width, height)
+        backward = bed.vidstab_backward(video, folder, len(depth), width, height, fps=recipe.fps)
         measured[VIDSTAB] = silver_measures(depth, timeline, backward, width, height)
     return measured
-
-
-def _vidstab_backward(video: Path, folder: Path, fps: float, n_frames: int, width: int, height: int):
-    """vid.stab's backward maps on ``video`` (:func:`pipeline.evaluation.baselines.vidstab_maps`)."""
-    opts = VIDSTAB_OPTIONS
-    trf = baselines.vidstab_detect(video, folder / "vidstab.trf", shakiness=opts["shakiness"], accuracy=opts["accuracy"])
-    maps = baselines.vidstab_maps(trf, n_frames, width, height, fps=fps, smoothing=opts["smoothing"],
-                                  optzoom=opts["optzoom"])
-    return lambda i, q: q @ maps[i][:, :2].T + maps[i][:, 2]
 
 
 def run_silver_rolling_shutter(*, conditions: Sequence[str] = ("normal", "fog", "rain", "snow", "night"),

@@ -135,11 +135,13 @@ def measure_vidstab(degraded_video: Path, work: Path, traj: Trajectory, clean: n
     border = baselines.vidstab_border_mask(trf, n, w, h, **replay)
     valid = np.stack([cv2.erode((~b).astype(np.uint8) * 255, np.ones((5, 5), np.uint8)) for b in border])
     measured = register_outputs(references, outputs, valid)
-    measures = residual_measures(measured if seen is None else measured @ np.linalg.inv(traj.shake) @ seen, w, h)
-    # vid.stab's input -> output map is T_i S_i^-1: its border by the same rule as ours (the
-    # table's number); the rim mask flags a superset (conservative by under a pixel).
+    # vid.stab's input -> output map is T_i S_i^-1 (the clean frames show S_i = traj.shake)
+    input_to_output = measured @ np.linalg.inv(traj.shake)
+    measures = residual_measures(measured if seen is None else input_to_output @ seen, w, h)
+    # its border by the same rule as ours (the table's number); the rim mask flags a superset
+    # (conservative by under a pixel)
     ok = np.isfinite(measured).all(axis=(1, 2))
-    analytic_border = border_from_matrices(measured[ok] @ np.linalg.inv(traj.shake[ok]), w, h)
+    analytic_border = border_from_matrices(input_to_output[ok], w, h)
     extra = {"border": float(analytic_border.mean()) if ok.any() else None,
              "border_mask": float(border.any(axis=(1, 2)).mean())}
     if seen is not None:

@@ -35,13 +35,15 @@ its per-band displacements.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
 
 from pipeline.core import degrade, motion
+from pipeline.evaluation import baselines
 from pipeline.evaluation.yardstick.conditions import NIGHT_OFFSETS, canonical, condition_rng, lit_still
-from pipeline.evaluation.yardstick.measures import residual_measures
+from pipeline.evaluation.yardstick.measures import VIDSTAB_OPTIONS, residual_measures
 from pipeline.evaluation.yardstick.rendering import Scene, sample_spline, spline_coefficients, still_trajectory
 from pipeline.evaluation.yardstick.trajectory import (
     DEFAULT_FPS,
@@ -266,6 +268,18 @@ def run_backward(result):
 
     matrices, rows = result.row_corrections
     return lambda i, q: rs_warp.backward_points(q, matrices[i], rows)
+
+
+def vidstab_backward(video, work, n_frames: int, width: int, height: int, *, fps: float):
+    """vid.stab's backward map on ``video`` (its ``.trf`` written in folder ``work``), from its
+    transforms replayed on coded probes (:func:`pipeline.evaluation.baselines.vidstab_maps`),
+    with the yardstick's options (:data:`~pipeline.evaluation.yardstick.measures.VIDSTAB_OPTIONS`)."""
+    opts = VIDSTAB_OPTIONS
+    trf = baselines.vidstab_detect(video, Path(work) / "vidstab.trf", shakiness=opts["shakiness"],
+                                   accuracy=opts["accuracy"])
+    maps = baselines.vidstab_maps(trf, n_frames, width, height, fps=fps, smoothing=opts["smoothing"],
+                                  optzoom=opts["optzoom"])
+    return lambda i, q: q @ maps[i][:, :2].T + maps[i][:, 2]
 
 
 def similarity_backward(matrices: np.ndarray):

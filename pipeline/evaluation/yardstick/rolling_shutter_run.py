@@ -171,16 +171,6 @@ def _vidstab_measures(video: Path, work: Path, traj, clean: np.ndarray, referenc
     return registered_measures(references, outputs, valid, w, h)
 
 
-def _vidstab_backward(video: Path, work: Path, traj):
-    """vid.stab's backward map on ``video``, from its transforms replayed on coded probes
-    (:func:`pipeline.evaluation.baselines.vidstab_maps`)."""
-    opts = VIDSTAB_OPTIONS
-    trf = baselines.vidstab_detect(video, work / "vidstab.trf", shakiness=opts["shakiness"], accuracy=opts["accuracy"])
-    maps = baselines.vidstab_maps(trf, traj.n_frames, traj.width, traj.height, fps=traj.fps,
-                                  smoothing=opts["smoothing"], optzoom=opts["optzoom"])
-    return lambda i, q: q @ maps[i][:, :2].T + maps[i][:, 2]
-
-
 def registered_measures(references: np.ndarray, outputs: np.ndarray, valid: np.ndarray | None,
                         width: int, height: int) -> dict:
     """Shake and wobble of output frames registered to their intended views (per frame, then per band)."""
@@ -236,8 +226,9 @@ def _measure_all(methods: Sequence[str], video: Path, work: Path, traj, clean: n
             rows[RS_METHOD]["border"] = float(np.mean([rs_warp.border_rows(m, ours.rows, traj.width, traj.height)
                                                        for m in ours.matrices]))
     if VIDSTAB in methods:
-        if len(offsets) > 1:  # blurred frames: its exact maps (registering ghosted bands reads ~0.06 px of wobble)
-            rows[VIDSTAB] = bed.analytic_measures(traj, _vidstab_backward(video, work, traj), offsets)
+        if len(offsets) > 1:  # blurred frames: its exact maps (registering ghosted bands reads 0.07 px of wobble)
+            backward = bed.vidstab_backward(video, work, traj.n_frames, traj.width, traj.height, fps=traj.fps)
+            rows[VIDSTAB] = bed.analytic_measures(traj, backward, offsets)
         else:
             rows[VIDSTAB] = _vidstab_measures(video, work, traj, clean, references)
     return rows
