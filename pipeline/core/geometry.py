@@ -11,6 +11,8 @@ One home for the small ideas that several layers need:
   velocity has zero residual everywhere;
 - the k-th forward difference as a sparse matrix (:func:`difference_matrix`), the
   smoothness terms of the path planner;
+- a 2x3 affine map as its 3x3 homogeneous matrix (:func:`homogeneous`), so maps chain
+  and invert with ``@`` and ``np.linalg.inv``;
 - the centre rows of equal horizontal bands of a frame (:func:`band_centres`), where a
   rolling shutter's row-band motions are measured and rendered;
 - the median of residuals and similarities (:func:`median`): ``np.median``'s number
@@ -40,6 +42,20 @@ def _affine(maps, name: str) -> np.ndarray:
     if m.ndim < 2 or m.shape[-2:] not in ((2, 3), (3, 3)):
         raise ValueError(f"{name} must be (..., 2, 3) or (..., 3, 3) pixel maps, got shape {m.shape}")
     return m[..., :2, :]
+
+
+def homogeneous(maps) -> np.ndarray:
+    """``(..., 3, 3)`` float64 homogeneous matrices of ``(..., 2, 3)`` or ``(..., 3, 3)`` affine maps.
+
+    A 2x3 map gains the row ``0, 0, 1``; a 3x3 map comes back as it is (as float64).
+    """
+    m = np.asarray(maps, dtype=np.float64)
+    if m.ndim < 2 or m.shape[-2:] not in ((2, 3), (3, 3)):
+        raise ValueError(f"maps must be (..., 2, 3) or (..., 3, 3) affine maps, got shape {m.shape}")
+    if m.shape[-2] == 3:
+        return m
+    bottom = np.broadcast_to(np.array([0.0, 0.0, 1.0]), m.shape[:-2] + (1, 3))
+    return np.concatenate([m, bottom], axis=-2)
 
 
 def corner_distances(a, b, width: int, height: int) -> np.ndarray:

@@ -65,7 +65,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from pipeline.core import motion
+from pipeline.core import geometry, motion
 from pipeline.core.errors import SynthstabError
 from pipeline.estimation.blocking import BLOCKY, blockiness, deblocked, frozen_fraction, live_weights
 from pipeline.estimation.classical import FlowTrackEstimator
@@ -344,7 +344,7 @@ class FlowFitEstimator:
                 or curr.clutter() < MULTI_FRAME_MIN_CLUTTER):
             self._clear_history.clear()
             return result
-        pair = _homogeneous(motion.params_to_matrix(result.params, w, h))
+        pair = geometry.homogeneous(motion.params_to_matrix(result.params, w, h))
         estimates, chain = [result.params], np.eye(3)
         for before, step in reversed(self._clear_history):  # the frame two back, then three back
             chain = chain @ step
@@ -353,14 +353,14 @@ class FlowFitEstimator:
                                      confidence=_frozen_weights(before, curr))
             if not ref.ok:
                 break
-            long = _homogeneous(motion.params_to_matrix(ref.params, w, h))
+            long = geometry.homogeneous(motion.params_to_matrix(ref.params, w, h))
             implied = motion.matrix_to_params((long @ np.linalg.inv(chain))[:2], w, h)
             if corner_distance_px(implied, result.params, w, h) <= MULTI_FRAME_AGREE_PX:
                 estimates.append(implied)
         if len(estimates) > 1:
             result = PairMotion(params=np.mean(estimates, axis=0), ok=True, n_matches=result.n_matches,
                                 n_inliers=result.n_inliers)
-        self._clear_history.append((prev, _homogeneous(motion.params_to_matrix(result.params, w, h))))
+        self._clear_history.append((prev, geometry.homogeneous(motion.params_to_matrix(result.params, w, h))))
         return result
 
     def take_revisions(self) -> list[tuple[int, PairMotion]]:
@@ -536,11 +536,6 @@ def _frozen_weights(prev: FlowFitFrame, curr: FlowFitFrame):
         return None
     frozen = frozen_fraction(prev.raw, curr.raw)
     return lambda points: live_weights(frozen, points)
-
-
-def _homogeneous(matrix: np.ndarray) -> np.ndarray:
-    """A 2x3 affine matrix as 3x3."""
-    return np.vstack([matrix, [0.0, 0.0, 1.0]])
 
 
 def _motion_of(ref) -> PairMotion:

@@ -92,12 +92,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pipeline.core import degrade, motion
+from pipeline.core import degrade, geometry, motion
 from pipeline.core.errors import SynthstabError
 from pipeline.evaluation.yardstick import conditions as weather
 from pipeline.evaluation.yardstick.rendering import (Scene, pick_scenes, render_exact, render_views,
                                                      spline_coefficients, still_trajectory)
-from pipeline.evaluation.yardstick.trajectory import DEFAULT_FPS, MotionSpec, Trajectory, full_maps, make_trajectory
+from pipeline.evaluation.yardstick.trajectory import DEFAULT_FPS, MotionSpec, Trajectory, make_trajectory
 from pipeline.evaluation.fill_tables import FILLS, NAIVE, ORACLE, OURS, number, summarise
 from pipeline.stabilizer import fill, warp
 
@@ -247,7 +247,7 @@ def _grid(width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
 def inside(matrix: np.ndarray, width: int, height: int, src_width: int, src_height: int) -> np.ndarray:
     """(height, width) bool: output pixels whose centre maps, by the inverse of ``matrix``
     (source -> output), inside the source's pixel-centre rectangle."""
-    inv = np.linalg.inv(full_maps(matrix))
+    inv = np.linalg.inv(geometry.homogeneous(matrix))
     xs, ys = _grid(width, height)
     qx = inv[0, 0] * xs + inv[0, 1] * ys + inv[0, 2]
     qy = inv[1, 0] * xs + inv[1, 1] * ys + inv[1, 2]
@@ -274,7 +274,7 @@ def truth_luma(corrections: np.ndarray, *, width: int, height: int, pad: int, se
     truth : (N, H, W) float32 luma; valid : (N, H, W) bool, where the preimage lies on the
     padded sensor (the truth is defined; the other pixels are not scored).
     """
-    c = full_maps(corrections)
+    c = geometry.homogeneous(corrections)
     n = len(c)
     ws, hs = width + 2 * pad, height + 2 * pad
     valid = np.stack([inside(ci @ shift(-pad), width, height, ws, hs) for ci in c])
@@ -283,7 +283,7 @@ def truth_luma(corrections: np.ndarray, *, width: int, height: int, pad: int, se
         if still is None or frames is None:
             raise ValueError("truth_luma needs the padded sensor frames, or the still and its frame maps")
         coeffs = spline_coefficients(still)
-        maps = c @ full_maps(frames)
+        maps = c @ geometry.homogeneous(frames)
         for a in range(0, n, _CHUNK):  # clipped as the frames are, not rounded
             truth[a:a + _CHUNK] = luma(np.clip(render_exact(coeffs, maps[a:a + _CHUNK], width, height), 0, 255))
     else:
@@ -325,9 +325,9 @@ def ours_fill(planes: Sequence[np.ndarray], corrections: np.ndarray, pairs: Sequ
               ok: np.ndarray | None = None, cuts: np.ndarray | None = None) -> FillRun:
     """:func:`pipeline.stabilizer.fill.fill_frame` over a clip, its sources as the driver builds
     them: ``C_i @ chain(j -> i)`` of the pair maps ``pairs[k]`` (frame k -> k + 1, 3x3)."""
-    c = full_maps(corrections)
+    c = geometry.homogeneous(corrections)
     n = len(planes)
-    pairs = [full_maps(p) for p in pairs]
+    pairs = [geometry.homogeneous(p) for p in pairs]
     ys, filled, stats = [], [], []
     for i in range(n):
         sources = [fill.Source(planes[j], (c[i] @ fill.chain_matrix(pairs, i, j))[:2])
@@ -341,7 +341,7 @@ def ours_fill(planes: Sequence[np.ndarray], corrections: np.ndarray, pairs: Sequ
 
 def exact_pairs(frames: np.ndarray) -> list[np.ndarray]:
     """Exact pair maps ``F_{k+1} F_k^-1`` (frame k -> frame k + 1) of still -> frame maps."""
-    f = full_maps(frames)
+    f = geometry.homogeneous(frames)
     return [f[k + 1] @ np.linalg.inv(f[k]) for k in range(len(f) - 1)]
 
 
@@ -352,7 +352,7 @@ def uncovered(matrix: np.ndarray, width: int, height: int) -> np.ndarray:
 
 def naive_fills(planes: Sequence[np.ndarray], corrections: np.ndarray) -> dict[str, np.ndarray]:
     """The naive fills' output luma, (N, H, W) uint8 each (module docstring)."""
-    c = full_maps(corrections)
+    c = geometry.homogeneous(corrections)
     out: dict[str, list] = {name: [] for name in NAIVE}
     previous = None
     for planes_i, ci in zip(planes, c):
@@ -427,7 +427,7 @@ def score_clip(truth: np.ndarray, valid: np.ndarray, filled: np.ndarray, outputs
     n, h, w = truth.shape
     measured = (filled > FILLED) & valid
     own_px = (filled <= 0) & valid
-    k = full_maps(output_maps)
+    k = geometry.homogeneous(output_maps)
     beyond = (filled >= 1) & valid
     sums = {name: {"sq": 0.0, "sq_beyond": 0.0, "ssim": 0.0, "flick": 0.0} for name in outputs}
     own_sq, own_count = 0.0, 0
@@ -485,14 +485,14 @@ def score_clip(truth: np.ndarray, valid: np.ndarray, filled: np.ndarray, outputs
 def plan_corrections(plan, width: int, height: int) -> np.ndarray:
     """(N, 3, 3) crop-free corrections of a plan: ``inv(crop_matrix(crop_i)) @ matrices[i]``
     (what :meth:`pipeline.stabilizer.rolling.RollingPlanner.correction` hands to the fill)."""
-    m = full_maps(plan.matrices)
+    m = geometry.homogeneous(plan.matrices)
     crops = plan.crops if plan.crops is not None else np.full(len(m), float(plan.crop))
     return np.stack([np.linalg.inv(warp.crop_matrix(float(r), width, height)) @ mi for r, mi in zip(crops, m)])
 
 
 def track_pairs(track) -> list[np.ndarray]:
     """3x3 pair maps (frame k -> k + 1) of a motion track, one by one as the planner builds them."""
-    return [full_maps(motion.params_to_matrix(p, track.width, track.height)) for p in np.asarray(track.params)]
+    return [geometry.homogeneous(motion.params_to_matrix(p, track.width, track.height)) for p in np.asarray(track.params)]
 
 
 def _stats_difference(mine: list, theirs: list) -> dict:
@@ -604,7 +604,7 @@ def measure_condition(scene: Scene, traj: Trajectory, condition: str, work: Path
         truth, valid = truth_luma(corr, width=w, height=h, pad=pad, still=scene.image, frames=frames)
     else:
         truth, valid = truth_luma(corr, width=w, height=h, pad=pad, sensor=sensor[:n])
-    scores = score_clip(truth, valid, run.ours.filled, outputs, corr @ full_maps(frames))
+    scores = score_clip(truth, valid, run.ours.filled, outputs, corr @ geometry.homogeneous(frames))
     return fill_row(run, scores, valid, scene=scene.key, condition=condition)
 
 

@@ -26,7 +26,7 @@ from collections import defaultdict
 import cv2
 import numpy as np
 
-from pipeline.core import motion, tables
+from pipeline.core import geometry, motion, tables
 from pipeline.core.conditions import HARD_CONDITIONS
 from pipeline.core.flow import end_point_error, from_hwc
 from pipeline.estimation.dense_flow import FLOW_METHODS, LEARNED_FLOW, check_gray_pair, learned_flow
@@ -116,7 +116,7 @@ def real_flow_pairs(clip_paths, *, pairs_per_clip: int = 4, conditions=None, see
         sw, sh = int(round(w * k)), int(round(h * k))
         # the warp in the scored frame: S A S^-1 with S the (pixel-centre exact) resize
         s = np.array([[sw / w, 0, 0.5 * sw / w - 0.5], [0, sh / h, 0.5 * sh / h - 0.5], [0, 0, 1]])
-        a_full = np.vstack([motion.params_to_matrix(true, w, h), [0, 0, 1]])
+        a_full = geometry.homogeneous(motion.params_to_matrix(true, w, h))
         scaled = (s @ a_full @ np.linalg.inv(s))[:2]
         g0 = cv2.resize(cv2.cvtColor(a, cv2.COLOR_BGR2GRAY), (sw, sh), interpolation=cv2.INTER_AREA)
         g1 = cv2.resize(cv2.cvtColor(b, cv2.COLOR_BGR2GRAY), (sw, sh), interpolation=cv2.INTER_AREA)

@@ -39,6 +39,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from pipeline.core import geometry
 from pipeline.core.threads import opencv_threads, single_threaded_blas
 
 # Frames are scored at this longer side: metrics are scale-free (shake is reported in input
@@ -256,7 +257,7 @@ def fit_homography(
         sim, sim_mask = cv2.estimateAffinePartial2D(src, dst, method=cv2.RANSAC, ransacReprojThreshold=ransac_px,
                                                     maxIters=2000, confidence=0.995, refineIters=10)
         if sim is not None and sim_mask is not None and int(sim_mask.sum()) >= SIMILARITY_SHARE * int(mask.sum()):
-            sim_h = np.vstack([sim, [0.0, 0.0, 1.0]])
+            sim_h = geometry.homogeneous(sim)
             if np.all(np.isfinite(sim_h)) and plausible_homography(sim_h, feat_a.width, feat_a.height):
                 return sim_h
     return hom

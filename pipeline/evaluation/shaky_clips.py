@@ -15,7 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pipeline.core import motion
+from pipeline.core import geometry, motion
 from pipeline.core.video_io import VideoWriter
 from pipeline.evaluation.sample import textured_canvas
 
@@ -68,7 +68,7 @@ def write_shaky_video(path: str | os.PathLike, *, width: int, height: int, n_fra
     to_canvas = np.linalg.inv(origin)
     with VideoWriter(path, fps=fps, width=width, height=height, crf=crf, preset=preset) as writer:
         for i in range(n_frames):
-            full = np.vstack([mats[i], [0, 0, 1.0]]) @ to_canvas
+            full = geometry.homogeneous(mats[i]) @ to_canvas
             writer.write(cv2.warpAffine(canvas, full[:2], (width, height), flags=cv2.INTER_LINEAR,
                                         borderMode=cv2.BORDER_REFLECT))
     return path

@@ -30,10 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.core import motion
+from pipeline.core import geometry, motion
 from pipeline.evaluation import fill_quality as fq
 from pipeline.evaluation import fill_tables
-from pipeline.evaluation.yardstick.trajectory import full_maps
 
 __all__ = ["render_sensor_video", "measure_clip", "run_silver_fill", "SEED_BASE"]
 
@@ -83,8 +82,8 @@ def _world_to_output(corrections: np.ndarray, poses: np.ndarray, K: np.ndarray, 
     params = np.where(np.isfinite(params), params, motion.IDENTITY)
     chain = [np.eye(3)]
     for p in params:
-        chain.append(full_maps(motion.params_to_matrix(p, width, height)) @ chain[-1])
-    return full_maps(corrections) @ np.stack(chain)[:len(corrections)]
+        chain.append(geometry.homogeneous(motion.params_to_matrix(p, width, height)) @ chain[-1])
+    return geometry.homogeneous(corrections) @ np.stack(chain)[:len(corrections)]
 
 
 def measure_clip(recipe, work: Path, *, pad: int, motion_method: str | None = None) -> dict:

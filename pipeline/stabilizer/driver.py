@@ -47,7 +47,7 @@ from typing import Any, BinaryIO, Callable
 
 import numpy as np
 
-from pipeline.core import motion, video_io
+from pipeline.core import geometry, motion, video_io
 from pipeline.core.atomic import atomic_write_text
 from pipeline.core.errors import SynthstabError, VideoError
 from pipeline.core.prefetch import prefetch
@@ -401,7 +401,7 @@ def _handover(held: dict, i: int, planner: RollingPlanner, fill_mode: str = "non
     if fill_mode == "none":
         return item, planner.matrix(i), None
     correction = planner.correction(i)
-    full = np.vstack([correction, [0.0, 0.0, 1.0]])
+    full = geometry.homogeneous(correction)
     sources = []
     w, h = planner.width, planner.height
     # a frame that covers the whole output needs no neighbour

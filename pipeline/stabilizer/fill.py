@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from pipeline.core import geometry
 from pipeline.stabilizer import fill_align, warp
 
 #: Time offsets of the neighbours tried, nearest first, each on both sides (past first):
@@ -405,7 +406,7 @@ class _Frame:
         ys = ey0 + r * np.arange(size[1]) + offset
 
         def on_grid(j: int) -> tuple[np.ndarray, np.ndarray]:  # source j's 8-bit luma and where it shows
-            to_grid = (reduce @ np.vstack([self.plane_maps(j, 0, 0)[0], [0.0, 0.0, 1.0]]))[:2]
+            to_grid = (reduce @ geometry.homogeneous(self.plane_maps(j, 0, 0)[0]))[:2]
             luma = cv2.warpAffine(self.planes(j)[0], to_grid, size, flags=cv2.INTER_LINEAR,
                                   borderMode=cv2.BORDER_REPLICATE)
             luma = luma if luma.dtype == np.uint8 else cv2.convertScaleAbs(luma, alpha=1.0 / self.scale)

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.core import motion
+from pipeline.core import geometry, motion
 from pipeline.estimation.protocol import MotionTrack, PairMotion
 from pipeline.stabilizer import planner, warp
 from pipeline.stabilizer.cuts import NEIGHBOURHOOD, find_cuts
@@ -248,7 +248,7 @@ class RollingPlanner:
             ratio = float(crops[frame]) if crops is not None else float(self._plan.crop)
         else:
             ratio = float(self._crops[frame])
-        full = np.vstack([self._matrices[frame], [0.0, 0.0, 1.0]])
+        full = geometry.homogeneous(self._matrices[frame])
         return (np.linalg.inv(warp.crop_matrix(ratio, self.width, self.height)) @ full)[:2]
 
     def neighbour_maps(self, frame: int, offsets: list[int]) -> list[tuple[int, np.ndarray]]:
@@ -279,7 +279,7 @@ class RollingPlanner:
         """Pair ``k``'s 3x3 map (frame k -> k + 1) and its inverse, cached."""
         cached = self._pair_cache.get(k)
         if cached is None:
-            m = np.vstack([motion.params_to_matrix(self._params[k], self.width, self.height), [0.0, 0.0, 1.0]])
+            m = geometry.homogeneous(motion.params_to_matrix(self._params[k], self.width, self.height))
             cached = (m, np.linalg.inv(m))
             self._pair_cache[k] = cached
             self._pair_cache.pop(k - 64, None)  # neighbours reach at most a few dozen frames back

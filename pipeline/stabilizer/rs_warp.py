@@ -22,7 +22,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from pipeline.core import motion
+from pipeline.core import geometry, motion
 from pipeline.stabilizer.warp import crop_matrix
 
 #: Output pixels between the nodes of the coarse map grid (the maps are smooth in x and
@@ -58,8 +58,7 @@ def rectifying_corrections(delta: np.ndarray, row_samples: np.ndarray, reference
     rows = np.asarray(row_samples, dtype=np.float64).reshape(-1, 4)
     ref = np.asarray(reference_sample, dtype=np.float64).reshape(4)
     corrections = motion.additive_to_matrix(delta[None] + ref[None] - rows, width, height)
-    full = np.concatenate([corrections, np.tile([[[0.0, 0.0, 1.0]]], (len(rows), 1, 1))], axis=1)
-    return (crop_matrix(crop, width, height)[None] @ full)[:, :2, :]
+    return (crop_matrix(crop, width, height)[None] @ geometry.homogeneous(corrections))[:, :2, :]
 
 
 def _check_bands(matrices: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -16,7 +16,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from pipeline.core import motion
+from pipeline.core import geometry, motion
 
 
 def _half_extents(width: int, height: int) -> np.ndarray:
@@ -112,7 +112,7 @@ def output_matrices(corrections: np.ndarray, crop: float | np.ndarray, width: in
     """Compose corrections with the crop zoom: (N, 2, 3) input -> output pixel maps
     (``crop`` one ratio, or one per frame)."""
     m = np.asarray(corrections, dtype=np.float64).reshape(-1, 2, 3)
-    full = np.concatenate([m, np.tile([[[0.0, 0.0, 1.0]]], (len(m), 1, 1))], axis=1)
+    full = geometry.homogeneous(m)
     if np.ndim(crop) == 0:
         return (crop_matrix(crop, width, height)[None] @ full)[:, :2, :]
     zooms = np.stack([crop_matrix(float(r), width, height) for r in np.asarray(crop).reshape(-1)])
@@ -134,7 +134,7 @@ def chroma_matrix(matrix: np.ndarray) -> np.ndarray:
     moves it), so ``M_c(c) = (M (2 c + 0.5) - 0.5) / 2``.
     """
     s = np.array([[2.0, 0.0, 0.5], [0.0, 2.0, 0.5], [0.0, 0.0, 1.0]])
-    full = np.vstack([np.asarray(matrix, dtype=np.float64).reshape(2, 3), [0.0, 0.0, 1.0]])
+    full = geometry.homogeneous(np.asarray(matrix, dtype=np.float64).reshape(2, 3))
     return (np.linalg.inv(s) @ full @ s)[:2]
 
 

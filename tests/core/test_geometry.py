@@ -39,6 +39,23 @@ def test_corner_distances_broadcast_and_accept_both_map_shapes():
         geometry.corner_distances(np.zeros((5, 4)), b, W, H)
 
 
+def test_homogeneous_adds_the_bottom_row_so_maps_chain_and_invert():
+    rng = np.random.default_rng(1)
+    a = rng.normal(0, 1, (4, 2, 3)).astype(np.float32)
+    full = geometry.homogeneous(a)
+    assert full.shape == (4, 3, 3) and full.dtype == np.float64
+    np.testing.assert_array_equal(full[:, :2], a)
+    np.testing.assert_array_equal(full[:, 2], np.tile([0.0, 0.0, 1.0], (4, 1)))
+    np.testing.assert_array_equal(geometry.homogeneous(full), full)  # a 3x3 map comes back as it is
+    one = geometry.homogeneous(a[0])
+    assert one.shape == (3, 3)
+    # the chain of two maps is their product: x -> A (B x)
+    x = np.array([5.0, 7.0, 1.0])
+    np.testing.assert_allclose((full[0] @ full[1] @ x)[:2], a[0] @ np.append(a[1] @ x, 1.0), rtol=1e-5)
+    with pytest.raises(ValueError, match="affine maps"):
+        geometry.homogeneous(np.zeros((3, 4)))
+
+
 def test_high_pass_removes_constant_velocity_everywhere_and_keeps_the_shape():
     t = np.arange(40.0)
     line = np.stack([3.0 + 0.7 * t, -2.0 * t], axis=1)

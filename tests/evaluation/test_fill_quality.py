@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 
 from pipeline import cli
+from pipeline.core import geometry
 from pipeline.core.atomic import strict_json_dumps
 from pipeline.evaluation import fill_quality as fq
 from pipeline.evaluation import fill_tables
 from pipeline.evaluation import yardstick as Y
 from pipeline.evaluation.sample import textured_canvas
 from pipeline.evaluation.yardstick.rendering import still_trajectory
-from pipeline.evaluation.yardstick.trajectory import full_maps
 
 W, H, N = 96, 64, 14
 SPEC = Y.MotionSpec(shake_px=24.0, shake_deg=1.5)  # at 270 px; ~6 px and 1.5 deg at 64 px: a real ring
@@ -91,7 +91,7 @@ def test_our_fill_with_exact_motion_beats_every_naive_fill_by_far(world):
     ours = fq.ours_fill(planes, corrections, fq.exact_pairs(frames))
     outputs = {fq.OURS: ours.y, **fq.naive_fills(planes, corrections)}
     truth, valid = fq.truth_luma(corrections, width=W, height=H, pad=pad, still=scene.image, frames=frames)
-    scores = fq.score_clip(truth, valid, ours.filled, outputs, corrections @ full_maps(frames))
+    scores = fq.score_clip(truth, valid, ours.filled, outputs, corrections @ geometry.homogeneous(frames))
     got = {k: v["psnr"] for k, v in scores["fills"].items()}
     assert scores["filled_fraction"] > 0.03
     assert got[fq.OURS] > 30
@@ -100,7 +100,7 @@ def test_our_fill_with_exact_motion_beats_every_naive_fill_by_far(world):
     assert scores["fills"][fq.OURS]["ssim"] > max(scores["fills"][k]["ssim"] for k in fq.NAIVE)
     # with wrong motion (every pair the identity) the same fill is no longer good
     wrong = fq.ours_fill(planes, corrections, [np.eye(3)] * (N - 1))
-    bad = fq.score_clip(truth, valid, wrong.filled, {fq.OURS: wrong.y}, corrections @ full_maps(frames))
+    bad = fq.score_clip(truth, valid, wrong.filled, {fq.OURS: wrong.y}, corrections @ geometry.homogeneous(frames))
     assert bad["fills"][fq.OURS]["psnr"] < got[fq.OURS] - 5
 
 
@@ -146,7 +146,7 @@ def test_flicker_is_motion_compensated(world):
     filled = np.zeros((N, H, W), np.float32)
     filled[:, :, :12] = 1.0  # pretend the left strip was filled
     frozen = np.repeat(truth[:1], N, axis=0)  # a border that never moves while the world does
-    s = fq.score_clip(truth, valid, filled, {"perfect": truth, "frozen": frozen}, full_maps(frames), own="perfect")
+    s = fq.score_clip(truth, valid, filled, {"perfect": truth, "frozen": frozen}, geometry.homogeneous(frames), own="perfect")
     assert s["fills"]["perfect"]["psnr"] == float("inf")
     assert s["fills"]["perfect"]["flicker"] == pytest.approx(s["truth_flicker"])
     assert s["previous_truth_psnr"] > 25  # the world barely changes once its motion is compensated

@@ -12,7 +12,7 @@ from pipeline.core import geometry, motion, video_io
 from pipeline.evaluation import baselines
 from pipeline.evaluation import yardstick as Y
 from pipeline.evaluation.sample import textured_canvas
-from pipeline.evaluation.yardstick import conditions, registration, rendering, trajectory
+from pipeline.evaluation.yardstick import conditions, registration, rendering
 
 W, H, N = 160, 90, 30
 
@@ -73,7 +73,7 @@ def test_registration_of_intended_and_shaky_views_is_exact(tiny):
     zoom = _zoom(1.1)
     gray = cv2.cvtColor(scene.image, cv2.COLOR_BGR2GRAY)
     still = rendering.still_trajectory(scene.image, traj)
-    outputs = Y.render_exact(rendering.spline_coefficients(gray), trajectory.full_maps(zoom)[None] @ still.intended,
+    outputs = Y.render_exact(rendering.spline_coefficients(gray), geometry.homogeneous(zoom)[None] @ still.intended,
                              W, H)[..., 0]
     perfect = Y.register_outputs(refs, outputs)
     assert corner_rms(perfect, np.tile(zoom, (N, 1, 1))).max() < 0.01

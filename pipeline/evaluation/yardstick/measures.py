@@ -19,7 +19,7 @@ import numpy as np
 from pipeline.core import geometry, motion, video_io
 from pipeline.evaluation import baselines
 from pipeline.evaluation.yardstick.registration import gray_frames, register_outputs, valid_mask
-from pipeline.evaluation.yardstick.trajectory import Trajectory, full_maps
+from pipeline.evaluation.yardstick.trajectory import Trajectory
 
 #: Moving-average window (frames) of the high-pass that separates shake from intended motion.
 HP_WINDOW = 15
@@ -36,7 +36,7 @@ def residual_measures(view_to_output: np.ndarray, width: int, height: int, *, wi
     :func:`pipeline.core.motion.matrix_to_params`). Frames whose map is NaN (a failed
     registration) are left out and counted in ``failed``.
     """
-    t = full_maps(view_to_output)[:, :2, :]
+    t = geometry.homogeneous(view_to_output)[:, :2, :]
     ok = np.isfinite(t).all(axis=(1, 2))
     params = motion.matrix_to_params(t[ok], width, height)
     sim = motion.params_to_matrix(params, width, height)
@@ -54,7 +54,7 @@ def residual_measures(view_to_output: np.ndarray, width: int, height: int, *, wi
 def border_from_matrices(input_to_output: np.ndarray, width: int, height: int, *,
                          tolerance: float = BORDER_TOLERANCE_PX) -> np.ndarray:
     """(N,) bool: output frames of which some pixel maps outside the input (more than ``tolerance``)."""
-    inv = np.linalg.inv(full_maps(input_to_output))
+    inv = np.linalg.inv(geometry.homogeneous(input_to_output))
     q = geometry.frame_corners(width, height)
     src = np.einsum("nij,kj->nki", inv[:, :2, :2], q) + inv[:, None, :2, 2]
     lo, hi = -tolerance, np.array([width - 1.0, height - 1.0]) + tolerance
@@ -82,7 +82,7 @@ def measure_ours(method: str, degraded_video: Path, work: Path, traj: Trajectory
     out = work / f"{method}.mp4"
     result = stabilize_video(degraded_video, out, motion_method=method, weights=weights, lookahead=lookahead)
     w, h = traj.width, traj.height
-    m = full_maps(result.plan.matrices)
+    m = geometry.homogeneous(result.plan.matrices)
     measures = residual_measures(m @ (traj.shake if seen is None else seen), w, h)
     view_to_output = m @ traj.shake  # the clean frames' maps, which the checks below register
     extra = {"border": float(np.mean(border_from_matrices(m, w, h))), "crop": float(result.plan.crop),

@@ -10,8 +10,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from pipeline.core import motion
-from pipeline.evaluation.yardstick.trajectory import full_maps
+from pipeline.core import geometry, motion
 
 #: Minimum normalised correlation of a registered frame with its reference; below it the
 #: frame counts as failed (NaN) rather than as a wrong measurement.
@@ -62,7 +61,7 @@ def _refine(reference: np.ndarray, moving: np.ndarray, mask: np.ndarray | None, 
 
     h, w = reference.shape
     c = motion.image_centre(w, h)
-    t = full_maps(np.asarray(start, dtype=np.float64))
+    t = geometry.homogeneous(np.asarray(start, dtype=np.float64))
     scale = float(np.sqrt(abs(np.linalg.det(t[:2, :2]))))
     mov = ndimage.gaussian_filter(np.asarray(moving, np.float64), sigma, mode="mirror")
     coeffs = ndimage.spline_filter(mov, order=3, mode="mirror")
@@ -138,7 +137,7 @@ def register_outputs(references: np.ndarray, outputs: np.ndarray, masks: np.ndar
     """(N, 3, 3) measured maps intended view -> output, one :func:`register_similarity` per frame."""
     maps = np.empty((len(references), 3, 3))
     for i, (ref, out) in enumerate(zip(references, outputs)):
-        maps[i] = full_maps(register_similarity(ref, out, mask=None if masks is None else masks[i]))
+        maps[i] = geometry.homogeneous(register_similarity(ref, out, mask=None if masks is None else masks[i]))
     return maps
 
 

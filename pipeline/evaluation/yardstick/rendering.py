@@ -16,10 +16,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from pipeline.core import clips, video_io
+from pipeline.core import clips, geometry, video_io
 from pipeline.core.errors import SynthstabError
 from pipeline.evaluation.sample import textured_canvas
-from pipeline.evaluation.yardstick.trajectory import Trajectory, full_maps
+from pipeline.evaluation.yardstick.trajectory import Trajectory
 
 DEFAULT_SCENES = 3
 
@@ -166,7 +166,7 @@ def render_exact(coeffs: np.ndarray, maps: np.ndarray, width: int, height: int) 
     ys, xs = np.mgrid[0:height, 0:width].astype(np.float64)
     out = np.empty((len(maps), height, width, coeffs.shape[2]))
     for i, m in enumerate(np.asarray(maps)):
-        inv = np.linalg.inv(full_maps(m))
+        inv = np.linalg.inv(geometry.homogeneous(m))
         sample_spline(coeffs, inv[0, 0] * xs + inv[0, 1] * ys + inv[0, 2], inv[1, 0] * xs + inv[1, 1] * ys + inv[1, 2],
                       out[i])
     return out

@@ -40,7 +40,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pipeline.core import degrade, motion
+from pipeline.core import degrade, geometry, motion
 from pipeline.evaluation import baselines
 from pipeline.evaluation.yardstick.conditions import NIGHT_OFFSETS, canonical, condition_rng, lit_still
 from pipeline.evaluation.yardstick.measures import VIDSTAB_OPTIONS, residual_measures
@@ -51,7 +51,6 @@ from pipeline.evaluation.yardstick.trajectory import (
     DEFAULT_SIZE,
     MotionSpec,
     Trajectory,
-    full_maps,
 )
 
 #: Output row bands of the wobble measure.
@@ -284,7 +283,7 @@ def vidstab_backward(video, work, n_frames: int, width: int, height: int, *, fps
 
 def similarity_backward(matrices: np.ndarray):
     """The backward map of a per-frame warp by ``matrices`` (N, 2, 3) input -> output."""
-    inv = np.linalg.inv(full_maps(matrices))
+    inv = np.linalg.inv(geometry.homogeneous(matrices))
 
     def backward(i: int, q: np.ndarray) -> np.ndarray:
         return q @ inv[i][:2, :2].T + inv[i][:2, 2]
@@ -316,7 +315,7 @@ def register_bands(reference: np.ndarray, output: np.ndarray, view_to_output: np
     from scipy import ndimage
 
     h, w = reference.shape
-    t = full_maps(np.asarray(view_to_output, dtype=np.float64))
+    t = geometry.homogeneous(np.asarray(view_to_output, dtype=np.float64))
     out = np.full((n_bands, 2), np.nan)
     if not np.isfinite(t).all():
         return out

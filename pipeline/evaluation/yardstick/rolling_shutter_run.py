@@ -27,7 +27,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pipeline.core import video_io
+from pipeline.core import geometry, video_io
 from pipeline.core.atomic import atomic_write_json
 from pipeline.estimation import rolling_shutter as rs
 from pipeline.estimation.network_input import declutter
@@ -40,7 +40,7 @@ from pipeline.evaluation.yardstick.measures import VIDSTAB_OPTIONS, residual_mea
 from pipeline.evaluation.yardstick.registration import gray_frames, register_outputs, valid_mask
 from pipeline.evaluation.yardstick.rendering import fit_scene, pick_scenes, render_intended
 from pipeline.evaluation.yardstick.run import INPUT, VIDSTAB, clean_json, write_input
-from pipeline.evaluation.yardstick.trajectory import DEFAULT_FPS, DEFAULT_FRAMES, DEFAULT_SIZE, MotionSpec, full_maps
+from pipeline.evaluation.yardstick.trajectory import DEFAULT_FPS, DEFAULT_FRAMES, DEFAULT_SIZE, MotionSpec
 from pipeline.stabilizer import rs_warp
 from pipeline.stabilizer.options import MIN_CROP_RATIO
 from pipeline.stabilizer.plan import StabilizationPlan, plan_stabilization
@@ -211,7 +211,7 @@ def _measure_all(methods: Sequence[str], video: Path, work: Path, traj, clean: n
         if "learned" in methods:
             rows["learned"] = bed.analytic_measures(traj, bed.similarity_backward(result.plan.matrices), offsets)
             if check:  # the registration agrees with the analytic measure on our own output
-                m = full_maps(result.plan.matrices)
+                m = geometry.homogeneous(result.plan.matrices)
                 warped = np.stack([cv2.warpAffine(f, mi[:2], (traj.width, traj.height), flags=cv2.INTER_CUBIC,
                                                   borderMode=cv2.BORDER_REPLICATE)
                                    for f, mi in zip(gray_frames(clean), m)])

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.core import motion
+from pipeline.core import geometry, motion
 
 DEFAULT_SIZE = (480, 270)
 DEFAULT_FRAMES = 120
@@ -78,7 +78,7 @@ class Trajectory:
 
     def shake_at(self, t) -> np.ndarray:
         """(n, 3, 3) intended view -> shaky frame."""
-        return full_maps(motion.params_to_matrix(self.shake_params(t), self.width, self.height))
+        return geometry.homogeneous(motion.params_to_matrix(self.shake_params(t), self.width, self.height))
 
     def _ease(self, t) -> np.ndarray:
         u = np.clip(np.asarray(t, dtype=np.float64).reshape(-1) / max(self.n_frames - 1, 1), 0.0, 1.0)
@@ -123,14 +123,6 @@ class Trajectory:
         corners = np.array([[0, 0, 1], [w, 0, 1], [0, h, 1], [w, h, 1.0]])
         pts = np.einsum("nij,kj->nki", back, corners)[..., :2]
         return float(np.abs(pts[..., 0]).max() + margin_px), float(np.abs(pts[..., 1]).max() + margin_px)
-
-
-def full_maps(m: np.ndarray) -> np.ndarray:
-    m = np.asarray(m, dtype=np.float64)
-    if m.shape[-2:] == (3, 3):
-        return m
-    bottom = np.broadcast_to(np.array([0.0, 0.0, 1.0]), m.shape[:-2] + (1, 3))
-    return np.concatenate([m, bottom], axis=-2)
 
 
 def make_trajectory(width: int = DEFAULT_SIZE[0], height: int = DEFAULT_SIZE[1], n_frames: int = DEFAULT_FRAMES, *,
