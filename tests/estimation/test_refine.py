@@ -5,7 +5,7 @@ import cv2
 import numpy as np
 import pytest
 
-from pipeline.core import motion
+from pipeline.core import geometry, motion
 from pipeline.estimation import make_estimator
 from pipeline.estimation.flowfit import FlowFitEstimator
 from pipeline.estimation.model import FlowFitConfig, FlowFitNet
@@ -173,7 +173,7 @@ def test_snow_mode_averages_in_the_longer_baselines():
     """In particles mode, with flakes on the frames, a pair motion read short (as coherent
     flakes and the codec make it) is pulled back towards the truth by the longer baseline;
     a pair that tracked the frame itself, or frames with nothing to declutter, are left alone."""
-    from pipeline.estimation.flowfit import MULTI_FRAME_BASELINES, _homogeneous
+    from pipeline.estimation.flowfit import MULTI_FRAME_BASELINES
     from pipeline.estimation.protocol import PairMotion
 
     clip = make_shaky_frames(width=W, height=H, n_frames=4, seed=2, shake_px=3.0)
@@ -195,7 +195,7 @@ def test_snow_mode_averages_in_the_longer_baselines():
         states = [est.prepare(f) for f in frames]
         est._clear_history.clear()
         for k in range(2 - (MULTI_FRAME_BASELINES - 1), 2):  # the pairs before, tracked on the decluttered frames
-            est._clear_history.append((states[k], _homogeneous(motion.params_to_matrix(truth[k], W, H))))
+            est._clear_history.append((states[k], geometry.homogeneous(motion.params_to_matrix(truth[k], W, H))))
         est._images = (images_of(states[2]), images_of(states[3]), None)
         return est._multi_frame(PairMotion(params=short, ok=True), states[2], states[3]), states
 
