@@ -36,11 +36,14 @@ Per pair (``estimate``):
    also tracked from the previous pair's motion; a distinct, well-supported layer found
    there is kept. Confirmed pairs are exempt: in falling snow the layer "kept" that way
    can be the flakes';
-4. a longer baseline in falling snow: while the decluttered frames are tracked, the
-   decluttering removes something and the pair moves less than 10 px, the frame two back is
+4. longer baselines where one frame's tracks are not enough: in falling snow (the
+   decluttered frames tracked, the decluttering removes something) the frame two back is
    tracked straight into this one and the pair motion it implies is averaged in
    (:data:`MULTI_FRAME_BASELINES`): over one frame the coherent flakes pull the tracks, and
-   the motions read ~3 % short;
+   the motions read ~3 % short. A noisy pair (the refinement's standard error above
+   :data:`NOISY_PAIR_SE_PX`: sensor noise at night, a block codec, rain) averages in the
+   frames two and three back the same way (:data:`NOISY_BASELINES`). Only pairs that move
+   less than 10 px do;
 5. a wide search when the guided tracks are lost (a dark, nearly textureless pair whose
    coarse flow saw nothing): KLT on the tracking images with no prediction, believed when
    the network does not trust its own estimate or when it lands near it;
@@ -153,6 +156,22 @@ MULTI_FRAME_AGREE_PX = 0.5
 #: frames of fast motion (a fast pan in heavy rain: 15 px a frame) blur and parallax cost
 #: more than the flakes' pull.
 MULTI_FRAME_MAX_PX = 10.0
+#: A pair whose refinement leaves a standard error (RMS residual over the square root of
+#: the tracks kept) above this is noisy, and takes :data:`NOISY_BASELINES`. Median over the
+#: pairs, on the yardstick: clean 0.007-0.012 px, fog 0.02-0.035, rain 0.04-0.10, night
+#: 0.04-0.08, night under a block codec 0.10-0.13; on the real clips 0.009-0.03, and
+#: 0.05-0.18 on the night, rain and dense-fog drives. Each baseline's error is mostly its
+#: own (noise), so averaging them cuts the pair's error; a clean pair gains nothing and
+#: pays the tracking (~0.9 CPU ms a baseline).
+NOISY_PAIR_SE_PX = 0.04
+#: A noisy pair's baselines: its own and those from the frames two and three back. On the
+#: yardstick's night under a block codec, residual shake mean (worst) 0.57 (0.75) px with
+#: one, 0.49 (0.60) with two, 0.47 (0.54) with three, 0.46 (0.53) with four.
+NOISY_BASELINES = 3
+#: ... whose implied motions count within this of the pair's own (corner px): noise moves a
+#: dark or blocky pair's estimate by up to a pixel (0.5 px kept 0.72 px worst on the block
+#: codec's night, 2 px 0.54).
+NOISY_AGREE_PX = 2.0
 
 
 @dataclass
@@ -237,9 +256,10 @@ class FlowFitEstimator:
         self._unmasked: deque = deque(maxlen=REVISE_PAIRS)  # (prev, curr, motion) estimated with no map
         self._revisions: list[tuple[int, PairMotion]] = []
         self.blocky: bool | None = None  # a block codec's grid in the frames: track them deblocked
-        # (first frame, its pair's motion as a 3x3 matrix) of the last pairs that tracked the
-        # decluttered frames, oldest first (falling snow: the longer baselines' frames)
-        self._clear_history: deque[tuple[FlowFitFrame, np.ndarray]] = deque(maxlen=MULTI_FRAME_BASELINES - 1)
+        # (first frame, its pair's motion as a 3x3 matrix) of the last pairs that took longer
+        # baselines, oldest first (falling snow, noisy pairs: the longer baselines' frames)
+        longest = max(MULTI_FRAME_BASELINES, NOISY_BASELINES)
+        self._clear_history: deque[tuple[FlowFitFrame, np.ndarray]] = deque(maxlen=longest - 1)
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, **options) -> "FlowFitEstimator":
@@ -330,32 +350,45 @@ class FlowFitEstimator:
         return result
 
     def _multi_frame(self, result: PairMotion, prev: FlowFitFrame, curr: FlowFitFrame) -> PairMotion:
-        """``result`` averaged with the pair motions the longer baselines imply, while this pair
-        and the ones before it tracked the decluttered frames (falling snow; see
-        :data:`MULTI_FRAME_BASELINES`). Each earlier frame kept is tracked straight into
-        ``curr`` from the chained motions as prediction; the pair motion it implies (that
-        motion less the chain) counts when it lies within :data:`MULTI_FRAME_AGREE_PX` of
-        ``result``."""
+        """``result`` averaged with the pair motions the longer baselines imply: while this
+        pair and the ones before it tracked the decluttered frames (falling snow;
+        :data:`MULTI_FRAME_BASELINES`), or when its refinement was noisy
+        (:data:`NOISY_PAIR_SE_PX`, :data:`NOISY_BASELINES`). Each earlier frame kept is
+        tracked straight into ``curr``, in the image kind this pair tracked, from the chained
+        motions as prediction; the pair motion it implies (that motion less the chain) counts
+        when it lies within the agreement distance of ``result``."""
         # (``_clear``, not ``clear``: a pair that tracked the frame makes no decluttered image here)
-        clear = result.ok and self._images is not None and self._images[0] is prev._clear
+        images, ref = self._images, self.last_refinement
+        if images is not None and images[1] is not curr.track and images[1] is not curr._clear:
+            images = ref = None  # not this pair's (it was not refined)
+        on_clear = result.ok and images is not None and images[0] is prev._clear
         h, w = prev.track.shape
-        if (not clear or MULTI_FRAME_BASELINES < 2 or self._screen.mask is not None
-                or corner_distance_px(result.params, motion.IDENTITY, w, h) > MULTI_FRAME_MAX_PX
-                or curr.clutter() < MULTI_FRAME_MIN_CLUTTER):
+        if (not result.ok or images is None or self._screen.mask is not None
+                or corner_distance_px(result.params, motion.IDENTITY, w, h) > MULTI_FRAME_MAX_PX):
+            self._clear_history.clear()
+            return result
+        if on_clear and MULTI_FRAME_BASELINES >= 2 and curr.clutter() >= MULTI_FRAME_MIN_CLUTTER:
+            baselines, agree = MULTI_FRAME_BASELINES, MULTI_FRAME_AGREE_PX
+        elif ref is not None and ref.ok and ref.standard_error > NOISY_PAIR_SE_PX and NOISY_BASELINES >= 2:
+            # the frames themselves: with nothing decluttering removes, the opened image of a
+            # noisy frame only keeps less structure to track
+            baselines, agree, on_clear = NOISY_BASELINES, NOISY_AGREE_PX, False
+        else:
             self._clear_history.clear()
             return result
         pair = geometry.homogeneous(motion.params_to_matrix(result.params, w, h))
         estimates, chain = [result.params], np.eye(3)
-        for before, step in reversed(self._clear_history):  # the frame two back, then three back
+        target = curr.clear if on_clear else curr.track
+        for before, step in list(reversed(self._clear_history))[:baselines - 1]:  # two back, then three back
             chain = chain @ step
-            ref = refine_with_tracks(before.clear, curr.clear, before.clear_corners(),
-                                     motion.matrix_to_params((pair @ chain)[:2], w, h),
-                                     confidence=_frozen_weights(before, curr))
-            if not ref.ok:
+            source, corners = (before.clear, before.clear_corners()) if on_clear else (before.track, before.corners)
+            longer = refine_with_tracks(source, target, corners, motion.matrix_to_params((pair @ chain)[:2], w, h),
+                                        confidence=_frozen_weights(before, curr))
+            if not longer.ok:
                 break
-            long = geometry.homogeneous(motion.params_to_matrix(ref.params, w, h))
+            long = geometry.homogeneous(motion.params_to_matrix(longer.params, w, h))
             implied = motion.matrix_to_params((long @ np.linalg.inv(chain))[:2], w, h)
-            if corner_distance_px(implied, result.params, w, h) <= MULTI_FRAME_AGREE_PX:
+            if corner_distance_px(implied, result.params, w, h) <= agree:
                 estimates.append(implied)
         if len(estimates) > 1:
             result = PairMotion(params=np.mean(estimates, axis=0), ok=True, n_matches=result.n_matches,

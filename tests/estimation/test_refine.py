@@ -207,3 +207,42 @@ def test_snow_mode_averages_in_the_longer_baselines():
     assert np.array_equal(framed.params, short) and not est._clear_history
     clean, states = snow_pair(clip.frames, lambda s: s.clear)
     assert states[3].clutter() < 0.05 and np.array_equal(clean.params, short)
+
+
+def test_a_noisy_pair_averages_in_the_frames_two_and_three_back():
+    """A pair whose refinement is noisy (standard error above NOISY_PAIR_SE_PX) is averaged
+    with the pair motions that the frames two and three back imply, tracked straight into
+    its second frame: an estimate 0.6 px off comes back near the truth. A precise pair, and
+    a pair whose longer baselines disagree by more than NOISY_AGREE_PX, are left alone."""
+    from pipeline.estimation.flowfit import NOISY_AGREE_PX, NOISY_BASELINES, NOISY_PAIR_SE_PX
+    from pipeline.estimation.protocol import PairMotion
+    from pipeline.estimation.refine import Refinement
+
+    assert NOISY_BASELINES == 3
+    clip = make_shaky_frames(width=W, height=H, n_frames=5, seed=4, shake_px=3.0)
+    rng = np.random.default_rng(3)
+    noisy = [np.clip(f + rng.normal(0, 12, f.shape), 0, 255).astype(np.uint8) for f in clip.frames]
+    est = make_estimator("learned")
+    truth = clip.pair_params
+    off = truth[3].copy()
+    off[:2] += 0.6 / min(W, H)  # the pair read 0.6 px off in x and y
+    assert 0.6 < corner_distance_px(off, truth[3], W, H) < 1.0
+
+    def noisy_pair(params, se_px: float):
+        states = [est.prepare(f) for f in noisy]
+        est._clear_history.clear()
+        for k in (1, 2):  # the pairs before it, oldest first
+            est._clear_history.append((states[k], geometry.homogeneous(motion.params_to_matrix(truth[k], W, H))))
+        est._images = (states[3].track, states[4].track, states[3].corners)
+        est.last_refinement = Refinement(params, True, 100, 100, se_px * 10.0)  # standard error se_px
+        return est._multi_frame(PairMotion(params=params, ok=True), states[3], states[4]), states
+
+    got, states = noisy_pair(off, 2 * NOISY_PAIR_SE_PX)
+    assert corner_distance_px(got.params, truth[3], W, H) < 0.5 * corner_distance_px(off, truth[3], W, H)
+    assert est._clear_history[-1][0] is states[3]
+    precise, _ = noisy_pair(off, 0.5 * NOISY_PAIR_SE_PX)
+    assert np.array_equal(precise.params, off) and not est._clear_history
+    far = truth[3].copy()
+    far[:2] += 1.5 * NOISY_AGREE_PX / min(W, H)  # farther from the longer baselines than they count
+    kept, _ = noisy_pair(far, 2 * NOISY_PAIR_SE_PX)
+    assert np.array_equal(kept.params, far)
