@@ -45,18 +45,13 @@ ZOOM_SHARE = 0.3
 
 __all__ = ["DEFAULT_MIN_CROP", "DEFAULT_SMOOTHING", "MIN_CROP_RATIO", "STABILIZE_ZOOM", "ZOOM_SHARE",
            "StabilizationPlan", "check_crop_ratio", "check_zoom_option", "find_cuts", "parse_crop",
-           "plan_stabilization", "shots", "smooth_segments", "smooth_segments_details", "zoom_is_shake"]
+           "plan_stabilization", "shots", "smooth_segments_details", "zoom_is_shake"]
 
 
 def shots(cuts: np.ndarray, n_frames: int) -> list[tuple[int, int]]:
     """``(start, stop)`` frame ranges of the shots: a cut after pair i starts a shot at i + 1."""
     bounds = [0, *(np.flatnonzero(np.asarray(cuts, dtype=bool)) + 1), n_frames]
     return [(a, b) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
-
-
-def smooth_segments(path: np.ndarray, cuts: np.ndarray, *, method: str, **options) -> np.ndarray:
-    """Smooth each shot separately: a cut after frame i starts a new segment at i + 1."""
-    return smooth_segments_details(path, cuts, method=method, **options)["smooth"]
 
 
 def smooth_segments_details(path: np.ndarray, cuts: np.ndarray, *, method: str, **options) -> dict[str, np.ndarray]:
