@@ -259,7 +259,7 @@ class FlowFitEstimator:
         # (first frame, its pair's motion as a 3x3 matrix) of the last pairs that took longer
         # baselines, oldest first (falling snow, noisy pairs: the longer baselines' frames)
         longest = max(MULTI_FRAME_BASELINES, NOISY_BASELINES)
-        self._clear_history: deque[tuple[FlowFitFrame, np.ndarray]] = deque(maxlen=longest - 1)
+        self._baseline_history: deque[tuple[FlowFitFrame, np.ndarray]] = deque(maxlen=longest - 1)
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, **options) -> "FlowFitEstimator":
@@ -329,11 +329,12 @@ class FlowFitEstimator:
         if prev is not self._last:  # not the continuation of the last pair: a new sequence
             self._checks.clear()
             self._pairs, self._previous, self._images = 0, None, None
-            self._clear_history.clear()
+            self._baseline_history.clear()
             self._screen.reset()
             self._screen.update(prev.track)
             self._unmasked.clear()
-        self._last, self._tracks = curr, None
+        # this pair's refinement (and the images it tracked) are set by ``_estimate`` when it refines
+        self._last, self._tracks, self._images, self.last_refinement = curr, None, None, None
         self._screen.update(curr.track)
         result = self._estimate(prev, curr)
         # a refinement both tracking images agree on is not second-guessed: in falling snow the
@@ -359,13 +360,11 @@ class FlowFitEstimator:
         when it lies within the agreement distance of ``result``."""
         # (``_clear``, not ``clear``: a pair that tracked the frame makes no decluttered image here)
         images, ref = self._images, self.last_refinement
-        if images is not None and images[1] is not curr.track and images[1] is not curr._clear:
-            images = ref = None  # not this pair's (it was not refined)
         on_clear = result.ok and images is not None and images[0] is prev._clear
         h, w = prev.track.shape
         if (not result.ok or images is None or self._screen.mask is not None
                 or corner_distance_px(result.params, motion.IDENTITY, w, h) > MULTI_FRAME_MAX_PX):
-            self._clear_history.clear()
+            self._baseline_history.clear()
             return result
         if on_clear and MULTI_FRAME_BASELINES >= 2 and curr.clutter() >= MULTI_FRAME_MIN_CLUTTER:
             baselines, agree = MULTI_FRAME_BASELINES, MULTI_FRAME_AGREE_PX
@@ -374,12 +373,12 @@ class FlowFitEstimator:
             # noisy frame only keeps less structure to track
             baselines, agree, on_clear = NOISY_BASELINES, NOISY_AGREE_PX, False
         else:
-            self._clear_history.clear()
+            self._baseline_history.clear()
             return result
         pair = geometry.homogeneous(motion.params_to_matrix(result.params, w, h))
         estimates, chain = [result.params], np.eye(3)
         target = curr.clear if on_clear else curr.track
-        for before, step in list(reversed(self._clear_history))[:baselines - 1]:  # two back, then three back
+        for before, step in list(reversed(self._baseline_history))[:baselines - 1]:  # two back, then three back
             chain = chain @ step
             source, corners = (before.clear, before.clear_corners()) if on_clear else (before.track, before.corners)
             longer = refine_with_tracks(source, target, corners, motion.matrix_to_params((pair @ chain)[:2], w, h),
@@ -393,7 +392,7 @@ class FlowFitEstimator:
         if len(estimates) > 1:
             result = PairMotion(params=np.mean(estimates, axis=0), ok=True, n_matches=result.n_matches,
                                 n_inliers=result.n_inliers)
-        self._clear_history.append((prev, geometry.homogeneous(motion.params_to_matrix(result.params, w, h))))
+        self._baseline_history.append((prev, geometry.homogeneous(motion.params_to_matrix(result.params, w, h))))
         return result
 
     def take_revisions(self) -> list[tuple[int, PairMotion]]:

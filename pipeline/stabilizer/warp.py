@@ -134,7 +134,7 @@ def chroma_matrix(matrix: np.ndarray) -> np.ndarray:
     moves it), so ``M_c(c) = (M (2 c + 0.5) - 0.5) / 2``.
     """
     s = np.array([[2.0, 0.0, 0.5], [0.0, 2.0, 0.5], [0.0, 0.0, 1.0]])
-    full = geometry.homogeneous(np.asarray(matrix, dtype=np.float64).reshape(2, 3))
+    full = geometry.homogeneous(np.reshape(matrix, (2, 3)))
     return (np.linalg.inv(s) @ full @ s)[:2]
 
 

@@ -193,18 +193,18 @@ def test_snow_mode_averages_in_the_longer_baselines():
 
     def snow_pair(frames, images_of):
         states = [est.prepare(f) for f in frames]
-        est._clear_history.clear()
+        est._baseline_history.clear()
         for k in range(2 - (MULTI_FRAME_BASELINES - 1), 2):  # the pairs before, tracked on the decluttered frames
-            est._clear_history.append((states[k], geometry.homogeneous(motion.params_to_matrix(truth[k], W, H))))
+            est._baseline_history.append((states[k], geometry.homogeneous(motion.params_to_matrix(truth[k], W, H))))
         est._images = (images_of(states[2]), images_of(states[3]), None)
         return est._multi_frame(PairMotion(params=short, ok=True), states[2], states[3]), states
 
     got, states = snow_pair(snowy, lambda s: s.clear)
     assert states[3].clutter() > 0.05
     assert got.ok and corner_distance_px(got.params, truth[2], W, H) < 0.7 * corner_distance_px(short, truth[2], W, H)
-    assert est._clear_history[-1][0] is states[2]
+    assert est._baseline_history[-1][0] is states[2]
     framed, _ = snow_pair(snowy, lambda s: s.track)
-    assert np.array_equal(framed.params, short) and not est._clear_history
+    assert np.array_equal(framed.params, short) and not est._baseline_history
     clean, states = snow_pair(clip.frames, lambda s: s.clear)
     assert states[3].clutter() < 0.05 and np.array_equal(clean.params, short)
 
@@ -230,18 +230,18 @@ def test_a_noisy_pair_averages_in_the_frames_two_and_three_back():
 
     def noisy_pair(params, se_px: float):
         states = [est.prepare(f) for f in noisy]
-        est._clear_history.clear()
+        est._baseline_history.clear()
         for k in (1, 2):  # the pairs before it, oldest first
-            est._clear_history.append((states[k], geometry.homogeneous(motion.params_to_matrix(truth[k], W, H))))
+            est._baseline_history.append((states[k], geometry.homogeneous(motion.params_to_matrix(truth[k], W, H))))
         est._images = (states[3].track, states[4].track, states[3].corners)
         est.last_refinement = Refinement(params, True, 100, 100, se_px * 10.0)  # standard error se_px
         return est._multi_frame(PairMotion(params=params, ok=True), states[3], states[4]), states
 
     got, states = noisy_pair(off, 2 * NOISY_PAIR_SE_PX)
     assert corner_distance_px(got.params, truth[3], W, H) < 0.5 * corner_distance_px(off, truth[3], W, H)
-    assert est._clear_history[-1][0] is states[3]
+    assert est._baseline_history[-1][0] is states[3]
     precise, _ = noisy_pair(off, 0.5 * NOISY_PAIR_SE_PX)
-    assert np.array_equal(precise.params, off) and not est._clear_history
+    assert np.array_equal(precise.params, off) and not est._baseline_history
     far = truth[3].copy()
     far[:2] += 1.5 * NOISY_AGREE_PX / min(W, H)  # farther from the longer baselines than they count
     kept, _ = noisy_pair(far, 2 * NOISY_PAIR_SE_PX)

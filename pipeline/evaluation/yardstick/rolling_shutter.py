@@ -315,7 +315,7 @@ def register_bands(reference: np.ndarray, output: np.ndarray, view_to_output: np
     from scipy import ndimage
 
     h, w = reference.shape
-    t = geometry.homogeneous(np.asarray(view_to_output, dtype=np.float64))
+    t = geometry.homogeneous(view_to_output)
     out = np.full((n_bands, 2), np.nan)
     if not np.isfinite(t).all():
         return out
